@@ -1,0 +1,30 @@
+"""Raw SPH gradient: D(f)_i = sum_j w_j f_j gradW_ij (theory.md §2.2).
+
+The plain quadrature of the kernel-smoothed gradient. Exact for constants only where the zero-order
+moment M0_i = sum_j w_j gradW_ij vanishes (interior of a perfect lattice), so it fails at free
+surfaces and on disordered particles. Not conservative; it has no adjoint partner among the
+registered operators. Kept as the baseline every correction is measured against."""
+
+from typing import Any
+
+import warp as wp
+
+from warp_sph.registry import OperatorSpec
+
+
+@wp.func
+def pair(fi: Any, fj: Any, gi: Any, gj: Any, Bi: Any, Bj: Any):
+    return fj * gi
+
+
+OPERATOR = OperatorSpec(
+    name="raw",
+    pair=pair,
+    summary="raw SPH gradient sum_j w_j f_j gradW_ij",
+    formula="sum_j w_j f_j gradW_ij",
+    exact_constant=False,
+    exact_linear=False,
+    conservative=False,
+    adjoint=None,
+    reference="Gingold & Monaghan (1977); Lucy (1977)",
+)

@@ -1,0 +1,66 @@
+"""dtype and device resolution shared by every entry point."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import warp as wp
+
+from .errors import InputError
+
+_DTYPES = {"float32": (wp.float32, np.float32), "float64": (wp.float64, np.float64)}
+
+_initialised = False
+
+# Quiet by default: module-load messages only with WARP_SPH_VERBOSE=1. The kernel cache stays on.
+wp.config.quiet = True
+if not os.environ.get("WARP_SPH_VERBOSE"):
+    wp.config.log_level = wp.LOG_WARNING
+
+
+def init() -> None:
+    """Initialise Warp once, quietly (the kernel cache stays on)."""
+    global _initialised
+    if not _initialised:
+        wp.config.quiet = True
+        wp.init()
+        _initialised = True
+
+
+def resolve_dtype(dtype) -> str:
+    """Normalise 'float32'/'float64', numpy or Warp float types, to the canonical name."""
+    if isinstance(dtype, str):
+        key = dtype.lower()
+    elif dtype in (wp.float32, wp.float64):
+        key = "float32" if dtype is wp.float32 else "float64"
+    else:
+        try:
+            key = np.dtype(dtype).name
+        except TypeError:
+            key = repr(dtype)
+    if key not in _DTYPES:
+        raise InputError(f"unsupported dtype {dtype!r}; use 'float32' (speed) or 'float64' (identities, reference runs)")
+    return key
+
+
+def warp_dtype(dtype) -> type:
+    return _DTYPES[resolve_dtype(dtype)][0]
+
+
+def numpy_dtype(dtype) -> type:
+    return _DTYPES[resolve_dtype(dtype)][1]
+
+
+def resolve_device(device) -> str:
+    """Check that a Warp device exists and return its alias ('cpu', 'cuda:0', ...)."""
+    init()
+    name = "cpu" if device is None else str(device)
+    try:
+        dev = wp.get_device(name)
+    except Exception:
+        dev = None
+    if dev is None:
+        available = [d.alias for d in wp.get_devices()]
+        raise InputError(f"unknown or unavailable device {name!r}; available here: {', '.join(available)}")
+    return dev.alias

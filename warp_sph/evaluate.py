@@ -1,0 +1,175 @@
+"""Operator evaluation: numpy in, numpy out at the edge, Warp arrays inside.
+
+:class:`Evaluator` keeps one particle set on a device with its neighbour grid, correction matrices
+and grad h, so that several operators (and an operator and its adjoint) are evaluated on exactly the
+same data; :func:`gradient` is the one-call form.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import factory
+from .config import init, numpy_dtype, resolve_device, resolve_dtype
+from .errors import InputError
+from .kernels import get_kernel
+from .neighbours import NeighbourGrid
+from .particles import Particles
+from .registry import operator_info
+
+
+@dataclass
+class GradientInfo:
+    """What an evaluation used, reported beside its result."""
+
+    operator: str
+    kernel: str
+    dtype: str
+    device: str
+    fallbacks: int  # particles whose correction matrix fell back to the identity
+    grad_h: str  # "given", "estimated (<operator>)" or "not used"
+
+
+class Evaluator:
+    """A particle set resident on one device, ready for repeated operator evaluation.
+
+    det_min and cond_max guard the correction matrix: B_i falls back to the identity where
+    |det M1_i| <= det_min or its Frobenius condition number is >= cond_max (counted per form)."""
+
+    def __init__(self, particles: Particles, kernel: str = "wendland_c2", dtype="float64", device="cpu",
+                 det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised"):
+        if not isinstance(particles, Particles):
+            raise InputError("particles must be a warp_sph.Particles (build one with warp_sph.Particles(...) "
+                             "or a generator such as warp_sph.lattice)")
+        self.kernel = get_kernel(kernel).name
+        self.dtype = resolve_dtype(dtype)
+        self.device = resolve_device(device)
+        spec = operator_info(grad_h_operator)
+        if spec.needs_grad_h:
+            raise InputError(f"grad_h_operator {grad_h_operator!r} itself needs grad h; use one that does not, "
+                             f"such as 'renormalised'")
+        self.grad_h_operator = grad_h_operator
+        self.det_min = float(det_min)
+        self.cond_max = float(cond_max)
+        init()
+        self.particles = particles
+        self.n, self.dim = particles.n, particles.dim
+        self.periodic = tuple(particles.periodic)
+        T, vec, mat = factory._types(self.dtype)
+        self._T, self._vec, self._mat = T, vec, mat
+        self.np_dtype = numpy_dtype(self.dtype)
+        self.x = wp.array(self._pad(particles.positions), dtype=vec, device=self.device)
+        self.w = wp.array(particles.volumes.astype(self.np_dtype), dtype=T, device=self.device)
+        self.h = wp.array(particles.h.astype(self.np_dtype), dtype=T, device=self.device)
+        self._grad_h_given = particles.grad_h is not None
+        self._grad_h = (wp.array(self._pad(particles.grad_h), dtype=vec, device=self.device)
+                        if self._grad_h_given else None)
+        self._no_vec = wp.zeros(1, dtype=vec, device=self.device)
+        self._no_mat = wp.zeros(1, dtype=mat, device=self.device)
+        support = get_kernel(self.kernel).support
+        self.radius = support * float(particles.h.max())
+        self.grid = NeighbourGrid(self.x, self.dim, self.radius, support, particles.box, self.periodic, self.dtype,
+                                  self.device)
+        self.grid.build(self.x)
+        self._B: dict = {}
+        self.fallbacks: dict = {}
+
+    def _pad(self, a: np.ndarray) -> np.ndarray:
+        out = np.zeros((a.shape[0], 3), dtype=self.np_dtype)
+        out[:, : a.shape[1]] = a
+        return out
+
+    # ------------------------------------------------------------------------------------ ingredients
+
+    def correction(self, form: str = "mean_h", with_grad_h: bool = False):
+        """Correction matrices B_i for one pair-gradient form (memoised) and the fallback count."""
+        key = (form, with_grad_h)
+        if key not in self._B:
+            B = wp.zeros(self.n, dtype=self._mat, device=self.device)
+            flag = wp.zeros(self.n, dtype=wp.int32, device=self.device)
+            gh = self.grad_h() if with_grad_h else self._no_vec
+            k = factory.correction_kernel(self.kernel, self.dim, self.periodic, self.dtype, form, with_grad_h)
+            wp.launch(k, dim=self.n, inputs=[self.grid.context, self.x, self.w, self.h, gh, self._T(self.det_min),
+                                             self._T(self.cond_max), B, flag], device=self.device)
+            self._B[key] = B
+            self.fallbacks[key] = int(flag.numpy().sum())
+        return self._B[key], self.fallbacks[key]
+
+    def grad_h(self):
+        """grad h per particle: the given one, else the `grad_h_operator` gradient of h (memoised)."""
+        if self._grad_h is None:
+            out = wp.zeros((self.n, 1), dtype=self._vec, device=self.device)
+            self.launch(self.grad_h_operator, self.h.reshape((self.n, 1)), out)
+            self._grad_h = out.reshape((self.n,))
+        return self._grad_h
+
+    def grad_h_source(self) -> str:
+        return "given" if self._grad_h_given else f"estimated ({self.grad_h_operator})"
+
+    # -------------------------------------------------------------------------------------- launching
+
+    def kernel_for(self, operator: str, components: int = 1, with_grad_h: bool = True):
+        return factory.gradient_kernel(operator, self.kernel, self.dim, self.periodic, self.dtype, components,
+                                       with_grad_h)
+
+    def launch(self, operator: str, f, out, with_grad_h: bool = True) -> None:
+        """out (N, k) vec3 <- operator applied to f (N, k), all Warp arrays on this device; no host sync
+        once the ingredients (B, grad h) exist."""
+        spec = operator_info(operator)
+        k = f.shape[1]
+        use_gh = spec.needs_grad_h and with_grad_h
+        B = self.correction(spec.pair_gradient, use_gh)[0] if spec.needs_correction else self._no_mat
+        gh = self.grad_h() if use_gh else self._no_vec
+        wp.launch(self.kernel_for(operator, k, with_grad_h), dim=self.n,
+                  inputs=[self.grid.context, self.x, self.w, self.h, gh, B, f, out], device=self.device)
+
+    def gradient(self, values, operator: str = "classic", with_grad_h: bool = True):
+        """D(values): (N, d) for values (N,), (N, k, d) for values (N, k)."""
+        spec = operator_info(operator)
+        v = np.asarray(values, dtype=np.float64) if not isinstance(values, np.ndarray) else values
+        if v.ndim not in (1, 2) or v.shape[0] != self.n:
+            raise InputError(f"values must be shaped ({self.n},) or ({self.n}, k) to match the particles; "
+                             f"got {np.shape(values)}")
+        if not np.all(np.isfinite(v)):
+            bad = int(np.argwhere(~np.isfinite(v.reshape(self.n, -1)))[0][0])
+            raise InputError(f"values contain non-finite entries (first at particle {bad})")
+        scalar = v.ndim == 1
+        v2 = np.ascontiguousarray(v.reshape(self.n, -1), dtype=self.np_dtype)
+        f = wp.array(v2, dtype=self._T, device=self.device)
+        out = wp.zeros(v2.shape, dtype=self._vec, device=self.device)
+        self.launch(spec.name, f, out, with_grad_h)
+        g = out.numpy()[:, :, : self.dim].astype(np.float64)
+        return g[:, 0, :] if scalar else g
+
+    def info(self, operator: str, with_grad_h: bool = True) -> GradientInfo:
+        spec = operator_info(operator)
+        use_gh = spec.needs_grad_h and with_grad_h
+        fb = self.fallbacks.get((spec.pair_gradient, use_gh), 0) if spec.needs_correction else 0
+        return GradientInfo(spec.name, self.kernel, self.dtype, self.device, fb,
+                            self.grad_h_source() if use_gh else "not used")
+
+    def pairs(self):
+        """All interacting ordered pairs (i, j), sorted, as numpy arrays."""
+        return self.grid.pairs(self.x, self.h)
+
+
+def gradient(particles: Particles, values, operator: str = "classic", kernel: str = "wendland_c2",
+             dtype="float64", device="cpu", return_info: bool = False, **options):
+    """The particle approximation of the gradient of `values` with a registered operator.
+
+    Returns a numpy array (N, d) for values (N,), (N, k, d) for values (N, k); with return_info, also a
+    :class:`GradientInfo` (correction-matrix fallbacks, where grad h came from). Fallbacks are never
+    silent: a warning says how many particles used the identity."""
+    operator_info(operator)  # unknown names fail before anything is allocated
+    get_kernel(kernel)
+    ev = Evaluator(particles, kernel, dtype, device, **options)
+    result = ev.gradient(values, operator)
+    info = ev.info(operator)
+    if info.fallbacks:
+        warnings.warn(f"{operator}: {info.fallbacks} of {ev.n} particles have a singular or ill-conditioned "
+                      f"correction matrix and use the identity instead", RuntimeWarning, stacklevel=2)
+    return (result, info) if return_info else result

@@ -1,0 +1,293 @@
+# NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
+"""The kernel factory: the only place that creates neighbour-loop ``wp.kernel``s.
+
+One kernel per (operator, smoothing kernel, dimension, periodic axes, dtype, options), memoised,
+each in its own content-addressed module (``module="unique"``) so that a scene compiles exactly the
+variants it launches and the kernel cache keys on the variant. Optional terms are gated with
+``wp.static``: the grad h term, the correction matrix, the reverse pair gradient and the minimum
+image of each periodic axis are compiled in only where used. Backward passes are off unless
+``differentiable=True``.
+
+Every neighbour loop is gather-style (particle i sums over its candidates, writes only its own
+outputs, no atomics) and runs in cell order through ``wp.hash_grid_point_id``.
+"""
+
+import functools
+from typing import Any
+
+import warp as wp
+
+from .config import warp_dtype
+from .kernels import kernel_functions
+from .registry import operator_info
+
+
+def _types(dtype: str):
+    T = warp_dtype(dtype)
+    return T, wp.types.vector(3, T), wp.types.matrix((3, 3), T)
+
+
+@functools.cache
+def neighbour_context(dtype: str):
+    """The struct every neighbour loop receives: grid, cell scaling, box lengths, search radius."""
+    T, vec, _ = _types(dtype)
+
+    @wp.struct
+    class NeighbourContext:
+        grid: wp.uint64
+        inv_cell: vec  # grid coordinates = cw_mul(x, inv_cell), unit cells
+        query_radius: T  # search radius in grid coordinates
+        box_len: vec  # periodic box lengths (used on periodic axes only)
+        support: T  # R: pairs with r < R max(h_i, h_j) interact
+
+    return NeighbourContext
+
+
+@functools.cache
+def separation_func(dtype: str, periodic: tuple):
+    """x_i - x_j with the minimum image on the periodic axes only (wp.static per axis)."""
+    T, vec, _ = _types(dtype)
+    p = tuple(periodic) + (False,) * (3 - len(periodic))
+
+    @wp.func
+    def separation(xi: vec, xj: vec, box_len: vec):
+        d = xi - xj
+        if wp.static(p[0]):
+            d[0] = d[0] - box_len[0] * wp.round(d[0] / box_len[0])
+        if wp.static(p[1]):
+            d[1] = d[1] - box_len[1] * wp.round(d[1] / box_len[1])
+        if wp.static(p[2]):
+            d[2] = d[2] - box_len[2] * wp.round(d[2] / box_len[2])
+        return d
+
+    return separation
+
+
+@functools.cache
+def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h: bool, reverse: bool):
+    """(x_ij, r, h_i, h_j, grad h_i, grad h_j) -> (g_ij, g_ji): the per-pair kernel gradients.
+
+    form "mean_h": g_ij = dW/dr(r, h_ij) x_ij / r with h_ij = (h_i + h_j)/2, and g_ji = -g_ij.
+    form "own_h":  g_ij = xi^s_ij = dW/dr(r, h_i) e_ij [+ dW/dh(r, h_i) grad h_i]; g_ji = xi^s_ji
+                   (computed only if `reverse`)."""
+    T, vec, _ = _types(dtype)
+    kf = kernel_functions(kernel, dim, dtype)
+    tiny = T(1.0e-12)
+    half = T(0.5)
+
+    if form == "mean_h":
+
+        @wp.func
+        def pair_gradients(xij: vec, r: T, hi: T, hj: T, ghi: vec, ghj: vec):
+            hij = half * (hi + hj)
+            g = vec()
+            if r > tiny * hij:
+                g = (kf.dWdr(r, hij) / r) * xij
+            return g, -g
+
+        return pair_gradients
+
+    @wp.func
+    def strong_gradient(xij: vec, r: T, h: T, gh: vec):
+        # xi^s for the pair seen from the particle that owns (h, grad h); xij points away from it
+        g = vec()
+        if r > tiny * h:
+            g = (kf.dWdr(r, h) / r) * xij
+        if wp.static(with_grad_h):
+            g = g + kf.dWdh(r, h) * gh
+        return g
+
+    @wp.func
+    def pair_gradients(xij: vec, r: T, hi: T, hj: T, ghi: vec, ghj: vec):
+        gi = strong_gradient(xij, r, hi, ghi)
+        gj = vec()
+        if wp.static(reverse):
+            gj = strong_gradient(-xij, r, hj, ghj)
+        return gi, gj
+
+    return pair_gradients
+
+
+def _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, reverse):
+    return (neighbour_context(dtype), separation_func(dtype, periodic),
+            pair_gradient_func(kernel, dim, dtype, form, with_grad_h, reverse))
+
+
+@functools.cache
+def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, components: int = 1,
+                    with_grad_h: bool = True, differentiable: bool = False):
+    """The gather kernel of one operator: out[i, c] = sum_j w_j pair(f[i,c], f[j,c], g_ij, g_ji, B_i, B_j).
+
+    Arrays: x (vec3), w, h, grad_h (vec3; read only if the ∇h term is compiled), B (mat33; read only if
+    the operator needs the correction matrix), f (N, components), out (N, components) of vec3."""
+    spec = operator_info(operator)
+    T, vec, mat = _types(dtype)
+    grad_h_term = bool(spec.needs_grad_h and with_grad_h)
+    ctx_t, separation, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, spec.pair_gradient,
+                                                    grad_h_term, spec.needs_reverse)
+    pair = spec.pair
+    needs_B = spec.needs_correction
+    K = int(components)
+    acc_t = wp.types.matrix((K, 3), T)
+
+    @wp.kernel(enable_backward=differentiable, module="unique")
+    def gradient(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
+                 grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), f: wp.array2d(dtype=T),
+                 out: wp.array2d(dtype=vec)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        xi = x[i]
+        hi = h[i]
+        ghi = vec()
+        ghj = vec()
+        if wp.static(grad_h_term):
+            ghi = grad_h[i]
+        Bi = wp.identity(n=3, dtype=T)
+        Bj = wp.identity(n=3, dtype=T)
+        if wp.static(needs_B):
+            Bi = B[i]
+        acc = acc_t()
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            if j != i:
+                xij = separation(xi, x[j], ctx.box_len)
+                hj = h[j]
+                rc = ctx.support * wp.max(hi, hj)
+                r2 = wp.dot(xij, xij)
+                if r2 < rc * rc:
+                    r = wp.sqrt(r2)
+                    if wp.static(grad_h_term):
+                        ghj = grad_h[j]
+                    if wp.static(needs_B):
+                        Bj = B[j]
+                    gi, gj = pair_gradients(xij, r, hi, hj, ghi, ghj)
+                    wj = w[j]
+                    for c in range(wp.static(K)):
+                        acc[c] = acc[c] + wj * pair(f[i, c], f[j, c], gi, gj, Bi, Bj)
+        for c in range(wp.static(K)):
+            out[i, c] = acc[c]
+
+    return gradient
+
+
+@functools.cache
+def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: str = "mean_h",
+                      with_grad_h: bool = False):
+    """B_i = [sum_j w_j g_ij (x) (x_j - x_i)]^-1 (gradient as the first factor), with the identity as the
+    fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max; flag[i] = 1
+    marks a fallback. Unused axes (d < 3) get M_aa = 1."""
+    T, vec, mat = _types(dtype)
+    ctx_t, separation, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, False)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def correction(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
+                   grad_h: wp.array(dtype=vec), det_min: T, cond_max: T, B: wp.array(dtype=mat),
+                   flag: wp.array(dtype=wp.int32)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        xi = x[i]
+        hi = h[i]
+        ghi = vec()
+        ghj = vec()
+        if wp.static(with_grad_h):
+            ghi = grad_h[i]
+        M = mat()
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            if j != i:
+                xij = separation(xi, x[j], ctx.box_len)
+                hj = h[j]
+                rc = ctx.support * wp.max(hi, hj)
+                r2 = wp.dot(xij, xij)
+                if r2 < rc * rc:
+                    if wp.static(with_grad_h):
+                        ghj = grad_h[j]
+                    gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
+                    M = M + w[j] * wp.outer(gi, -xij)
+        if wp.static(dim < 3):
+            M[2, 2] = T(1.0)
+        if wp.static(dim < 2):
+            M[1, 1] = T(1.0)
+        det = wp.determinant(M)
+        ok = int(0)
+        Binv = wp.identity(n=3, dtype=T)
+        if wp.abs(det) > det_min:
+            Minv = wp.inverse(M)
+            cond = wp.sqrt(wp.ddot(M, M) * wp.ddot(Minv, Minv))
+            if cond < cond_max:
+                Binv = Minv
+                ok = 1
+        B[i] = Binv
+        flag[i] = 1 - ok
+
+    return correction
+
+
+@functools.cache
+def pair_count_kernel(dim: int, periodic: tuple, dtype: str):
+    """count[i] = number of j != i with r_ij < R max(h_i, h_j)."""
+    T, vec, _ = _types(dtype)
+    ctx_t = neighbour_context(dtype)
+    separation = separation_func(dtype, periodic)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def pair_count(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), count: wp.array(dtype=wp.int32)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        xi = x[i]
+        hi = h[i]
+        n = int(0)
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            if j != i:
+                xij = separation(xi, x[j], ctx.box_len)
+                rc = ctx.support * wp.max(hi, h[j])
+                if wp.dot(xij, xij) < rc * rc:
+                    n += 1
+        count[i] = n
+
+    return pair_count
+
+
+@functools.cache
+def pair_fill_kernel(dim: int, periodic: tuple, dtype: str):
+    """Writes the neighbours of i into pairs[offset[i] : offset[i] + count[i]] (candidate order)."""
+    T, vec, _ = _types(dtype)
+    ctx_t = neighbour_context(dtype)
+    separation = separation_func(dtype, periodic)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def pair_fill(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), offset: wp.array(dtype=wp.int32),
+                  pairs: wp.array(dtype=wp.int32)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        xi = x[i]
+        hi = h[i]
+        k = offset[i]
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            if j != i:
+                xij = separation(xi, x[j], ctx.box_len)
+                rc = ctx.support * wp.max(hi, h[j])
+                if wp.dot(xij, xij) < rc * rc:
+                    pairs[k] = j
+                    k += 1
+
+    return pair_fill
+
+
+@functools.cache
+def scale_points_kernel(dtype: str):
+    """Grid coordinates of the points: cw_mul(x, inv_cell) (the grid has unit cells)."""
+    T, vec, _ = _types(dtype)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def scale_points(x: wp.array(dtype=vec), inv_cell: vec, xs: wp.array(dtype=vec)):
+        i = wp.tid()
+        xs[i] = wp.cw_mul(x[i], inv_cell)
+
+    return scale_points
+
+
+def generated_source(kernel, device: str = "cpu") -> str:
+    """The C++ that Warp generated for a factory kernel (loads the module if needed)."""
+    import os
+
+    module = kernel.module
+    wp.load_module(module, device=device)
+    ident = module.get_module_identifier()
+    path = os.path.join(wp.config.kernel_cache_dir, ident, ident + (".cpp" if device == "cpu" else ".cu"))
+    with open(path, encoding="utf-8") as fh:
+        return fh.read()

@@ -1,0 +1,292 @@
+# NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
+"""Smoothing kernels W(r, h) = sigma_d h^-d f(r/h) with support R h (theory.md §1).
+
+Each kernel gives the dimensionless shape f(q) and its derivative f'(q) as generic ``wp.func``s; the
+factory :func:`kernel_functions` turns them into W, dW/dr and dW/dh for one (kernel, dimension,
+dtype), with the normalisation folded in as a constant of that dtype. Registering a kernel compiles
+nothing.
+"""
+
+
+
+import functools
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .config import init, numpy_dtype, resolve_device, warp_dtype
+from .errors import InputError, unknown_name
+
+
+@dataclass(frozen=True)
+class SmoothingKernel:
+    """A radial smoothing kernel: shape functions per dimension, normalisation and support."""
+
+    name: str
+    support: float  # R: W vanishes for r >= R h
+    sigma: dict  # dim -> sigma_d
+    f: dict  # dim -> wp.func f(q)
+    df: dict  # dim -> wp.func f'(q)
+    inflection: dict  # dim -> q* where f'' = 0 (Swegle criterion, shifting normalisation)
+    summary: str = ""
+    reference: str = ""
+    dims: tuple = field(default=(1, 2, 3))
+
+
+# --------------------------------------------------------------------------------------------- shapes
+
+
+@wp.func
+def _cubic_f(q: Any):
+    if q < type(q)(1.0):
+        return type(q)(1.0) - type(q)(1.5) * q * q + type(q)(0.75) * q * q * q
+    if q < type(q)(2.0):
+        t = type(q)(2.0) - q
+        return type(q)(0.25) * t * t * t
+    return type(q)(0.0)
+
+
+@wp.func
+def _cubic_df(q: Any):
+    if q < type(q)(1.0):
+        return type(q)(-3.0) * q + type(q)(2.25) * q * q
+    if q < type(q)(2.0):
+        t = type(q)(2.0) - q
+        return type(q)(-0.75) * t * t
+    return type(q)(0.0)
+
+
+@wp.func
+def _pos(t: Any):
+    return wp.max(t, type(t)(0.0))
+
+
+@wp.func
+def _quintic_f(q: Any):
+    a = _pos(type(q)(3.0) - q)
+    b = _pos(type(q)(2.0) - q)
+    c = _pos(type(q)(1.0) - q)
+    return a * a * a * a * a - type(q)(6.0) * b * b * b * b * b + type(q)(15.0) * c * c * c * c * c
+
+
+@wp.func
+def _quintic_df(q: Any):
+    a = _pos(type(q)(3.0) - q)
+    b = _pos(type(q)(2.0) - q)
+    c = _pos(type(q)(1.0) - q)
+    return type(q)(-5.0) * a * a * a * a + type(q)(30.0) * b * b * b * b - type(q)(75.0) * c * c * c * c
+
+
+@wp.func
+def _wc2_f(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return t * t * t * t * (type(q)(2.0) * q + type(q)(1.0))
+
+
+@wp.func
+def _wc2_df(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return type(q)(-5.0) * q * t * t * t
+
+
+@wp.func
+def _wc4_f(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return t2 * t2 * t2 * (type(q)(35.0 / 12.0) * q * q + type(q)(3.0) * q + type(q)(1.0))
+
+
+@wp.func
+def _wc4_df(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return type(q)(-14.0 / 3.0) * q * (type(q)(1.0) + type(q)(2.5) * q) * t2 * t2 * t
+
+
+@wp.func
+def _wc2_1d_f(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return t * t * t * (type(q)(1.5) * q + type(q)(1.0))
+
+
+@wp.func
+def _wc2_1d_df(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return type(q)(-3.0) * q * t * t
+
+
+@wp.func
+def _wc4_1d_f(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return t2 * t2 * t * (type(q)(2.0) * q * q + type(q)(2.5) * q + type(q)(1.0))
+
+
+@wp.func
+def _wc4_1d_df(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return type(q)(-3.5) * q * (type(q)(2.0) * q + type(q)(1.0)) * t2 * t2
+
+
+_PI = np.pi
+
+_KERNELS: dict[str, SmoothingKernel] = {}
+
+
+def register_kernel(kernel: SmoothingKernel) -> SmoothingKernel:
+    """Add a smoothing kernel to the registry (names are unique)."""
+    if kernel.name in _KERNELS and _KERNELS[kernel.name] is not kernel:
+        raise InputError(f"a smoothing kernel named {kernel.name!r} is already registered")
+    _KERNELS[kernel.name] = kernel
+    return kernel
+
+
+register_kernel(
+    SmoothingKernel(
+        "cubic", 2.0,
+        sigma={1: 2.0 / 3.0, 2: 10.0 / (7.0 * _PI), 3: 1.0 / _PI},
+        f={d: _cubic_f for d in (1, 2, 3)}, df={d: _cubic_df for d in (1, 2, 3)},
+        inflection={d: 2.0 / 3.0 for d in (1, 2, 3)},
+        summary="cubic B-spline M4, support 2h",
+        reference="Monaghan & Lattanzio (1985)",
+    )
+)
+register_kernel(
+    SmoothingKernel(
+        "quintic", 3.0,
+        sigma={1: 1.0 / 120.0, 2: 7.0 / (478.0 * _PI), 3: 1.0 / (120.0 * _PI)},
+        f={d: _quintic_f for d in (1, 2, 3)}, df={d: _quintic_df for d in (1, 2, 3)},
+        inflection={d: 0.7593 for d in (1, 2, 3)},
+        summary="quintic B-spline M6, support 3h",
+        reference="Morris, Fox & Zhu (1997)",
+    )
+)
+register_kernel(
+    SmoothingKernel(
+        "wendland_c2", 2.0,
+        sigma={1: 5.0 / 8.0, 2: 7.0 / (4.0 * _PI), 3: 21.0 / (16.0 * _PI)},
+        f={1: _wc2_1d_f, 2: _wc2_f, 3: _wc2_f}, df={1: _wc2_1d_df, 2: _wc2_df, 3: _wc2_df},
+        inflection={1: 2.0 / 3.0, 2: 0.5, 3: 0.5},
+        summary="Wendland C2 (psi_3,1; psi_1,1 in 1-D), support 2h, no pairing instability",
+        reference="Wendland (1995); Dehnen & Aly (2012)",
+    )
+)
+register_kernel(
+    SmoothingKernel(
+        "wendland_c4", 2.0,
+        sigma={1: 3.0 / 4.0, 2: 9.0 / (4.0 * _PI), 3: 495.0 / (256.0 * _PI)},
+        f={1: _wc4_1d_f, 2: _wc4_f, 3: _wc4_f}, df={1: _wc4_1d_df, 2: _wc4_df, 3: _wc4_df},
+        inflection={1: 0.5520, 2: 0.4711, 3: 0.4711},
+        summary="Wendland C4 (psi_3,2; psi_1,2 in 1-D), support 2h",
+        reference="Wendland (1995); Dehnen & Aly (2012)",
+    )
+)
+
+
+def kernel_names() -> list[str]:
+    return sorted(_KERNELS)
+
+
+def get_kernel(name: str) -> SmoothingKernel:
+    try:
+        return _KERNELS[name]
+    except (KeyError, TypeError):
+        raise unknown_name("smoothing kernel", name, _KERNELS) from None
+
+
+def check_dim(dim) -> int:
+    if dim not in (1, 2, 3):
+        raise InputError(f"dimension must be 1, 2 or 3, got {dim!r}")
+    return int(dim)
+
+
+# ------------------------------------------------------------------------------------- W, dW/dr, dW/dh
+
+
+@dataclass(frozen=True)
+class KernelFunctions:
+    """W(r,h), dW/dr(r,h), dW/dh(r,h) and the support radius R, as wp.funcs of one dtype."""
+
+    W: Any
+    dWdr: Any
+    dWdh: Any
+    support: float
+
+
+@functools.cache
+def kernel_functions(name: str, dim: int, dtype: str) -> KernelFunctions:
+    """Build (memoised) the dimensional kernel functions for one (kernel, dim, dtype)."""
+    K = get_kernel(name)
+    dim = check_dim(dim)
+    T = warp_dtype(dtype)
+    f = K.f[dim]
+    df = K.df[dim]
+    sigma = T(K.sigma[dim])
+    d = T(dim)
+
+    @wp.func
+    def inv_hd(h: T):
+        # h^-d with d fixed at build time (no pow)
+        inv = T(1.0) / h
+        r = inv
+        if wp.static(dim >= 2):
+            r = r * inv
+        if wp.static(dim >= 3):
+            r = r * inv
+        return r
+
+    @wp.func
+    def W(r: T, h: T):
+        return sigma * inv_hd(h) * f(r / h)
+
+    @wp.func
+    def dWdr(r: T, h: T):
+        return sigma * inv_hd(h) / h * df(r / h)
+
+    @wp.func
+    def dWdh(r: T, h: T):
+        q = r / h
+        return -sigma * inv_hd(h) / h * (d * f(q) + q * df(q))
+
+    return KernelFunctions(W, dWdr, dWdh, K.support)
+
+
+@functools.cache
+def _eval_kernel(name: str, dim: int, dtype: str):
+    kf = kernel_functions(name, dim, dtype)
+    T = warp_dtype(dtype)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def evaluate(r: wp.array(dtype=T), h: wp.array(dtype=T), out: wp.array2d(dtype=T)):
+        i = wp.tid()
+        out[i, 0] = kf.W(r[i], h[i])
+        out[i, 1] = kf.dWdr(r[i], h[i])
+        out[i, 2] = kf.dWdh(r[i], h[i])
+
+    return evaluate
+
+
+def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device: str = "cpu"):
+    """Evaluate W, dW/dr and dW/dh at distances r (array) and smoothing lengths h (scalar or array).
+
+    Returns three numpy arrays shaped like r."""
+    init()
+    get_kernel(name)
+    dim = check_dim(dim)
+    device = resolve_device(device)
+    npt = numpy_dtype(dtype)
+    r = np.asarray(r, dtype=np.float64)
+    hb = np.broadcast_to(np.asarray(h, dtype=np.float64), r.shape)
+    if np.any(~np.isfinite(r)) or np.any(r < 0):
+        raise InputError("distances r must be finite and >= 0")
+    if np.any(~(hb > 0)):
+        raise InputError("smoothing lengths h must be > 0")
+    rw = wp.array(r.ravel().astype(npt), dtype=warp_dtype(dtype), device=device)
+    hw = wp.array(hb.ravel().astype(npt), dtype=warp_dtype(dtype), device=device)
+    out = wp.zeros((r.size, 3), dtype=warp_dtype(dtype), device=device)
+    wp.launch(_eval_kernel(name, dim, dtype), dim=r.size, inputs=[rw, hw, out], device=device)
+    o = out.numpy()
+    return tuple(o[:, k].reshape(r.shape) for k in range(3))
