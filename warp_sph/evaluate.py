@@ -76,6 +76,7 @@ class Evaluator:
                                   self.device)
         self.grid.build(self.x)
         self._B: dict = {}
+        self._flags: dict = {}
         self.fallbacks: dict = {}
 
     def _pad(self, a: np.ndarray) -> np.ndarray:
@@ -96,8 +97,14 @@ class Evaluator:
             wp.launch(k, dim=self.n, inputs=[self.grid.context, self.x, self.w, self.h, gh, self._T(self.det_min),
                                              self._T(self.cond_max), B, flag], device=self.device)
             self._B[key] = B
+            self._flags[key] = flag
             self.fallbacks[key] = int(flag.numpy().sum())
         return self._B[key], self.fallbacks[key]
+
+    def fallback_mask(self, form: str = "mean_h", with_grad_h: bool = False) -> np.ndarray:
+        """Boolean (N,): True where B_i fell back to the identity."""
+        self.correction(form, with_grad_h)
+        return self._flags[(form, with_grad_h)].numpy().astype(bool)
 
     def grad_h(self):
         """grad h per particle: the given one, else the `grad_h_operator` gradient of h (memoised)."""

@@ -282,12 +282,22 @@ def scale_points_kernel(dtype: str):
 
 
 def generated_source(kernel, device: str = "cpu") -> str:
-    """The C++ that Warp generated for a factory kernel (loads the module if needed)."""
+    """The C++ that Warp generated for a factory kernel on the CPU (loads the module if needed)."""
+    import glob
     import os
 
     module = kernel.module
     wp.load_module(module, device=device)
-    ident = module.get_module_identifier()
-    path = os.path.join(wp.config.kernel_cache_dir, ident, ident + (".cpp" if device == "cpu" else ".cu"))
+    for block_dim in (1, None, 256):
+        ident = module.get_module_identifier(block_dim)
+        path = os.path.join(wp.config.kernel_cache_dir, ident, ident + ".cpp")
+        if os.path.exists(path):
+            break
+    else:
+        found = sorted(glob.glob(os.path.join(wp.config.kernel_cache_dir, f"wp_{module.name}_*", "*.cpp")),
+                       key=os.path.getmtime)
+        if not found:
+            raise FileNotFoundError(f"no generated source for module {module.name} in {wp.config.kernel_cache_dir}")
+        path = found[-1]
     with open(path, encoding="utf-8") as fh:
         return fh.read()

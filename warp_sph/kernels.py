@@ -95,14 +95,14 @@ def _wc2_df(q: Any):
 def _wc4_f(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
-    return t2 * t2 * t2 * (type(q)(35.0 / 12.0) * q * q + type(q)(3.0) * q + type(q)(1.0))
+    return t2 * t2 * t2 * ((type(q)(35.0) / type(q)(12.0)) * q * q + type(q)(3.0) * q + type(q)(1.0))
 
 
 @wp.func
 def _wc4_df(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
-    return type(q)(-14.0 / 3.0) * q * (type(q)(1.0) + type(q)(2.5) * q) * t2 * t2 * t
+    return (type(q)(-14.0) / type(q)(3.0)) * q * (type(q)(1.0) + type(q)(2.5) * q) * t2 * t2 * t
 
 
 @wp.func

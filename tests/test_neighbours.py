@@ -1,0 +1,75 @@
+"""HashGrid neighbour search against brute force: identical pair sets in 1/2/3-D, periodic, bounded
+and mixed axes, uniform and variable h, negative coordinates."""
+
+import numpy as np
+import pytest
+import reference as ref
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import warp_sph
+
+
+def _cloud(seed, dim, periodic, variable_h, n=120, lo=-3.0, hi=-1.0):
+    rng = np.random.default_rng(seed)
+    L = hi - lo
+    x = rng.uniform(lo, hi, (n, dim))
+    spacing = L / n ** (1.0 / dim)
+    h = 1.2 * spacing * (1.0 + (rng.uniform(-0.4, 0.4, n) if variable_h else 0.0))
+    h = np.minimum(h, 0.24 * L)  # periodic boxes need L > 2 R h_max (R = 2)
+    box = np.array([[lo, hi]] * dim)
+    return warp_sph.Particles(x, spacing**dim, h, box=box, periodic=periodic)
+
+
+def _check(p, kernel="wendland_c2"):
+    R = warp_sph.get_kernel(kernel).support
+    ev = warp_sph.Evaluator(p, kernel)
+    i, j = ev.pairs()
+    ri, rj = ref.pairs(p.positions, p.h, R, p.box, p.periodic)
+    assert len(i) == len(ri) and np.array_equal(i, ri) and np.array_equal(j, rj)
+    return len(i)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("periodic", [False, True])
+@pytest.mark.parametrize("variable_h", [False, True])
+def test_pairs_match_brute_force(dim, periodic, variable_h):
+    p = _cloud(dim * 10 + periodic * 2 + variable_h, dim, periodic, variable_h, n=[40, 150, 300][dim - 1])
+    npairs = _check(p)
+    assert npairs > 2 * p.n  # the set is dense enough for the comparison to mean something
+
+
+@pytest.mark.parametrize("periodic", [(True, False), (False, True, True)])
+def test_mixed_periodic_axes(periodic):
+    p = _cloud(7, len(periodic), periodic, True, n=200)
+    _check(p)
+
+
+def test_periodic_pairs_cross_the_faces():
+    p = _cloud(3, 2, True, False, n=200)
+    i, j = warp_sph.Evaluator(p).pairs()
+    d = p.positions[i] - p.positions[j]
+    assert np.any(np.abs(d) > 0.5 * 2.0)  # some pairs are neighbours only through the wrap
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.integers(1, 3), periodic=st.booleans(), variable_h=st.booleans(),
+       lo=st.floats(-50, 50), kernel=st.sampled_from(["cubic", "quintic"]))
+def test_pairs_random_clouds(seed, dim, periodic, variable_h, lo, kernel):
+    n = [30, 80, 150][dim - 1]
+    rng = np.random.default_rng(seed)
+    L = rng.uniform(0.5, 4.0)
+    x = rng.uniform(lo, lo + L, (n, dim))
+    spacing = L / n ** (1.0 / dim)
+    R = warp_sph.get_kernel(kernel).support
+    h = spacing * rng.uniform(0.6, 1.4, n)
+    if periodic:
+        h = np.minimum(h, 0.49 * L / R)
+    p = warp_sph.Particles(x, spacing**dim, h, box=[[lo, lo + L]] * dim, periodic=periodic)
+    _check(p, kernel)
+
+
+def test_periodic_box_too_small_is_refused():
+    p = warp_sph.lattice(4, 2, h_factor=1.3)  # L = 4 dx < 2 * 2.6 dx
+    with pytest.raises(warp_sph.InputError, match="twice the kernel support"):
+        warp_sph.Evaluator(p)

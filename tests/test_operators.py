@@ -1,0 +1,212 @@
+"""Every operator against the independent numpy O(N^2) implementation, and every declared property
+(duality with the declared adjoint, conservation, exactness) to round-off on random clouds drawn
+with hypothesis: 1/2/3-D, periodic and bounded, uniform and variable h, given or estimated grad h.
+The expected failures hold too."""
+
+import warnings
+
+import numpy as np
+import pytest
+import reference as ref
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import warp_sph
+from warp_sph.verify import make_set
+
+OPS = ["raw", "classic", "conservative", "renormalised", "renormalised_conservative", "lacome_strong", "lacome"]
+R = 2.0  # wendland_c2
+
+
+@st.composite
+def clouds(draw, periodic=None):
+    dim = draw(st.integers(1, 3))
+    per = draw(st.booleans()) if periodic is None else periodic
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    n = {1: draw(st.integers(16, 40)), 2: draw(st.integers(40, 100)), 3: draw(st.integers(80, 160))}[dim]
+    lattice_like = draw(st.booleans())
+    spacing = 1.0 / n ** (1.0 / dim)
+    if lattice_like:  # jittered lattice with a random count per axis
+        m = max(2, int(round(n ** (1.0 / dim))))
+        g = (np.stack(np.meshgrid(*[np.arange(m)] * dim, indexing="ij"), -1).reshape(-1, dim) + 0.5) / m
+        x = g + rng.uniform(-0.3, 0.3, g.shape) / m
+        spacing = 1.0 / m
+    else:
+        x = rng.uniform(0.0, 1.0, (n, dim))
+    if per:
+        x = np.mod(x, 1.0)
+    nn = len(x)
+    hf = draw(st.floats(1.2, 1.8))
+    var = draw(st.floats(0.0, 0.35))
+    h = hf * spacing * (1.0 + var * rng.uniform(-1, 1, nn))
+    if per:
+        h = np.minimum(h, 0.49 / R)
+    w = spacing**dim * rng.uniform(0.7, 1.3, nn)
+    grad_h = rng.uniform(-0.3, 0.3, (nn, dim)) if draw(st.booleans()) else None
+    return warp_sph.Particles(x, w, h, grad_h=grad_h, box=[[0.0, 1.0]] * dim, periodic=per)
+
+
+def _ref_grad_h(p):
+    if p.grad_h is not None:
+        return p.grad_h
+    return ref.gradient("renormalised", "wendland_c2", p.positions, p.volumes, p.h, p.h, p.box, p.periodic)
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=clouds())
+def test_agrees_with_numpy_reference(p):
+    ev = warp_sph.Evaluator(p)
+    rng = np.random.default_rng(p.n)
+    f = rng.standard_normal(p.n)
+    gh = _ref_grad_h(p)
+    for op in OPS:
+        got = ev.gradient(f, op)
+        want = ref.gradient(op, "wendland_c2", p.positions, p.volumes, p.h, f, p.box, p.periodic, grad_h=gh)
+        scale = np.abs(want).max() + 1e-300
+        assert np.max(np.abs(got - want)) <= 1e-11 * scale, op
+    _, fb_ref = ref.correction("wendland_c2", p.positions, p.volumes, p.h, None, p.box, p.periodic)
+    assert np.array_equal(ev.fallback_mask(), fb_ref)
+
+
+def _inner_defect(ev, op, adj, f, g):
+    Df, Dsg = ev.gradient(f, op), ev.gradient(g, adj)
+    w = ev.particles.volumes
+    left = (w[:, None] * Df * g[:, None]).sum(0)
+    right = (w[:, None] * Dsg * f[:, None]).sum(0)
+    scale = (w[:, None] * np.abs(Df * g[:, None])).sum()
+    return np.abs(left + right).sum() / scale
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=clouds())
+def test_duality_with_declared_adjoint(p):
+    ev = warp_sph.Evaluator(p)
+    rng = np.random.default_rng(p.n + 1)
+    f, g = rng.standard_normal(p.n), rng.standard_normal(p.n)
+    for op in OPS:
+        adj = warp_sph.operator_info(op).adjoint
+        if adj is None:
+            continue
+        assert warp_sph.operator_info(adj).adjoint == op
+        assert _inner_defect(ev, op, adj, f, g) <= 1e-12, op
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=clouds())
+def test_conservation_of_conservative_operators(p):
+    ev = warp_sph.Evaluator(p)
+    f = np.random.default_rng(p.n + 2).standard_normal(p.n)
+    w = p.volumes
+    for op in OPS:
+        if not warp_sph.operator_info(op).conservative:
+            continue
+        D = ev.gradient(f, op)
+        defect = np.linalg.norm((w[:, None] * D).sum(0)) / (w * np.linalg.norm(D, axis=1)).sum()
+        assert defect <= 1e-12, op
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=clouds(periodic=False))
+def test_exactness_for_constants_and_linear_fields(p):
+    ev = warp_sph.Evaluator(p)
+    rng = np.random.default_rng(p.n + 3)
+    a = rng.uniform(-2, 2, p.dim)
+    lin = p.positions @ a + 0.3
+    fallback = ev.fallback_mask()
+    assert fallback.mean() < 0.5  # the clouds are dense enough for the linear check to mean something
+    for op in OPS:
+        spec = warp_sph.operator_info(op)
+        if spec.exact_constant:
+            assert np.max(np.linalg.norm(ev.gradient(np.full(p.n, 2.5), op), axis=1) * p.h) <= 1e-10, op
+        if spec.exact_linear:
+            err = np.linalg.norm(ev.gradient(lin, op) - a, axis=1)[~fallback]
+            assert np.max(err) <= 1e-10 * np.linalg.norm(a), op
+
+
+def _zero_order(p, op):
+    return np.max(np.linalg.norm(warp_sph.gradient(p, np.ones(p.n), op), axis=1) * p.h)
+
+
+def _conservation(p, op, seed=0):
+    f = np.random.default_rng(seed).standard_normal(p.n)
+    D = warp_sph.gradient(p, f, op)
+    w = p.volumes
+    return np.linalg.norm((w[:, None] * D).sum(0)) / (w * np.linalg.norm(D, axis=1)).sum()
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_expected_failures(dim):
+    n = {1: 40, 2: 16, 3: 10}[dim]
+    jit = make_set("jittered", n, dim)
+    trunc = make_set("truncated", n, dim)
+    graded = make_set("graded", n, dim)
+    assert _zero_order(jit, "conservative") > 1e-2  # sum form: residual 2 f M0 on disorder
+    assert _zero_order(trunc, "renormalised_conservative") > 1e-2
+    assert _zero_order(graded, "lacome") > 1e-4  # weak form: residual from h_i != h_j
+    assert _zero_order(trunc, "raw") > 1e-2
+    assert _conservation(jit, "classic") > 1e-3  # difference form is not conservative
+    assert _conservation(trunc, "renormalised") > 1e-3
+    assert _conservation(graded, "lacome_strong") > 1e-5
+    # classic is not linearly exact at a truncated support, renormalised is
+    a = np.array([1.0, -0.5, 0.25])[:dim]
+    lin = trunc.positions @ a
+    assert np.max(np.abs(warp_sph.gradient(trunc, lin, "classic") - a)) > 0.1
+    assert np.max(np.abs(warp_sph.gradient(trunc, lin, "renormalised") - a)) < 1e-10
+
+
+@pytest.mark.parametrize("kind", ["lattice", "jittered"])
+def test_lacome_reduces_to_the_constant_h_pair(kind):
+    p = make_set(kind, 16, 2)  # constant h: grad h = 0 exactly (estimated by the difference form)
+    f = np.random.default_rng(4).standard_normal(p.n)
+    ev = warp_sph.Evaluator(p)
+    np.testing.assert_allclose(ev.gradient(f, "lacome"), ev.gradient(f, "conservative"), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ev.gradient(f, "lacome_strong"), ev.gradient(f, "classic"), rtol=0, atol=1e-12)
+
+
+def test_vector_values_and_shapes():
+    p = make_set("jittered", 12, 2)
+    ev = warp_sph.Evaluator(p)
+    v = np.random.default_rng(5).standard_normal((p.n, 3))
+    for op in ("classic", "renormalised_conservative", "lacome"):
+        G = ev.gradient(v, op)
+        assert G.shape == (p.n, 3, 2)
+        for c in range(3):
+            np.testing.assert_allclose(G[:, c, :], ev.gradient(v[:, c], op), rtol=0, atol=1e-13)
+
+
+def test_float32_close_to_float64():
+    p = make_set("graded", 16, 2)
+    f = np.sin(4 * p.positions[:, 0]) + p.positions[:, 1]
+    for op in ("classic", "renormalised", "lacome"):
+        a = warp_sph.gradient(p, f, op, dtype="float32")
+        b = warp_sph.gradient(p, f, op, dtype="float64")
+        assert np.max(np.abs(a - b)) <= 1e-4 * np.abs(b).max(), op
+
+
+def test_correction_fallback_is_reported():
+    x = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [5.0, 5.0]])  # collinear trio and an isolated particle
+    p = warp_sph.Particles(x, 0.01, 0.1)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        g, info = warp_sph.gradient(p, np.arange(4.0), "renormalised", return_info=True)
+    assert info.fallbacks == 4
+    assert any("4 of 4 particles" in str(c.message) for c in caught)
+    assert np.all(np.isfinite(g))
+
+
+def test_grad_h_source_is_reported():
+    p = make_set("graded", 16, 2)
+    _, info = warp_sph.gradient(p, p.h, "lacome", return_info=True)
+    assert info.grad_h == "estimated (renormalised)"
+    q = warp_sph.graded_lattice(16, 2, exact_grad_h=True)
+    _, info = warp_sph.gradient(q, q.h, "lacome_strong", return_info=True)
+    assert info.grad_h == "given"
+    _, info = warp_sph.gradient(q, q.h, "classic", return_info=True)
+    assert info.grad_h == "not used"
+
+
+def test_estimated_grad_h_matches_the_analytic_one():
+    p = warp_sph.graded_lattice(32, 2, ratio=1.5, exact_grad_h=True)
+    est = warp_sph.Evaluator(p.replace(grad_h=None)).grad_h().numpy()[:, :2]
+    assert np.max(np.abs(est - p.grad_h)) < 0.02 * np.abs(p.grad_h).max()

@@ -1,0 +1,132 @@
+"""The plugin mechanism (entry points, outside operators), the kernel factory (memoised, one variant per
+key, unused terms compiled out, no backward pass) and the core's independence from plugin names."""
+
+import importlib.metadata
+import pathlib
+from typing import Any
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_sph
+from warp_sph import factory
+from warp_sph.registry import ENTRY_POINT_GROUP, operator_source
+
+SEVEN = {"raw", "classic", "conservative", "renormalised", "renormalised_conservative", "lacome_strong", "lacome"}
+
+
+def test_builtin_operators_come_from_entry_points():
+    eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    assert SEVEN <= set(eps)
+    assert SEVEN <= set(warp_sph.operator_names())
+    for name in SEVEN:
+        assert operator_source(name).startswith("entry point warp_sph_operators.")
+
+
+def test_declared_properties():
+    info = warp_sph.operator_info
+    assert info("classic").adjoint == "conservative" and info("conservative").adjoint == "classic"
+    assert info("renormalised").adjoint == "renormalised_conservative"
+    assert info("lacome").adjoint == "lacome_strong" and info("lacome_strong").adjoint == "lacome"
+    assert info("raw").adjoint is None
+    assert info("renormalised").exact_linear and info("renormalised").needs_correction
+    assert info("lacome").conservative and info("lacome").needs_grad_h and not info("lacome").exact_constant
+    assert info("classic").exact_constant and not info("classic").conservative
+    for name in SEVEN:
+        adj = info(name).adjoint
+        if adj:
+            assert info(adj).adjoint == name
+            # an operator and its adjoint: one is exact for constants iff the other is conservative
+            assert info(name).exact_constant == info(adj).conservative
+
+
+def test_core_never_imports_a_plugin_by_name():
+    core = pathlib.Path(warp_sph.__file__).parent
+    plugin_modules = ["warp_sph_operators"] + [f"operators.{n}" for n in SEVEN]
+    for src in core.glob("*.py"):
+        text = src.read_text()
+        for mod in plugin_modules:
+            assert mod not in text, f"{src.name} mentions {mod}"
+
+
+@wp.func
+def _symmetric_pair(fi: Any, fj: Any, gi: Any, gj: Any, Bi: Any, Bj: Any):
+    # renormalised symmetric (SPH-ALE style): (f_i + f_j) (B_i + B_j)/2 gradW_ij (theory.md §2.2)
+    return (fi + fj) * ((type(fi)(0.5) * (Bi + Bj)) * gi)
+
+
+def test_outside_operator_works_like_a_builtin():
+    spec = warp_sph.OperatorSpec(
+        name="test_renormalised_symmetric", pair=_symmetric_pair, summary="test plugin",
+        formula="sum_j w_j (f_i + f_j) (B_i + B_j)/2 gradW_ij", exact_constant=False, exact_linear=False,
+        conservative=True, adjoint=None, needs_correction=True)
+    warp_sph.register_operator(spec)
+    try:
+        assert "test_renormalised_symmetric" in warp_sph.operator_names()
+        p = warp_sph.jittered_lattice(12, 2)
+        f = np.random.default_rng(0).standard_normal(p.n)
+        D = warp_sph.gradient(p, f, "test_renormalised_symmetric")
+        w = p.volumes
+        assert np.linalg.norm((w[:, None] * D).sum(0)) <= 1e-12 * (w * np.linalg.norm(D, axis=1)).sum()
+        # equals the mean of the two registered renormalised adjoint terms built by hand
+        ev = warp_sph.Evaluator(p)
+        B = ev.correction()[0].numpy()[:, :2, :2]
+        i, j = ev.pairs()
+        from reference import _pair_gradients
+
+        g = _pair_gradients("wendland_c2", p.positions, p.h, None, p.box, p.periodic, "mean_h")[i, j]
+        term = (w[j] * (f[i] + f[j]))[:, None] * np.einsum("kab,kb->ka", 0.5 * (B[i] + B[j]), g)
+        want = np.zeros_like(D)
+        np.add.at(want, i, term)
+        np.testing.assert_allclose(D, want, rtol=0, atol=1e-11 * np.abs(want).max())
+        rows = warp_sph.verify("test_renormalised_symmetric", dims=(2,), levels=2).rows
+        assert all(r.checks["conservative"] == "ok" for r in rows)
+    finally:
+        warp_sph.unregister_operator("test_renormalised_symmetric")
+    assert "test_renormalised_symmetric" not in warp_sph.operator_names()
+
+
+def test_registration_refuses_bad_specs():
+    with pytest.raises(warp_sph.InputError, match="already registered"):
+        warp_sph.register_operator(warp_sph.OperatorSpec(
+            name="classic", pair=_symmetric_pair, summary="", formula="", exact_constant=True,
+            exact_linear=False, conservative=False, adjoint=None))
+    with pytest.raises(warp_sph.InputError, match="needs_grad_h"):
+        warp_sph.OperatorSpec(name="x", pair=_symmetric_pair, summary="", formula="", exact_constant=True,
+                              exact_linear=False, conservative=False, adjoint=None, needs_grad_h=True)
+    with pytest.raises(warp_sph.InputError, match="implies exact for constants"):
+        warp_sph.OperatorSpec(name="y", pair=_symmetric_pair, summary="", formula="", exact_constant=False,
+                              exact_linear=True, conservative=False, adjoint=None)
+
+
+def test_factory_memoises_one_kernel_per_variant():
+    a = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
+    b = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
+    c = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float32")
+    d = factory.gradient_kernel("classic", "cubic", 2, (True, True), "float64")
+    assert a is b and a is not c and a is not d
+    assert a.module is not c.module  # one content-addressed module per variant
+    assert a.options["enable_backward"] is False
+    assert "cpu_kernel_backward" not in factory.generated_source(a)
+    diff = factory.gradient_kernel("classic", "wendland_c2", 1, (False,), "float64", differentiable=True)
+    assert diff is not factory.gradient_kernel("classic", "wendland_c2", 1, (False,), "float64")
+    assert "cpu_kernel_backward" in factory.generated_source(diff)
+
+
+def test_unused_terms_are_compiled_out():
+    src = factory.generated_source
+    classic = src(factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64"))
+    lacome = src(factory.gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64"))
+    lacome_no_gh = src(factory.gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64",
+                                               with_grad_h=False))
+    bounded = src(factory.gradient_kernel("classic", "wendland_c2", 2, (False, False), "float64"))
+    mixed = src(factory.gradient_kernel("classic", "wendland_c2", 3, (True, False, False), "float64"))
+    # the dW/dh (grad h) term exists only where an operator asks for it
+    assert "dWdh" not in classic and "dWdh" in lacome and "dWdh" not in lacome_no_gh
+    # the minimum image exists on periodic axes only
+    assert "wp::round" in classic and "wp::round" not in bounded
+    assert mixed.count("wp::round") < classic.count("wp::round")
+    # no correction matrix is read by operators that do not need it
+    renorm = src(factory.gradient_kernel("renormalised", "wendland_c2", 2, (True, True), "float64"))
+    assert renorm.count("var_B") > classic.count("var_B")
