@@ -12,6 +12,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 import warp_sph  # noqa: E402
 from warp_sph import factory  # noqa: E402
 
+DEVICE = warp_sph.config.resolve_device(None)  # cpu, or $WARP_SPH_DEVICE (e.g. cuda on a GPU machine)
+
 PERIODIC_PATTERNS = {1: [(False,), (True,)], 2: [(False, False), (True, True)], 3: [(False,) * 3, (True,) * 3]}
 
 
@@ -25,11 +27,18 @@ def compiled_kernels():
     for op in warp_sph.operator_names():
         for dim, pats in PERIODIC_PATTERNS.items():
             for per in pats:
-                wp.load_module(factory.gradient_kernel(op, "wendland_c2", dim, per, "float64").module, device="cpu")
+                wp.load_module(factory.gradient_kernel(op, "wendland_c2", dim, per, "float64").module,
+                               device=DEVICE)
                 count += 1
     dt = time.perf_counter() - t0
-    sys.stderr.write(f"\n[warp-sph] {count} operator kernels loaded in {dt:.1f} s (compile or cache)\n")
+    sys.stderr.write(f"\n[warp-sph] {count} operator kernels loaded on {DEVICE} in {dt:.1f} s (compile or cache)\n")
     return dt
+
+
+@pytest.fixture
+def cpu_only():
+    if DEVICE != "cpu":
+        pytest.skip("reads the generated CPU source")
 
 
 @pytest.fixture

@@ -100,7 +100,7 @@ def test_registration_refuses_bad_specs():
                               exact_linear=True, conservative=False, adjoint=None)
 
 
-def test_factory_memoises_one_kernel_per_variant():
+def test_factory_memoises_one_kernel_per_variant(cpu_only):
     a = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
     b = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
     c = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float32")
@@ -114,7 +114,7 @@ def test_factory_memoises_one_kernel_per_variant():
     assert "cpu_kernel_backward" in factory.generated_source(diff)
 
 
-def test_unused_terms_are_compiled_out():
+def test_unused_terms_are_compiled_out(cpu_only):
     src = factory.generated_source
     classic = src(factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64"))
     lacome = src(factory.gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64"))

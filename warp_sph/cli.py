@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--dims", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3], help="dimensions")
     v.add_argument("--dtype", default="float64", choices=["float32", "float64"],
                    help="float64 checks identities to round-off (default); float32 uses looser tolerances")
-    v.add_argument("--device", default="cpu", help="Warp device: cpu, cuda, cuda:0 ... (default cpu)")
+    v.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 ... (default cpu, or "
+                   "$WARP_SPH_DEVICE)")
     v.add_argument("--levels", type=int, default=3, help="refinement levels for the observed order (default 3)")
     v.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     v.set_defaults(func=_cmd_verify)

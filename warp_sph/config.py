@@ -52,10 +52,15 @@ def numpy_dtype(dtype) -> type:
     return _DTYPES[resolve_dtype(dtype)][1]
 
 
-def resolve_device(device) -> str:
+#: The device used where none is named: "cpu" unless the environment variable WARP_SPH_DEVICE says
+#: otherwise (e.g. WARP_SPH_DEVICE=cuda runs the whole test suite on the GPU).
+DEFAULT_DEVICE = os.environ.get("WARP_SPH_DEVICE", "cpu")
+
+
+def resolve_device(device=None) -> str:
     """Check that a Warp device exists and return its alias ('cpu', 'cuda:0', ...)."""
     init()
-    name = "cpu" if device is None else str(device)
+    name = DEFAULT_DEVICE if device is None else str(device)
     try:
         dev = wp.get_device(name)
     except Exception:

@@ -40,7 +40,7 @@ class Evaluator:
     det_min and cond_max guard the correction matrix: B_i falls back to the identity where
     |det M1_i| <= det_min or its Frobenius condition number is >= cond_max (counted per form)."""
 
-    def __init__(self, particles: Particles, kernel: str = "wendland_c2", dtype="float64", device="cpu",
+    def __init__(self, particles: Particles, kernel: str = "wendland_c2", dtype="float64", device=None,
                  det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised"):
         if not isinstance(particles, Particles):
             raise InputError("particles must be a warp_sph.Particles (build one with warp_sph.Particles(...) "
@@ -165,7 +165,7 @@ class Evaluator:
 
 
 def gradient(particles: Particles, values, operator: str = "classic", kernel: str = "wendland_c2",
-             dtype="float64", device="cpu", return_info: bool = False, **options):
+             dtype="float64", device=None, return_info: bool = False, **options):
     """The particle approximation of the gradient of `values` with a registered operator.
 
     Returns a numpy array (N, d) for values (N,), (N, k, d) for values (N, k); with return_info, also a

@@ -269,7 +269,7 @@ def _eval_kernel(name: str, dim: int, dtype: str):
     return evaluate
 
 
-def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device: str = "cpu"):
+def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device=None):
     """Evaluate W, dW/dr and dW/dh at distances r (array) and smoothing lengths h (scalar or array).
 
     Returns three numpy arrays shaped like r."""

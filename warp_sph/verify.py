@@ -162,7 +162,7 @@ def _check_row(spec, row: VerifyRow, tol: dict) -> dict:
 
 
 def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2", dtype: str = "float64",
-                    device: str = "cpu", levels: int = 3, seed: int = 1) -> list[VerifyRow]:
+                    device=None, levels: int = 3, seed: int = 1) -> list[VerifyRow]:
     spec = operator_info(name)
     if spec.adjoint is not None:
         operator_info(spec.adjoint)  # the declared partner must exist
@@ -210,7 +210,7 @@ def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendlan
 
 
 def verify(operators=None, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2", dtype: str = "float64",
-           device: str = "cpu", levels: int = 3, seed: int = 1) -> VerifyReport:
+           device=None, levels: int = 3, seed: int = 1) -> VerifyReport:
     """Verify the declared properties of the named operators (all registered ones by default).
 
     Returns a :class:`VerifyReport` (``.table()`` to print, ``.rows`` as data, ``.ok``)."""
