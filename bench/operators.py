@@ -69,8 +69,8 @@ def main():
                     pairs = int(count.numpy().astype(np.int64).sum())
                     f = wp.array(np.sin(p.positions[:, 0]).astype(ev.np_dtype).reshape(-1, 1), device=device)
                     out = wp.zeros((ev.n, 1), dtype=ev._vec, device=device)
-                    for op in ops:
-                        spec = warp_sph.operator_info(op)
+                    compile_s = {}
+                    for op in ops:  # compile every operator first, so that no prep step compiles one early
                         k = ev.kernel_for(op)
                         t0 = time.perf_counter()
                         wp.load_module(k.module, device=device)
@@ -78,7 +78,10 @@ def main():
                         k.module.unload()
                         t0 = time.perf_counter()
                         wp.load_module(k.module, device=device)
-                        warm = time.perf_counter() - t0
+                        compile_s[op] = (cold, time.perf_counter() - t0)
+                    for op in ops:
+                        spec = warp_sph.operator_info(op)
+                        cold, warm = compile_s[op]
                         prep = 0.0
                         for attempt in range(2):  # the first builds (and compiles) the ingredients
                             ev._B.clear()
