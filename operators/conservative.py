@@ -18,6 +18,11 @@ def pair(fi: Any, fj: Any, gi: Any, gj: Any, Bi: Any, Bj: Any):
     return (fi + fj) * gi
 
 
+@wp.func
+def flux_pair(gi: Any, gj: Any, Bi: Any, Bj: Any):
+    return gi  # gradW_ij, antisymmetric with h_ij
+
+
 OPERATOR = OperatorSpec(
     name="conservative",
     pair=pair,
@@ -27,5 +32,6 @@ OPERATOR = OperatorSpec(
     exact_linear=False,
     conservative=True,
     adjoint="classic",
+    flux_pair=flux_pair,
     reference="Marrone et al. (2011), CMAME 200:1526 (delta-SPH pressure gradient)",
 )

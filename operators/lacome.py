@@ -18,6 +18,12 @@ def pair(fi: Any, fj: Any, gi: Any, gj: Any, Bi: Any, Bj: Any):
     return fi * gi - fj * gj
 
 
+@wp.func
+def flux_pair(gi: Any, gj: Any, Bi: Any, Bj: Any):
+    # (xi^s_ij - xi^s_ji)/2: the antisymmetric part of the weak kernel, for flux-form schemes
+    return type(gi[0])(0.5) * (gi - gj)
+
+
 OPERATOR = OperatorSpec(
     name="lacome",
     pair=pair,
@@ -27,6 +33,7 @@ OPERATOR = OperatorSpec(
     exact_linear=False,
     conservative=True,
     adjoint="lacome_strong",
+    flux_pair=flux_pair,
     needs_grad_h=True,
     pair_gradient="own_h",
     needs_reverse=True,

@@ -17,6 +17,13 @@ def pair(fi: Any, fj: Any, gi: Any, gj: Any, Bi: Any, Bj: Any):
     return fi * (Bi * gi) + fj * (Bj * gi)
 
 
+@wp.func
+def flux_pair(gi: Any, gj: Any, Bi: Any, Bj: Any):
+    # (B_i + B_j)/2 gradW_ij: the antisymmetric renormalised pair gradient a single Riemann flux G_ij multiplies
+    # (theory.md §2.2 item 4; it differs from the (f_i B_i + f_j B_j) split only at O(B_i - B_j))
+    return (type(gi[0])(0.5) * (Bi + Bj)) * gi
+
+
 OPERATOR = OperatorSpec(
     name="renormalised_conservative",
     pair=pair,
@@ -26,6 +33,7 @@ OPERATOR = OperatorSpec(
     exact_linear=False,
     conservative=True,
     adjoint="renormalised",
+    flux_pair=flux_pair,
     needs_correction=True,
     reference="Bonet & Lok (1999); Vila (1999), M3AS 9:161",
 )

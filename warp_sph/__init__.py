@@ -5,6 +5,8 @@ from .evaluate import Evaluator, GradientInfo, gradient
 from .kernels import SmoothingKernel, evaluate_kernel, get_kernel, kernel_names, register_kernel
 from .particles import Particles, graded_lattice, jittered_lattice, lattice, truncated_block
 from .registry import OperatorSpec, operator_info, operator_names, register_operator, unregister_operator
+from .simulation import (CaseSpec, RunResult, SchemeSpec, case_names, get_case, get_scheme, register_case,
+                         register_scheme, scheme_names, simulate)
 from .verify import verify
 
 __version__ = "0.1.0"
@@ -13,5 +15,6 @@ __all__ = [
     "Evaluator", "GradientInfo", "InputError", "NumericalFailure", "OperatorSpec", "Particles",
     "SmoothingKernel", "evaluate_kernel", "get_kernel", "gradient", "graded_lattice", "jittered_lattice",
     "kernel_names", "lattice", "operator_info", "operator_names", "register_kernel", "register_operator",
-    "truncated_block", "unregister_operator", "verify", "__version__",
+    "truncated_block", "unregister_operator", "verify", "__version__", "CaseSpec", "RunResult", "SchemeSpec",
+    "case_names", "get_case", "get_scheme", "register_case", "register_scheme", "scheme_names", "simulate",
 ]

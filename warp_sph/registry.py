@@ -43,6 +43,10 @@ class OperatorSpec:
     needs_correction: bool = False
     pair_gradient: str = "mean_h"
     needs_reverse: bool = False  # the pair term reads gj
+    #: Optional ``wp.func`` (gi, gj, Bi, Bj) -> vec3: the antisymmetric pair gradient dW_ij (dW_ji = -dW_ij)
+    #: that flux-form (Riemann) schemes multiply by a numerical flux G_ij, as in
+    #: sum_j w_j 2 G_ij dW_ij. Only conservative operators have one; schemes refuse the others.
+    flux_pair: object = None
     reference: str = ""
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False)
@@ -54,6 +58,8 @@ class OperatorSpec:
             raise InputError(f"operator {self.name!r}: pair_gradient must be one of {PAIR_GRADIENTS}")
         if self.needs_grad_h and self.pair_gradient != "own_h":
             raise InputError(f"operator {self.name!r}: needs_grad_h only makes sense with pair_gradient='own_h'")
+        if self.flux_pair is not None and not self.conservative:
+            raise InputError(f"operator {self.name!r}: a flux pair gradient is declared only by conservative operators")
         if self.exact_linear and not self.exact_constant:
             raise InputError(f"operator {self.name!r}: exact for linear fields implies exact for constants")
 
@@ -61,7 +67,9 @@ class OperatorSpec:
         """The declared properties as a plain dict (for tables and JSON)."""
         keep = ("exact_constant", "exact_linear", "conservative", "adjoint", "needs_grad_h", "needs_correction",
                 "pair_gradient")
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
+        props = {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
+        props["flux_pair"] = self.flux_pair is not None
+        return props
 
 
 _REGISTRY: dict[str, OperatorSpec] = {}
