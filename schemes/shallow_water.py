@@ -304,19 +304,30 @@ def step_kernels(dtype: str):
         q[k] = qk
 
     @wp.kernel(enable_backward=False, module="unique")
-    def health(nf: int, h: wp.array(dtype=T), q: wp.array(dtype=T), w: wp.array(dtype=T), bad: wp.array(dtype=wp.int32)):
-        # 0 ok, 1 non-finite depth, 2 non-finite discharge, 3 negative depth, 4 non-positive weight
+    def health(h: wp.array(dtype=T), q: wp.array(dtype=T), w: wp.array(dtype=T), clock: wp.array(dtype=T),
+               counter: wp.array(dtype=wp.int32), fail_step: wp.array(dtype=wp.int32),
+               fail_code: wp.array(dtype=wp.int32), fail_time: wp.array(dtype=T), fail_value: wp.array(dtype=T)):
+        # after every step: the first step at which particle i went bad (0 ok; codes 1 non-finite depth,
+        # 2 non-finite discharge, 3 negative depth, 4 non-positive weight), its time and value
         i = wp.tid()
-        code = int(0)
-        if not wp.isfinite(h[i]):
-            code = 1
-        elif not wp.isfinite(q[i]):
-            code = 2
-        elif h[i] < T(0.0):
-            code = 3
-        elif w[i] <= T(0.0):
-            code = 4
-        bad[i] = code
+        if fail_step[i] == 0:
+            code = int(0)
+            v = h[i]
+            if not wp.isfinite(h[i]):
+                code = 1
+            elif not wp.isfinite(q[i]):
+                code = 2
+                v = q[i]
+            elif h[i] < T(0.0):
+                code = 3
+            elif w[i] <= T(0.0):
+                code = 4
+                v = w[i]
+            if code != 0:
+                fail_step[i] = counter[0]
+                fail_code[i] = code
+                fail_time[i] = clock[0]
+                fail_value[i] = v
 
     return partial_max, choose_dt, advance, ghosts, health, BLOCK
 
@@ -508,7 +519,10 @@ def run(case, params: dict, ops: dict) -> RunResult:
     partials = wp.zeros(nb, dtype=T, device=device)
     clock = wp.zeros(2, dtype=T, device=device)
     counter = wp.zeros(1, dtype=wp.int32, device=device)
-    bad = wp.zeros(nf, dtype=wp.int32, device=device)
+    fail_step = wp.zeros(nf, dtype=wp.int32, device=device)
+    fail_code = wp.zeros(nf, dtype=wp.int32, device=device)
+    fail_time = wp.zeros(nf, dtype=T, device=device)
+    fail_value = wp.zeros(nf, dtype=T, device=device)
     ctx = grid.context
     t_end = float(params["t_end"])
     cfl = float(params["cfl"]) if params["cfl"] else (0.9 if order == 1 else 0.45)
@@ -562,6 +576,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
             wp.copy(x0, x)
             stage(0.0, 1.0, True)
             stage(0.5, 0.5, False)
+        wp.launch(health, dim=nf, inputs=[h, q, w, clock, counter, fail_step, fail_code, fail_time, fail_value],
+                  device=device)
 
     geometry()
     fallbacks = int(flag.numpy()[:n].sum()) if corr is not None else 0
@@ -599,15 +615,14 @@ def run(case, params: dict, ops: dict) -> RunResult:
         for _ in range(nstep):
             step()
         steps_done += nstep
-        wp.launch(health, dim=nf, inputs=[nf, h, q, w, bad], device=device)
-        codes = bad.numpy()
+        steps_seen = fail_step.numpy()
         tnow, dtnow = (float(v) for v in clock.numpy())
-        if codes.any():
-            k = int(np.argmax(codes != 0))
-            fld, why = FAILURE_FIELDS[int(codes[k])]
-            val = {"depth": h, "discharge": q, "weight": w}[fld].numpy()[k]
-            failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": k, "field": fld,
-                       "value": float(val), "reason": why, "last_good_time": last_t}
+        if steps_seen.any():
+            first = np.where(steps_seen > 0, steps_seen, np.iinfo(np.int32).max)
+            k = int(np.argmin(first))
+            fld, why = FAILURE_FIELDS[int(fail_code.numpy()[k])]
+            failure = {"step": int(steps_seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
+                       "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
             status = "failed"
             break
         if tnow < t_end and dtnow < float(params["dt_min"]):
@@ -622,7 +637,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
             break
     wp.synchronize_device(device)
     loop_time = time.perf_counter() - t_loop
-    steps = int(counter.numpy()[0])
+    steps = int(counter.numpy()[0]) if failure is None else failure["step"]
+    # a failed run returns the last good state (checked every diag_every steps), never the broken one
     fields = {"x": last["x"][:nf, 0].astype(np.float64), "depth": last["h"][:nf].astype(np.float64),
               "discharge": last["q"][:nf].astype(np.float64), "weight": last["w"][:nf].astype(np.float64)}
     hh = fields["depth"]
@@ -632,7 +648,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     fields["smoothing_length"] = setup.ell.copy()
     wall = time.perf_counter() - t_wall0
     res = RunResult(case=case.name, scheme="shallow_water", operators=dict(ops), params=dict(params), status=status,
-                    failure=failure, steps=steps, time=last_t if status == "failed" else float(clock.numpy()[0]),
+                    failure=failure, steps=steps, time=failure["time"] if failure else float(clock.numpy()[0]),
                     particles=nf, wall_time_s=wall, compile_time_s=compile_time,
                     particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=fields,
                     diagnostics={k: np.asarray(v) for k, v in diag.items()})
