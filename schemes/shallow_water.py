@@ -96,7 +96,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
             sR = wp.max(wp.max(uL * n + cL, uR * n + cR), zero)
             if sR - sL > zero:
                 Gh = (sR * FhL - sL * FhR + sL * sR * (hR - hL)) / (sR - sL)
-                Gq = (sR * FqL - sL * FqR + sL * sR * (qR - qL) * n) / (sR - sL)
+                Gq = (sR * FqL - sL * FqR + sL * sR * (qR - qL)) / (sR - sL)
             lam = wp.max(sR, -sL)
         return Gh, Gq, lam
 
@@ -217,7 +217,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
 
 @functools.cache
 def step_kernels(dtype: str):
-    T, vec, _ = factory._types(dtype)
+    T, vec, mat = factory._types(dtype)
     BLOCK = 256
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -304,6 +304,30 @@ def step_kernels(dtype: str):
         q[k] = qk
 
     @wp.kernel(enable_backward=False, module="unique")
+    def ghost_slopes(nf: int, mother: wp.array(dtype=wp.int32), kind: wp.array(dtype=wp.int32),
+                     slope: wp.array(dtype=vec)):
+        # MUSCL slopes of the ghosts mirror their mother's: at a wall H is even and q odd about the wall, so
+        # dH/dx flips and dq/dx does not (the pair fluxes through the wall then cancel); other ghosts: flat
+        g = wp.tid()
+        s = slope[mother[g]]
+        out = vec()
+        if kind[g] == 0:
+            out = vec(-s[0], s[1], T(0.0))
+        slope[nf + g] = out
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def ghost_geometry(nf: int, mother: wp.array(dtype=wp.int32), grad_ell: wp.array(dtype=vec),
+                       B: wp.array(dtype=mat), with_grad_ell: int, with_B: int):
+        # ghosts are mirror images: grad ell flips, the (1-D, scalar) correction is the mother's. A gather over
+        # the ghost's own, truncated neighbourhood would break the mirror symmetry that makes wall fluxes cancel
+        g = wp.tid()
+        m = mother[g]
+        if with_grad_ell != 0:
+            grad_ell[nf + g] = -grad_ell[m]
+        if with_B != 0:
+            B[nf + g] = B[m]
+
+    @wp.kernel(enable_backward=False, module="unique")
     def health(h: wp.array(dtype=T), q: wp.array(dtype=T), w: wp.array(dtype=T), clock: wp.array(dtype=T),
                counter: wp.array(dtype=wp.int32), fail_step: wp.array(dtype=wp.int32),
                fail_code: wp.array(dtype=wp.int32), fail_time: wp.array(dtype=T), fail_value: wp.array(dtype=T)):
@@ -329,7 +353,7 @@ def step_kernels(dtype: str):
                 fail_time[i] = clock[0]
                 fail_value[i] = v
 
-    return partial_max, choose_dt, advance, ghosts, health, BLOCK
+    return partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health, BLOCK
 
 
 FAILURE_FIELDS = {1: ("depth", "non-finite"), 2: ("discharge", "non-finite"), 3: ("depth", "negative depth"),
@@ -482,11 +506,11 @@ def run(case, params: dict, ops: dict) -> RunResult:
     extent = np.array([[x3[:, 0].min() - reach, x3[:, 0].max() + reach]])
     grid = NeighbourGrid(x, 1, support * float(ell.max()), support, box, (setup.periodic,), dtype, device,
                          extent=extent)
-    partial_max, choose_dt, advance, ghosts, health, BLOCK = step_kernels(dtype)
+    partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health, BLOCK = step_kernels(dtype)
     t_compile0 = time.perf_counter()
     kern = rates_kernel(spec.name, params["kernel"], dtype, setup.periodic, form, params["flux_function"], order,
                         lagrangian)
-    for k in (kern, partial_max, choose_dt, advance, ghosts, health):
+    for k in (kern, partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health):
         wp.load_module(k.module, device=device)
     rec = operator_info(ops["reconstruction"])
     rec_kernel = None
@@ -543,6 +567,9 @@ def run(case, params: dict, ops: dict) -> RunResult:
             wp.launch(gl_kernel, dim=n, inputs=[ctx, x, w, ellw, no_vec, B, ellw.reshape((n, 1)), grad_ell2],
                       device=device)
             wp.copy(grad_ell, grad_ell2.reshape((n,)))
+        if ng and (corr is not None or gl_kernel is not None):
+            wp.launch(ghost_geometry, dim=ng, inputs=[nf, mother_w, grad_ell, B, int(gl_kernel is not None),
+                                                      int(corr is not None)], device=device)
 
     def rates_of_current_state():
         if ng:
@@ -552,6 +579,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
             wp.launch(Hq_kernel, dim=n, inputs=[h, q, Z, Hq], device=device)
             wp.launch(rec_kernel, dim=n, inputs=[ctx, x, w, ellw, no_vec, B_rec, Hq, slope2], device=device)
             wp.launch(_pack_slope_kernel(dtype), dim=n, inputs=[slope2, slope], device=device)
+            if ng:
+                wp.launch(ghost_slopes, dim=ng, inputs=[nf, mother_w, kind_w, slope], device=device)
         wp.launch(kern, dim=n, inputs=[ctx, nf, x, w, ellw, grad_ell, B, Z, h, q, slope, T(g), T(h_dry),
                                        dm, dp, dw, rho], device=device)
 

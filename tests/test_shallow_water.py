@@ -1,0 +1,166 @@
+"""The well-balanced SPH shallow-water scheme: exact lake at rest, exact mass conservation, convergence
+to the Stoker solution, positivity on dry beds, the shock position of the Goutal bump, refusals and
+failure reports. Tolerances are stated next to the resolution that justifies them."""
+
+import json
+
+import numpy as np
+import pytest
+
+import warp_sph
+from warp_sph import InputError, cli
+from warp_sph.simulation import CaseSpec
+
+ADMISSIBLE = ["conservative", "renormalised_conservative", "lacome"]
+
+
+@pytest.mark.parametrize("flux", ADMISSIBLE)
+@pytest.mark.parametrize("H0", [2.0, 0.15])
+def test_lake_at_rest_is_exact(flux, H0):
+    # 10^4 steps, 30 % position jitter, Voronoi weights, smoothing lengths varying by +-20 %, float64;
+    # H0 = 2 immersed (H/X form), H0 = 0.15 emerged (hydrostatic reconstruction, wet/dry)
+    r = warp_sph.simulate("lake_at_rest", operators={"flux": flux}, H0=H0, dx=0.25, jitter=0.3, h_variation=0.2,
+                          max_steps=10_000, t_end=1e9, diag_every=500)
+    assert r.status == "ok" and r.steps == 10_000
+    assert r.summary["form"] == ("wb_x" if H0 > 1 else "hydrostatic")
+    assert r.errors["max_velocity"] <= 1e-12
+    assert r.errors["max_surface_deviation"] <= 1e-12
+    if H0 < 1:
+        assert r.fields["depth"].min() == 0.0  # the bump really emerges
+
+
+def test_lake_at_rest_second_order_and_hll():
+    for extra in ({"order": 2}, {"flux_function": "hll", "H0": 0.15}):
+        r = warp_sph.simulate("lake_at_rest", dx=0.25, jitter=0.3, h_variation=0.2, max_steps=1000, t_end=1e9,
+                              diag_every=250, **extra)
+        assert r.status == "ok"
+        assert r.errors["max_velocity"] <= 1e-12 and r.errors["max_surface_deviation"] <= 1e-12, extra
+
+
+@pytest.mark.parametrize("case,extra", [
+    ("stoker", {}), ("stoker", {"bed": 0.5, "jitter": 0.3, "h_variation": 0.2}),
+    ("stoker", {"lagrangian": True}), ("stoker", {"order": 2, "flux": "lacome", "h_variation": 0.2}),
+    ("ritter", {}), ("ritter", {"flux_function": "hll"}),
+    ("lake_at_rest", {"H0": 0.15, "t_end": 2.0}),
+])
+def test_mass_is_conserved_to_round_off(case, extra):
+    extra = dict(extra)
+    ops = {"flux": extra.pop("flux")} if "flux" in extra else None
+    r = warp_sph.simulate(case, operators=ops, **extra)
+    assert r.status == "ok"
+    mass = r.diagnostics["mass"]
+    assert np.max(np.abs(mass - mass[0])) <= 1e-13 * mass[0]
+
+
+def test_stoker_converges_under_refinement():
+    # first-order Rusanov at a shock on regular particles: L1(h) ~ dx^0.7 (theory.md §4.3 check);
+    # measured here: dx 0.06 -> 1.08e-2, 0.03 -> 6.6e-3, 0.015 -> 4.2e-3
+    dxs = [0.06, 0.03, 0.015]
+    errs = [warp_sph.simulate("stoker", dx=dx).errors["h_l1"] for dx in dxs]
+    orders = np.diff(np.log(errs)) / np.diff(np.log(dxs))
+    assert np.all(orders >= 0.6), (errs, orders)
+    assert errs[-1] < 5e-3
+
+
+def test_second_order_is_more_accurate():
+    e1 = warp_sph.simulate("stoker", dx=0.03).errors["h_l1"]
+    e2 = warp_sph.simulate("stoker", dx=0.03, order=2).errors["h_l1"]
+    assert e2 < 0.5 * e1
+
+
+@pytest.mark.parametrize("extra", [{}, {"flux_function": "hll"}, {"order": 2}])
+def test_ritter_depth_stays_non_negative(extra):
+    r = warp_sph.simulate("ritter", **extra)
+    assert r.status == "ok" and r.summary["form"] == "hydrostatic"
+    assert np.all(np.isfinite(r.fields["depth"])) and np.all(np.isfinite(r.fields["velocity"]))
+    assert r.fields["depth"].min() >= 0.0 and r.diagnostics["min_depth"].min() >= 0.0
+    # SPH fronts lag the exact 2 sqrt(g h_l) t; at dx = 0.05 the lag stays under 30 %
+    assert 0.0 < r.errors["front_error"] < 0.3
+
+
+def test_emerged_bump_stays_non_negative():
+    r = warp_sph.simulate("lake_at_rest", H0=0.15, jitter=0.2, t_end=5.0)
+    assert r.status == "ok" and r.fields["depth"].min() >= 0.0 and np.all(np.isfinite(r.fields["depth"]))
+
+
+def test_bump_shock_position():
+    # second order (MUSCL + minmod, SSP-RK2), dx = 0.1 m, t = 200 s: the jump sits within dx/2 of 11.6656 m
+    r = warp_sph.simulate("bump_shock", order=2, dx=0.1)
+    assert r.status == "ok"
+    assert abs(r.errors["shock_reference"] - 11.6656) < 1e-3
+    assert r.errors["shock_error"] < 0.05
+    assert r.errors["h_l1"] < 5e-3
+
+
+def test_bump_subcritical_matches_bernoulli():
+    # first order, dx = 0.1 m, t = 100 s: mean |h - h_Bernoulli| = 2.5e-3 m (1.3e-3 of the depth)
+    r = warp_sph.simulate("bump_subcritical", dx=0.1)
+    assert r.status == "ok" and r.errors["h_l1"] < 4e-3 and r.errors["discharge_l1"] < 2e-3
+
+
+def test_refusals():
+    with pytest.raises(InputError, match="'classic' cannot serve as the flux operator.*use its adjoint 'conservative'"):
+        warp_sph.simulate("stoker", operators={"flux": "classic"})
+    with pytest.raises(InputError, match="'renormalised' cannot serve.*'renormalised_conservative'"):
+        warp_sph.simulate("stoker", operators="renormalised")
+    with pytest.raises(InputError, match="HLL flux-difference term"):
+        warp_sph.simulate("stoker", flux_function="hll", form="wb_x")
+    with pytest.raises(InputError, match="over a varying bed"):
+        warp_sph.simulate("lake_at_rest", lagrangian=True)
+    with pytest.raises(InputError, match="unknown parameter of case 'stoker' 'x_0'.*Did you mean 'x0'"):
+        warp_sph.simulate("stoker", x_0=1.0)
+    with pytest.raises(InputError, match="unknown case 'stokr'.*Did you mean 'stoker'"):
+        warp_sph.simulate("stokr")
+    with pytest.raises(InputError, match="unknown operator slot"):
+        warp_sph.simulate("stoker", operators={"pressure_gradient": "conservative"})
+    with pytest.raises(InputError, match="leaves 2 particles"):
+        warp_sph.simulate("stoker", dx=5.0)
+
+
+def test_blow_up_is_reported_not_raised():
+    r = warp_sph.simulate("stoker", cfl=20.0)
+    assert r.status == "failed"
+    f = r.failure
+    assert f["step"] >= 1 and f["time"] > 0 and f["field"] == "depth" and 0 <= f["particle"] < r.particles
+    assert f["reason"] in ("negative depth", "non-finite")
+    # what was computed before the failure is kept: the initial diagnostics and the last good state
+    assert len(r.diagnostics["t"]) >= 1 and np.all(np.isfinite(r.fields["depth"]))
+    assert cli.main(["run", "stoker", "--set", "cfl=20"]) == 1
+
+
+def _periodic_setup(p):
+    from warp_sph_schemes.shallow_water import ShallowWaterSetup, particle_line
+
+    x, w, ell = particle_line(0.0, 10.0, float(p["dx"]), float(p["jitter"]), 1.3, float(p["h_variation"]), 0)
+    h = 1.0 + 0.1 * np.exp(-((x - 5.0) ** 2))
+    return ShallowWaterSetup(x, w, ell, np.zeros_like(x), h, 0.2 * h, (0.0, 10.0), periodic=True)
+
+
+def test_periodic_outside_case_conserves_mass_and_momentum():
+    # mass: exact on any particles. Momentum: the H/X source g/2 H_i^2 sum_j 2 X_ij dW_ij reduces to
+    # g/2 H_i^2 2 M0_i on a flat bed, zero only where M0 = 0, i.e. on the regular periodic set
+    # (theory.md §4.3, "Conservation"); on the jittered set it must not be claimed.
+    case = CaseSpec(name="test_periodic_hump", scheme="shallow_water", summary="test", params={
+        "dx": (0.05, ""), "t_end": (1.0, "")}, setup=_periodic_setup, errors=lambda r, p: {})
+    from warp_sph import simulation
+
+    warp_sph.register_case(case)
+    try:
+        for jitter, momentum_exact in ((0.0, True), (0.2, False)):
+            r = warp_sph.simulate("test_periodic_hump", jitter=jitter, h_variation=0.2 * jitter)
+            assert r.status == "ok" and r.summary["ghost_particles"] == 0
+            m, p = r.diagnostics["mass"], r.diagnostics["momentum"]
+            assert np.max(np.abs(m - m[0])) <= 1e-13 * m[0]
+            drift = np.max(np.abs(p - p[0]))
+            assert (drift <= 1e-12 * m[0]) if momentum_exact else (drift > 1e-6 * m[0])
+    finally:
+        simulation._CASES.pop("test_periodic_hump", None)
+
+
+def test_cli_run_json(capsys):
+    assert cli.main(["run", "stoker", "--dx", "0.06", "--flux", "lacome", "--set", "h_variation=0.1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("case", "scheme", "operators", "status", "steps", "wall_time_s", "particles", "errors"):
+        assert key in out
+    assert out["operators"]["flux"] == "lacome" and out["status"] == "ok" and set(out["errors"]) == {"h_l1", "u_l1"}
+    assert out["summary"]["terms"] == ["correction matrix", "grad h"]  # B for the renormalised grad h
