@@ -368,6 +368,12 @@ class ShallowWaterSetup:
 
     def __init__(self, x, w, ell, Z, h, q, domain, left="wall", right="wall", left_value=0.0, right_value=0.0,
                  periodic=False, bathymetry=None, H0=None):
+        if bathymetry is not None:
+            bathymetry = as_bathymetry(bathymetry)
+        if Z is None:
+            if bathymetry is None:
+                raise InputError("give the bed either at the particles (Z) or as bathymetry (function or samples)")
+            Z = bathymetry(np.asarray(x, dtype=np.float64))
         self.x, self.w, self.ell, self.Z, self.h, self.q = (np.asarray(a, dtype=np.float64) for a in
                                                             (x, w, ell, Z, h, q))
         self.domain = tuple(float(v) for v in domain)
@@ -383,6 +389,21 @@ class ShallowWaterSetup:
             raise InputError("initial depth must be >= 0 everywhere")
         if np.any(self.Z < 0) :
             raise InputError("bathymetry must be >= 0 (shift the datum so that Z >= 0, theory.md §4.3)")
+
+
+def as_bathymetry(spec):
+    """A bed Z(x) from a function of x (numpy in, numpy out) or from samples (x_k, Z_k), linearly interpolated."""
+    if callable(spec):
+        return spec
+    try:
+        xs, zs = (np.asarray(a, dtype=np.float64) for a in spec)
+    except (TypeError, ValueError):
+        raise InputError("bathymetry must be a function Z(x) or samples (x_k, Z_k)") from None
+    if xs.ndim != 1 or xs.shape != zs.shape or xs.size < 2 or np.any(np.diff(xs) <= 0):
+        raise InputError("bathymetry samples need matching 1-D arrays x_k (strictly increasing, >= 2) and Z_k")
+    if not np.all(np.isfinite(zs)):
+        raise InputError("bathymetry samples contain non-finite values")
+    return lambda x: np.interp(np.asarray(x, dtype=np.float64), xs, zs)
 
 
 def particle_line(lo: float, hi: float, dx: float, jitter: float = 0.0, h_factor: float = 1.3,

@@ -164,3 +164,32 @@ def test_cli_run_json(capsys):
         assert key in out
     assert out["operators"]["flux"] == "lacome" and out["status"] == "ok" and set(out["errors"]) == {"h_l1", "u_l1"}
     assert out["summary"]["terms"] == ["correction matrix", "grad h"]  # B for the renormalised grad h
+
+
+def test_bathymetry_from_samples_keeps_the_lake_at_rest():
+    from warp_sph_schemes.shallow_water import ShallowWaterSetup, as_bathymetry, particle_line
+
+    xs = np.linspace(0.0, 10.0, 11)
+    zs = np.array([0, 0, 0.1, 0.3, 0.2, 0.25, 0.1, 0, 0, 0.05, 0])
+    bed = as_bathymetry((xs, zs))
+    np.testing.assert_allclose(bed(np.array([2.5, 4.0])), [0.2, 0.2])
+
+    def setup(p):
+        x, w, ell = particle_line(0.0, 10.0, 0.1, 0.3, 1.3, 0.2, 3)
+        return ShallowWaterSetup(x, w, ell, None, np.maximum(1.0 - bed(x), 0), np.zeros_like(x), (0, 10.0),
+                                 bathymetry=(xs, zs), H0=1.0)
+
+    from warp_sph import simulation
+
+    warp_sph.register_case(CaseSpec(name="test_sampled_bed", scheme="shallow_water", summary="test",
+                                    params={"dx": (0.1, ""), "t_end": (2.0, "")}, setup=setup,
+                                    errors=lambda r, p: {}))
+    try:
+        r = warp_sph.simulate("test_sampled_bed")
+        assert r.status == "ok"
+        assert np.nanmax(r.diagnostics["max_velocity"]) <= 1e-12
+        assert np.nanmax(r.diagnostics["max_surface_deviation"]) <= 1e-12
+    finally:
+        simulation._CASES.pop("test_sampled_bed", None)
+    with pytest.raises(InputError, match="strictly increasing"):
+        as_bathymetry(([0, 0], [1, 1]))
