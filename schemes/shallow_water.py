@@ -703,7 +703,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
                     particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=fields,
                     diagnostics={k: np.asarray(v) for k, v in diag.items()})
     res.params["form"] = form
-    res.summary = {"form": form, "flux_function": params["flux_function"], "order": order,
+    res.params["device"] = device
+    res.summary = {"dim": 1, "form": form, "flux_function": params["flux_function"], "order": order,
                    "integrator": "euler" if order == 1 else "ssp_rk2", "lagrangian": lagrangian,
                    "pair_gradient": f"{spec.name}.flux_pair ({spec.pair_gradient})",
                    "terms": [t for t, on in (("correction matrix", corr is not None), ("grad h", gl_kernel is not None),

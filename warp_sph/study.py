@@ -1,0 +1,500 @@
+"""Operator-comparison studies: every chosen operator on the same cases, error against run time, and
+stability maps on stiff and extreme cases.
+
+A study is a list of rows, one per run: (case, operators, kernel, dtype, resolution, repeat set-up).
+Rows run through any ``concurrent.futures.Executor`` (a local process pool by default, "serial" to run
+in this process, which gives the cleanest timings), are appended to ``rows.jsonl`` as they finish (an
+interrupted study resumes without recomputing them) and end up as a tidy table saved to CSV and HDF5
+with a manifest (library and Warp versions, device, seeds, full configuration).
+
+Operator-level cases evaluate a smooth field's gradient through the operators on the verification sets
+(lattice, jittered, graded h, truncated); scheme-level cases go through :func:`warp_sph.simulate`.
+Timing: the first evaluation (which compiles) is the warm-up, reported apart; the figure is the median
+of the repeats, with the device synchronised before the clock is read.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import hashlib
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError, unknown_name
+
+OPERATOR_CASES = {
+    "gradient_lattice": "lattice",
+    "gradient_jittered": "jittered",
+    "gradient_graded": "graded",
+    "gradient_truncated": "truncated",
+}
+
+#: Columns every row has (errors come as error_<name> columns besides these)
+COLUMNS = ["key", "case", "scheme", "operators", "operator", "kernel", "dim", "particles", "dx", "h_dx", "dtype",
+           "device", "wall_time_s", "warmup_s", "compile_time_s", "steps", "particle_steps_per_s", "pairs",
+           "status", "failure", "time_to_failure", "seed", "repeats", "params"]
+
+
+def _row_key(cfg: dict) -> str:
+    return hashlib.sha1(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _operator_row(cfg: dict) -> dict:
+    import warp as wp
+
+    from .evaluate import Evaluator
+    from .verify import _smooth, make_set
+
+    kind = OPERATOR_CASES[cfg["case"]]
+    dim = int(cfg["dim"])
+    n = max(4, int(round(1.0 / float(cfg["dx"]))))
+    h_dx = float(cfg["params"].get("h_factor", 1.3))
+    p = make_set(kind, n, dim, h_factor=h_dx, seed=int(cfg["seed"]))
+    op = cfg["operators"]["gradient"]
+    t0 = time.perf_counter()
+    ev = Evaluator(p, cfg["kernel"], cfg["dtype"], cfg["device"])
+    f, exact = _smooth(p)
+    fw = wp.array(f.astype(ev.np_dtype).reshape(-1, 1), device=ev.device)
+    out = wp.zeros((ev.n, 1), dtype=ev._vec, device=ev.device)
+    ev.launch(op, fw, out)  # warm-up: compiles, builds B and grad h where needed
+    wp.synchronize_device(ev.device)
+    warmup = time.perf_counter() - t0
+    times = []
+    for _ in range(max(1, int(cfg["repeats"]))):
+        wp.synchronize_device(ev.device)
+        t1 = time.perf_counter()
+        ev.launch(op, fw, out)
+        wp.synchronize_device(ev.device)
+        times.append(time.perf_counter() - t1)
+    D = out.numpy()[:, 0, :dim].astype(np.float64)
+    err = np.linalg.norm(D - exact, axis=1)
+    scale = np.linalg.norm(exact, axis=1)
+    w = p.volumes
+    t = float(np.median(times))
+    pairs = len(ev.pairs()[0])
+    errors = {"l1": float(np.sum(w * err) / np.sum(w * scale)),
+              "l2": float(np.sqrt(np.sum(w * err**2) / np.sum(w * scale**2))),
+              "linf": float(err.max() / scale.max())}
+    return dict(scheme="gradient", particles=p.n, h_dx=h_dx, wall_time_s=t, warmup_s=warmup, compile_time_s=warmup,
+                steps=1, particle_steps_per_s=p.n / t if t > 0 else float("nan"), pairs=pairs, status="ok",
+                failure="", time_to_failure=float("nan"), errors=errors, device=ev.device)
+
+
+def _scheme_row(cfg: dict) -> dict:
+    from .simulation import simulate
+
+    params = dict(cfg["params"])
+    params.update(dx=cfg["dx"], dtype=cfg["dtype"], device=cfg["device"], seed=cfg["seed"])
+    if "kernel" not in params and cfg["kernel"]:
+        params["kernel"] = cfg["kernel"]
+    try:
+        runs = [simulate(cfg["case"], operators=cfg["operators"], **params)
+                for _ in range(max(1, int(cfg["repeats"])))]
+    except InputError as exc:
+        return dict(status="refused", failure=str(exc), errors={})
+    r = runs[0]
+    loop = [x.wall_time_s - x.compile_time_s for x in runs]
+    return dict(scheme=r.scheme, particles=r.particles, h_dx=float(r.params.get("h_factor", float("nan"))),
+                dim=int(r.summary.get("dim", 1)),
+                wall_time_s=float(np.median(loop)), warmup_s=float(r.compile_time_s),
+                compile_time_s=float(r.compile_time_s), steps=r.steps,
+                particle_steps_per_s=float(np.median([x.particle_steps_per_s for x in runs])), pairs=-1,
+                status=r.status, failure=json.dumps(r.failure) if r.failure else "",
+                time_to_failure=float(r.failure["time"]) if r.failure else float("nan"), errors=dict(r.errors),
+                device=str(r.params.get("device") or ""))
+
+
+def run_row(cfg: dict) -> dict:
+    """Run one study row (a top-level function, so process pools can pickle it)."""
+    row = {k: cfg.get(k) for k in ("key", "case", "kernel", "dim", "dx", "dtype", "device", "seed", "repeats")}
+    row["operators"] = ",".join(f"{k}={v}" for k, v in sorted(cfg["operators"].items()))
+    row["operator"] = cfg["operator"]
+    row["params"] = json.dumps(cfg["params"], sort_keys=True)
+    try:
+        res = _operator_row(cfg) if cfg["case"] in OPERATOR_CASES else _scheme_row(cfg)
+    except InputError as exc:
+        res = dict(status="refused", failure=str(exc), errors={})
+    errors = res.pop("errors", {})
+    row.update(res)
+    for k, v in errors.items():
+        row[f"error_{k}"] = float(v)
+    for c in COLUMNS:
+        row.setdefault(c, float("nan") if c not in ("failure", "scheme", "status") else "")
+    return row
+
+
+@dataclass
+class StudyResult:
+    rows: list
+    manifest: dict
+    out: str | None = None
+    skipped: int = 0  # rows found finished on resume
+    columns: list = field(default_factory=list)
+
+    def error_columns(self) -> list[str]:
+        return sorted({k for r in self.rows for k in r if k.startswith("error_")})
+
+    def table(self) -> list[dict]:
+        return self.rows
+
+    def orders(self, error: str | None = None) -> list[dict]:
+        """Observed convergence order per (case, operators, kernel, dtype, dim), fitted over resolutions."""
+        return convergence_orders(self.rows, error)
+
+    def pareto(self, error: str | None = None) -> list[dict]:
+        return pareto_front(self.rows, error)
+
+    def plot(self, path: str, error: str | None = None) -> str:
+        return plot_study(self.rows, path, error)
+
+
+_PREFERRED = ("error_l2", "error_h_l1", "error_velocity_l1", "error_pressure_l2", "error_l1")
+
+
+def _case_error(rows, error):
+    """The error column of one case's rows: the one asked for, else a preferred one the case reports."""
+    if error:
+        return error if error.startswith("error_") else f"error_{error}"
+    cols = sorted({k for r in rows for k in r if k.startswith("error_")})
+    for pref in _PREFERRED:
+        if pref in cols:
+            return pref
+    return cols[0] if cols else None
+
+
+def _groups(rows, keys):
+    out = {}
+    for r in rows:
+        out.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return out
+
+
+def _by_case(rows, error):
+    for (case,), grp in _groups(rows, ("case",)).items():
+        col = _case_error(grp, error)
+        if col is None:
+            continue
+        ok = [r for r in grp if r["status"] == "ok" and isinstance(r.get(col), float) and np.isfinite(r[col])]
+        if ok:
+            yield case, col, ok
+
+
+def convergence_orders(rows, error: str | None = None) -> list[dict]:
+    """Observed order p of error ~ dx^p per (case, operators, kernel, dtype, dim), least squares in log-log."""
+    out = []
+    for case, col, ok in _by_case(rows, error):
+        for key, grp in _groups(ok, ("operators", "kernel", "dtype", "dim")).items():
+            pts = sorted({(float(r["dx"]), float(r[col])) for r in grp if r[col] > 0})
+            if len(pts) < 2:
+                continue
+            dx, e = np.array(pts).T
+            order = float(np.polyfit(np.log(dx), np.log(e), 1)[0])
+            out.append(dict(case=case, **dict(zip(("operators", "kernel", "dtype", "dim"), key)), error=col,
+                            order=order, resolutions=len(pts)))
+    return out
+
+
+def pareto_front(rows, error: str | None = None) -> list[dict]:
+    """Rows not dominated in (error, wall time) within their case: no other row is at least as good in both and
+    strictly better in one."""
+    front = []
+    for case, col, grp in _by_case(rows, error):
+        for r in grp:
+            dominated = any((o[col] <= r[col] and o["wall_time_s"] <= r["wall_time_s"]) and
+                            (o[col] < r[col] or o["wall_time_s"] < r["wall_time_s"]) for o in grp)
+            if not dominated:
+                front.append(r)
+    return front
+
+
+def plot_study(rows, path: str, error: str | None = None) -> str:
+    """Error against resolution and against wall time, one curve per operator set, one row of panels per case."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import matplotlib.ticker
+    except ImportError:
+        raise InputError("plotting needs matplotlib: pip install 'warp-sph[plot]'") from None
+    per_case = list(_by_case(rows, error))
+    if not per_case:
+        raise InputError("nothing to plot: no successful row with a finite error")
+    fig, axes = plt.subplots(len(per_case), 2, figsize=(10, 3.6 * len(per_case)), squeeze=False)
+    for ax_row, (case, col, ok) in zip(axes, per_case):
+        front = {id(r) for r in pareto_front(ok, col)}
+        grp = _groups(ok, ("operators", "kernel", "dtype", "dim"))
+        for key, rs in sorted(grp.items()):
+            rs = sorted(rs, key=lambda r: r["dx"])
+            label = key[0].split("=", 1)[-1] if key[0].count("=") == 1 else key[0]
+            if len({k[1:] for k in grp}) > 1:
+                label += f" ({key[1]}, {key[2]})"
+            ax_row[0].loglog([r["dx"] for r in rs], [r[col] for r in rs], "o-", label=label)
+            ax_row[1].loglog([r["wall_time_s"] for r in rs], [r[col] for r in rs], "o-", label=label)
+        pf = sorted([r for r in ok if id(r) in front], key=lambda r: r["wall_time_s"])
+        ax_row[1].loglog([r["wall_time_s"] for r in pf], [r[col] for r in pf], "k--", lw=1, label="Pareto front")
+        name = col.replace("error_", "")
+        ax_row[0].set(xlabel="dx", ylabel=name, title=f"{case}: convergence")
+        ax_row[1].set(xlabel="wall time per run [s]", ylabel=name, title=f"{case}: error vs cost")
+        for ax in ax_row:
+            ax.grid(True, which="both", alpha=0.3)
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _manifest(config: dict) -> dict:
+    import warp as wp
+
+    from . import __version__
+
+    m = {"warp_sph": __version__, "warp": wp.__version__, "numpy": np.__version__, "python": sys.version.split()[0],
+         "platform": platform.platform(), "machine": platform.processor() or platform.machine(),
+         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "config": config}
+    try:
+        import subprocess
+
+        m["git_revision"] = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                           cwd=os.path.dirname(__file__), timeout=5).stdout.strip() or None
+    except Exception:
+        m["git_revision"] = None
+    return m
+
+
+def save_table(rows, out: str, manifest: dict) -> None:
+    """CSV and HDF5 copies of the table (written to a temporary name, then renamed)."""
+    cols = COLUMNS + sorted({k for r in rows for k in r if k.startswith("error_")})
+    tmp = os.path.join(out, "table.csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        wr = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+        wr.writeheader()
+        for r in rows:
+            wr.writerow(r)
+    os.replace(tmp, os.path.join(out, "table.csv"))
+    import h5py
+
+    tmp = os.path.join(out, "study.h5.tmp")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["layout"] = "warp-sph study table v1"
+        f.attrs["manifest"] = json.dumps(manifest, default=str)
+        g = f.create_group("rows")
+        for c in cols:
+            vals = [r.get(c, float("nan")) for r in rows]
+            if all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in vals):
+                g.create_dataset(c, data=np.asarray(vals, dtype=np.float64))
+            else:
+                g.create_dataset(c, data=np.asarray([str(v) for v in vals], dtype=h5py.string_dtype()))
+    os.replace(tmp, os.path.join(out, "study.h5"))
+    tmp = os.path.join(out, "manifest.json.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(manifest, fh, indent=1, default=str)
+    os.replace(tmp, os.path.join(out, "manifest.json"))
+
+
+def _expand(cases, operators, resolutions, kernels, dtypes, device, repeats, dims, seed, params) -> list[dict]:
+    from .simulation import get_case, get_scheme
+
+    rows = []
+    for case in cases:
+        if case in OPERATOR_CASES:
+            slots, primary = {"gradient": None}, "gradient"
+        else:
+            sch = get_scheme(get_case(case).scheme)
+            slots, primary = sch.slots, next(iter(sch.slots))
+        for ops in operators:
+            if isinstance(ops, str):
+                ops_d = {primary: ops}
+            else:
+                ops_d = dict(ops)
+            from .registry import operator_info
+
+            for name in ops_d.values():
+                operator_info(name)
+            for kernel in kernels:
+                for dtype in dtypes:
+                    for dim in (dims if case in OPERATOR_CASES else [1]):
+                        for dx in resolutions:
+                            cfg = {"case": case, "operators": ops_d, "operator": ops_d.get(primary, ""),
+                                   "kernel": kernel, "dtype": dtype, "device": device, "dx": float(dx), "dim": dim,
+                                   "repeats": int(repeats), "seed": int(seed), "params": dict(params or {})}
+                            cfg["key"] = _row_key(cfg)
+                            rows.append(cfg)
+    return rows
+
+
+def _validate_cases(cases):
+    from .simulation import case_names
+
+    valid = sorted(OPERATOR_CASES) + case_names()
+    for c in cases:
+        if c not in valid:
+            raise unknown_name("study case", c, valid)
+
+
+def study(cases, operators, resolutions, kernels=("wendland_c2",), dtypes=("float64",), device=None, repeats=3,
+          dims=(2,), seed=0, params=None, out=None, executor=None, workers=None, progress=True,
+          resume=True) -> StudyResult:
+    """Run every operator (set) on every case at every resolution, kernel and dtype.
+
+    cases: operator-level (gradient_lattice, gradient_jittered, gradient_graded, gradient_truncated; `dims`
+    applies) and scheme-level case names. operators: names (for the scheme's first slot) or {slot: name} dicts.
+    resolutions: dx values. out: a folder for rows.jsonl, table.csv, study.h5, manifest.json (resumable).
+    executor: "serial", an Executor, or None for a local process pool of `workers` processes."""
+    cases = [cases] if isinstance(cases, str) else list(cases)
+    operators = [operators] if isinstance(operators, (str, dict)) else list(operators)
+    _validate_cases(cases)
+    if not resolutions:
+        raise InputError("give at least one resolution (dx)")
+    for dt in dtypes:
+        from .config import resolve_dtype
+
+        resolve_dtype(dt)
+    from .kernels import get_kernel
+
+    for k in kernels:
+        get_kernel(k)
+    configs = _expand(cases, operators, resolutions, kernels, dtypes, device, repeats, dims, seed, params)
+    config = {"cases": cases, "operators": operators, "resolutions": list(resolutions), "kernels": list(kernels),
+              "dtypes": list(dtypes), "device": device, "repeats": repeats, "dims": list(dims), "seed": seed,
+              "params": params or {}}
+    manifest = _manifest(config)
+    done = {}
+    if out:
+        os.makedirs(out, exist_ok=True)
+        path = os.path.join(out, "rows.jsonl")
+        if resume and os.path.exists(path):
+            with open(path) as fh:
+                for line in fh:
+                    line = line.strip()
+                    if line:
+                        try:
+                            r = json.loads(line)
+                        except json.JSONDecodeError:
+                            continue  # a line cut by an interruption
+                        done[r["key"]] = r
+    todo = [c for c in configs if c["key"] not in done]
+    rows = {k: v for k, v in done.items() if k in {c["key"] for c in configs}}
+    skipped = len(rows)
+
+    def finished(row, k, total):
+        rows[row["key"]] = row
+        if out:
+            with open(os.path.join(out, "rows.jsonl"), "a") as fh:
+                fh.write(json.dumps(row, default=float) + "\n")
+        if progress:
+            err = next((f"{c[6:]}={row[c]:.3g}" for c in sorted(row) if c.startswith("error_")
+                        and isinstance(row[c], float) and math.isfinite(row[c])), "")
+            sys.stderr.write(f"[study {k}/{total}] {row['case']} {row['operators']} {row['kernel']} {row['dtype']} "
+                             f"dx={row['dx']:g}: {row['status']} {err} {row['wall_time_s']:.3g} s\n")
+
+    total = len(todo)
+    if executor == "serial" or total <= 1:
+        for k, cfg in enumerate(todo, 1):
+            finished(run_row(cfg), k, total)
+    else:
+        own = executor is None
+        ex = executor if not own else concurrent.futures.ProcessPoolExecutor(
+            max_workers=workers or min(os.cpu_count() or 1, total))
+        try:
+            futs = [ex.submit(run_row, cfg) for cfg in todo]
+            for k, fut in enumerate(concurrent.futures.as_completed(futs), 1):
+                finished(fut.result(), k, total)
+        finally:
+            if own:
+                ex.shutdown(cancel_futures=True)
+    ordered = [rows[c["key"]] for c in configs if c["key"] in rows]
+    if out:
+        save_table(ordered, out, manifest)
+    return StudyResult(ordered, manifest, out, skipped)
+
+
+# ------------------------------------------------------------------------------------------ stability
+
+
+#: Built-in sweeps: parameter, values (ascending = harder), description
+SWEEPS = {
+    "cfl": ("cfl", [0.25, 0.5, 0.9, 1.0, 1.2, 1.5, 2.0, 3.0], "time step: CFL ramped until failure"),
+    "disorder": ("jitter", [0.0, 0.1, 0.2, 0.3, 0.4, 0.45], "initial disorder: jitter as a fraction of dx"),
+    "contrast": ("h_variation", [0.0, 0.2, 0.4, 0.6, 0.8], "resolution contrast: per-particle h variation"),
+    "long": ("max_steps", [1_000, 10_000, 100_000], "long runs: steps at rest"),
+}
+
+
+def stability(case, operators, sweep="cfl", values=None, params=None, out=None, executor="serial", workers=None,
+              progress=True, resume=True) -> dict:
+    """Sweep one parameter per operator until failure: the stability map (operator x value -> ok / failed).
+
+    Returns {"rows": [...], "map": {operator: {"stable_up_to": v, "failed_at": v or None}}}. A failure is
+    detected (non-finite values, negative depth, dt collapse), never crashed into; the row keeps time to
+    failure and the first failing particle and field."""
+    if sweep in SWEEPS:
+        param, default_values, _ = SWEEPS[sweep]
+    else:
+        param, default_values = sweep, None
+    values = list(values if values is not None else (default_values or []))
+    if not values:
+        raise InputError(f"give values for sweep {sweep!r}; built-in sweeps: {', '.join(SWEEPS)}")
+    params = dict(params or {})
+    if param == "max_steps":
+        params.setdefault("t_end", 1e12)
+    operators = [operators] if isinstance(operators, (str, dict)) else list(operators)
+    from .simulation import get_case
+
+    cspec = get_case(case)
+    rows = []
+    for v in values:
+        p = dict(params)
+        p[param] = v
+        res = study([case], operators, [p.pop("dx", cspec.all_params()["dx"][0])], params=p,
+                    out=os.path.join(out, f"{param}={v}") if out else None, executor=executor, workers=workers,
+                    progress=progress, resume=resume, repeats=1)
+        for r in res.rows:
+            r["sweep"] = param
+            r["value"] = v
+            rows.append(r)
+    smap = {}
+    for r in rows:
+        m = smap.setdefault(r["operators"], {"stable_up_to": None, "failed_at": None})
+        if r["status"] == "ok" and m["failed_at"] is None:
+            m["stable_up_to"] = r["value"]
+        elif r["status"] != "ok" and m["failed_at"] is None:
+            m["failed_at"] = r["value"]
+            m["failure"] = r["failure"]
+            m["time_to_failure"] = r["time_to_failure"]
+    return {"sweep": param, "values": values, "rows": rows, "map": smap}
+
+
+def plot_stability(result: dict, path: str) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ops = sorted(result["map"])
+    vals = result["values"]
+    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(vals), 0.9 + 0.45 * len(ops)))
+    for yi, op in enumerate(ops):
+        for r in result["rows"]:
+            if r["operators"] == op:
+                xi = vals.index(r["value"])
+                ax.scatter([xi], [yi], marker="o" if r["status"] == "ok" else "x", s=80,
+                           color="tab:green" if r["status"] == "ok" else "tab:red")
+    ax.set_xticks(range(len(vals)), [str(v) for v in vals])
+    ax.set_yticks(range(len(ops)), [o.split("=", 1)[-1] for o in ops])
+    ax.set_xlabel(result["sweep"])
+    ax.set_title("stability map (o stable, x failed)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
