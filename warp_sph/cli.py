@@ -10,6 +10,8 @@ import argparse
 import json
 import sys
 
+import numpy as np
+
 from .errors import InputError
 
 
@@ -131,6 +133,107 @@ def _cmd_verify(args) -> int:
     return 0 if report.ok else 1
 
 
+def _load_toml(path):
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"config file {path!r} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"config file {path!r} is not valid TOML: {exc}") from None
+
+
+def _study_inputs(args) -> dict:
+    cfg = _load_toml(args.config) if args.config else {}
+    known = {"cases", "operators", "resolutions", "kernels", "dtypes", "device", "repeats", "dims", "seed", "params",
+             "out", "workers"}
+    unknown = set(cfg) - known
+    if unknown:
+        raise InputError(f"unknown key(s) in {args.config}: {', '.join(sorted(unknown))}; known: "
+                         f"{', '.join(sorted(known))}")
+    for k in ("cases", "operators", "resolutions", "kernels", "dtypes", "dims"):
+        v = getattr(args, k, None)
+        if v:
+            cfg[k] = v
+    for k in ("device", "repeats", "seed", "out", "workers"):
+        v = getattr(args, k, None)
+        if v is not None:
+            cfg[k] = v
+    params = dict(cfg.get("params", {}))
+    for item in args.set or []:
+        if "=" not in item:
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        params[k.strip()] = _parse_value(v.strip())
+    cfg["params"] = params
+    for need in ("cases", "operators"):
+        if not cfg.get(need):
+            raise InputError(f"a study needs {need} (--{need} or the config file)")
+    return cfg
+
+
+def _cmd_study(args) -> int:
+    from .study import study
+
+    cfg = _study_inputs(args)
+    if not cfg.get("resolutions"):
+        raise InputError("a study needs resolutions (--resolutions DX ... or the config file)")
+    executor = "serial" if int(cfg.get("workers") or 1) == 1 else None
+    res = study(cfg["cases"], cfg["operators"], cfg["resolutions"], kernels=cfg.get("kernels", ["wendland_c2"]),
+                dtypes=cfg.get("dtypes", ["float64"]), device=cfg.get("device"), repeats=cfg.get("repeats", 3),
+                dims=cfg.get("dims", [2]), seed=cfg.get("seed", 0), params=cfg["params"], out=cfg.get("out"),
+                executor=executor, workers=cfg.get("workers"), progress=not args.json and sys.stderr.isatty())
+    plot = None
+    if args.plot:
+        plot = res.plot(args.plot)
+    if args.json:
+        print(json.dumps({"rows": res.rows, "orders": res.orders(), "pareto": [r["key"] for r in res.pareto()],
+                          "skipped": res.skipped, "out": res.out, "plot": plot}, indent=1, default=str))
+        return 0
+    errs = res.error_columns()
+    print(f"{len(res.rows)} rows ({res.skipped} resumed from {res.out})" if res.skipped else f"{len(res.rows)} rows")
+    head = f"{'case':20s} {'operators':34s} {'dx':>8s} {'N':>7s} {'status':>8s} {'time [s]':>10s}  errors"
+    print(head)
+    for r in res.rows:
+        e = " ".join(f"{c[6:]}={r[c]:.3g}" for c in errs if isinstance(r.get(c), float) and np.isfinite(r[c]))
+        print(f"{r['case']:20s} {r['operators']:34s} {r['dx']:8.4g} {int(r['particles'] or 0):7d} {r['status']:>8s} "
+              f"{r['wall_time_s']:10.3g}  {e}")
+    print("observed orders:")
+    for o in res.orders():
+        print(f"  {o['case']:20s} {o['operators']:34s} {o['error'][6:]:>8s} order {o['order']:.2f}")
+    if res.out:
+        print(f"table: {res.out}/table.csv, {res.out}/study.h5, manifest {res.out}/manifest.json")
+    if plot:
+        print(f"plot: {plot}")
+    return 0
+
+
+def _cmd_stability(args) -> int:
+    from .study import plot_stability, stability
+
+    params = {}
+    for item in args.set or []:
+        k, v = item.split("=", 1)
+        params[k.strip()] = _parse_value(v.strip())
+    res = stability(args.case, args.operators, sweep=args.sweep, values=args.values, params=params, out=args.out,
+                    progress=not args.json and sys.stderr.isatty())
+    if args.plot:
+        plot_stability(res, args.plot)
+    if args.json:
+        print(json.dumps({k: res[k] for k in ("sweep", "values", "map")}, indent=1, default=str))
+        return 0
+    print(f"stability map: {args.case}, sweep {res['sweep']} over {res['values']}")
+    for op, m in res["map"].items():
+        failed = f"failed at {m['failed_at']} (t = {m['time_to_failure']:.4g})" if m["failed_at"] is not None else \
+            "never failed"
+        print(f"  {op:34s} stable up to {m['stable_up_to']}, {failed}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warp-sph", description="SPH gradient operators on NVIDIA Warp: list the "
                                 "registered plugins, verify their declared properties.")
@@ -176,6 +279,39 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="any case or scheme parameter (repeatable)")
     r.add_argument("--json", action="store_true", help="one JSON object on stdout")
     r.set_defaults(func=_cmd_run)
+
+    st = sub.add_parser("study", help="every operator on the same cases: error against run time, convergence orders, "
+                        "Pareto front; resumable (--out), table in CSV and HDF5")
+    st.add_argument("--config", help="TOML file with cases, operators, resolutions, kernels, dtypes, ... "
+                    "(command-line values override it)")
+    st.add_argument("--cases", nargs="+", help="case names (gradient_lattice, gradient_jittered, gradient_graded, "
+                    "gradient_truncated, or scheme cases such as stoker)")
+    st.add_argument("--operators", nargs="+", help="operator names (the scheme's first slot)")
+    st.add_argument("--resolutions", nargs="+", type=float, help="dx values")
+    st.add_argument("--kernels", nargs="+", help="smoothing kernels (default wendland_c2)")
+    st.add_argument("--dtypes", nargs="+", choices=["float32", "float64"], help="default float64")
+    st.add_argument("--dims", nargs="+", type=int, choices=[1, 2, 3], help="dimensions of operator-level cases")
+    st.add_argument("--device", default=None)
+    st.add_argument("--repeats", type=int, default=None, help="timed repeats per row (median; default 3)")
+    st.add_argument("--seed", type=int, default=None)
+    st.add_argument("--set", action="append", metavar="KEY=VALUE", help="case or scheme parameter for every row")
+    st.add_argument("--out", default=None, help="folder for rows.jsonl (resume), table.csv, study.h5, manifest.json")
+    st.add_argument("--workers", type=int, default=None, help="processes (default 1: serial, cleanest timings)")
+    st.add_argument("--plot", default=None, metavar="PNG", help="write the convergence / error-vs-cost figure")
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(func=_cmd_study)
+
+    sb = sub.add_parser("stability", help="sweep a parameter per operator until failure: the stability map")
+    sb.add_argument("case")
+    sb.add_argument("--operators", nargs="+", required=True)
+    sb.add_argument("--sweep", default="cfl", help="cfl, disorder, contrast, long, or any parameter name "
+                    "(with --values)")
+    sb.add_argument("--values", nargs="+", type=float, default=None)
+    sb.add_argument("--set", action="append", metavar="KEY=VALUE")
+    sb.add_argument("--out", default=None)
+    sb.add_argument("--plot", default=None, metavar="PNG")
+    sb.add_argument("--json", action="store_true")
+    sb.set_defaults(func=_cmd_stability)
     return p
 
 

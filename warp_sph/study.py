@@ -383,6 +383,12 @@ def study(cases, operators, resolutions, kernels=("wendland_c2",), dtypes=("floa
                         except json.JSONDecodeError:
                             continue  # a line cut by an interruption
                         done[r["key"]] = r
+            # rewrite the log with the intact rows only, so that appends start on a clean line
+            tmp = path + ".tmp"
+            with open(tmp, "w") as fh:
+                for r in done.values():
+                    fh.write(json.dumps(r, default=float) + "\n")
+            os.replace(tmp, path)
     todo = [c for c in configs if c["key"] not in done]
     rows = {k: v for k, v in done.items() if k in {c["key"] for c in configs}}
     skipped = len(rows)
