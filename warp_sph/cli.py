@@ -200,7 +200,11 @@ def _cmd_study(args) -> int:
     print(head)
     for r in res.rows:
         e = " ".join(f"{c[6:]}={r[c]:.3g}" for c in errs if isinstance(r.get(c), float) and np.isfinite(r[c]))
-        print(f"{r['case']:20s} {r['operators']:34s} {r['dx']:8.4g} {int(r['particles'] or 0):7d} {r['status']:>8s} "
+        npart = r["particles"]
+        npart = int(npart) if isinstance(npart, (int, float)) and np.isfinite(npart) else 0
+        if r["status"] == "refused":
+            e = "refused: " + str(r["failure"]).split(":")[0][:60]
+        print(f"{r['case']:20s} {r['operators']:34s} {r['dx']:8.4g} {npart:7d} {r['status']:>8s} "
               f"{r['wall_time_s']:10.3g}  {e}")
     print("observed orders:")
     for o in res.orders():

@@ -244,9 +244,13 @@ def plot_study(rows, path: str, error: str | None = None) -> str:
         name = col.replace("error_", "")
         ax_row[0].set(xlabel="dx", ylabel=name, title=f"{case}: convergence")
         ax_row[1].set(xlabel="wall time per run [s]", ylabel=name, title=f"{case}: error vs cost")
-        for ax in ax_row:
+        dxs = sorted({r["dx"] for r in ok})
+        ts = [r["wall_time_s"] for r in ok]
+        for ax, ticks in ((ax_row[0], dxs), (ax_row[1], np.geomspace(min(ts), max(ts), 4))):
             ax.grid(True, which="both", alpha=0.3)
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.set_xticks(ticks)
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%.2g"))
             ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
