@@ -29,7 +29,10 @@ import time
 import numpy as np
 import warp as wp
 
+import sys
+
 from warp_sph import factory
+from warp_sph import io as run_io
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype, warp_dtype
 from warp_sph.errors import InputError
 from warp_sph.kernels import get_kernel
@@ -233,7 +236,7 @@ def step_kernels(dtype: str):
     @wp.kernel(enable_backward=False, module="unique")
     def choose_dt(partials: wp.array(dtype=T), nb: int, cfl: T, dt_max: T, t_end: T, clock: wp.array(dtype=T),
                   counter: wp.array(dtype=wp.int32)):
-        # clock = [t, dt]; the step is clipped at t_end, a zero dt leaves the state unchanged
+        # clock = [t, dt, last dt > 0]; the step is clipped at t_end, a zero dt leaves the state unchanged
         m = T(0.0)
         for b in range(nb):
             m = wp.max(m, partials[b])
@@ -246,6 +249,7 @@ def step_kernels(dtype: str):
         clock[0] = t + dt
         if dt > T(0.0):
             counter[0] = counter[0] + 1
+            clock[2] = dt  # the last step actually taken (a clipped, zero step leaves it)
 
     @wp.kernel(enable_backward=False, module="unique")
     def advance(clock: wp.array(dtype=T), a: T, b: T, m0: wp.array(dtype=T), p0: wp.array(dtype=T),
@@ -562,7 +566,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     m0, p0, w0, x0 = zeros(), zeros(), zeros(), zeros(vec)
     nb = (nf + BLOCK - 1) // BLOCK
     partials = wp.zeros(nb, dtype=T, device=device)
-    clock = wp.zeros(2, dtype=T, device=device)
+    clock = wp.zeros(3, dtype=T, device=device)
     counter = wp.zeros(1, dtype=wp.int32, device=device)
     fail_step = wp.zeros(nf, dtype=wp.int32, device=device)
     fail_code = wp.zeros(nf, dtype=wp.int32, device=device)
@@ -605,11 +609,13 @@ def run(case, params: dict, ops: dict) -> RunResult:
         wp.launch(kern, dim=n, inputs=[ctx, nf, x, w, ellw, grad_ell, B, Z, h, q, slope, T(g), T(h_dry),
                                        dm, dp, dw, rho], device=device)
 
+    t_stop = [t_end]
+
     def stage(a, b, pick_dt):
         rates_of_current_state()
         if pick_dt:
             wp.launch(partial_max, dim=nb, inputs=[rho, nf, partials], device=device)
-            wp.launch(choose_dt, dim=1, inputs=[partials, nb, T(cfl), T(dt_max), T(t_end), clock, counter],
+            wp.launch(choose_dt, dim=1, inputs=[partials, nb, T(cfl), T(dt_max), T(t_stop[0]), clock, counter],
                       device=device)
         wp.launch(advance, dim=nf, inputs=[clock, T(a), T(b), m0, p0, w0, x0, m, p, w, x, dm, dp, dw, h, q,
                                            int(lagrangian), T(h_dry), m, p, w, x], device=device)
@@ -644,7 +650,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         u = np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0)
         c = clock.numpy()
         diag["t"].append(float(c[0]))
-        diag["dt"].append(float(c[1]))
+        diag["dt"].append(float(c[2]))
         diag["mass"].append(float(np.sum(m.numpy()[:nf].astype(np.float64))))
         diag["momentum"].append(float(np.sum(p.numpy()[:nf].astype(np.float64))))
         diag["max_velocity"].append(float(np.abs(u).max()))
@@ -654,19 +660,61 @@ def run(case, params: dict, ops: dict) -> RunResult:
         diag["max_surface_deviation"].append(dev)
         return hh, qq, ww
 
-    record()
+    state_arrays = {"m": m, "p": p, "w": w, "x": x, "h": h, "q": q}
+    if params["restart"]:
+        ck = run_io.read_checkpoint(params["restart"])
+        for k, a in state_arrays.items():
+            if ck["state"][k].shape[0] != a.shape[0]:
+                raise InputError(f"checkpoint {params['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
+                                 f"set-up {a.shape[0]}: the case parameters changed")
+            a.assign(ck["state"][k].astype(npt))
+        clock.assign(np.asarray(ck["clock"]).astype(npt))
+        counter.assign(np.array([ck["counter"]], dtype=np.int32))
+        for k in diag:
+            diag[k] = list(ck["diagnostics"].get(k, []))
+        if lagrangian or corr is not None or gl_kernel is not None:
+            geometry()
+    else:
+        record()
+    out_fields = [f.strip() for f in str(params["output_fields"]).split(",") if f.strip()]
+    interval = float(params["output_interval"])
+    snapshots = []
+
+    def fields_now():
+        hh = h.numpy()[:nf].astype(np.float64)
+        qq = q.numpy()[:nf].astype(np.float64)
+        xx = x.numpy()[:nf, 0].astype(np.float64)
+        ZZ = Z.numpy()[:nf].astype(np.float64)
+        u = np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0)
+        allf = {"x": xx, "depth": hh, "discharge": qq, "velocity": u, "surface": hh + ZZ, "bed": ZZ,
+                "weight": w.numpy()[:nf].astype(np.float64)}
+        return {k: v for k, v in allf.items() if k == "x" or not out_fields or k in out_fields}
+
+    def checkpoint_now():
+        run_io.write_checkpoint(params["checkpoint"], case.name, "shallow_water", dict(ops), dict(params),
+                                {k: a.numpy() for k, a in state_arrays.items()}, clock.numpy(),
+                                int(counter.numpy()[0]), diag)
+
+    t_start = float(clock.numpy()[0])
+    next_out = t_start + interval if interval > 0 else float("inf")
+    t_stop[0] = min(t_end, next_out)  # steps land exactly on the output times
+    if params["output"] and interval > 0 and not params["restart"]:
+        snapshots.append((t_start, int(counter.numpy()[0]), fields_now()))
+    show = bool(params["progress"]) and sys.stderr.isatty()
+    last_show = time.perf_counter()
     status, failure = "ok", None
     last = {k: a.numpy().copy() for k, a in (("h", h), ("q", q), ("w", w), ("x", x))}
-    last_t = 0.0
+    last_t = t_start
     t_loop = time.perf_counter()
     steps_done = 0
+    ck_every = int(params["checkpoint_every"])
     while True:
         nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
         for _ in range(nstep):
             step()
         steps_done += nstep
         steps_seen = fail_step.numpy()
-        tnow, dtnow = (float(v) for v in clock.numpy())
+        tnow, _, dtnow = (float(v) for v in clock.numpy())
         if steps_seen.any():
             first = np.where(steps_seen > 0, steps_seen, np.iinfo(np.int32).max)
             k = int(np.argmin(first))
@@ -683,8 +731,21 @@ def run(case, params: dict, ops: dict) -> RunResult:
         record()
         last = {k: a.numpy().copy() for k, a in (("h", h), ("q", q), ("w", w), ("x", x))}
         last_t = tnow
+        if params["output"] and tnow >= next_out * (1 - 1e-12):
+            snapshots.append((tnow, int(counter.numpy()[0]), fields_now()))
+            while next_out <= tnow * (1 + 1e-12):
+                next_out += interval
+            t_stop[0] = min(t_end, next_out)
+        if params["checkpoint"] and ck_every and steps_done % ck_every < nstep:
+            checkpoint_now()
+        if show and time.perf_counter() - last_show > 0.5:
+            last_show = time.perf_counter()
+            sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps, "
+                             f"dt = {dtnow:.3g}   ")
         if tnow >= t_end or (max_steps and steps_done >= max_steps):
             break
+    if show:
+        sys.stderr.write("\n")
     wp.synchronize_device(device)
     loop_time = time.perf_counter() - t_loop
     steps = int(counter.numpy()[0]) if failure is None else failure["step"]
@@ -713,6 +774,16 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    "ghost_particles": ng, "correction_fallbacks": fallbacks, "cfl": cfl}
     if status == "ok":
         res.errors = case.errors(res, params)
+    if params["checkpoint"] and status == "ok":
+        checkpoint_now()
+    if params["output"]:
+        if not snapshots or snapshots[-1][0] < res.time:
+            if status == "ok":
+                snapshots.append((res.time, res.steps, fields_now()))
+        if interval > 0 or snapshots:
+            res.summary["snapshots"] = len(snapshots)
+        run_io.write_result(res, params["output"], snapshots if interval > 0 else [])
+        res.summary["output"] = params["output"]
     return res
 
 

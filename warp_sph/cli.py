@@ -82,10 +82,13 @@ def _cmd_run(args) -> int:
             raise InputError(f"--set expects KEY=VALUE, got {item!r}")
         k, v = item.split("=", 1)
         params[k.strip().replace("-", "_")] = _parse_value(v.strip())
-    for k in ("dx", "t_end", "jitter", "dtype", "device"):
+    for k in ("dx", "t_end", "jitter", "dtype", "device", "output", "output_interval", "output_fields", "checkpoint",
+              "checkpoint_every", "restart"):
         v = getattr(args, k)
         if v is not None:
             params[k] = v
+    if not args.json and sys.stderr.isatty():
+        params.setdefault("progress", True)
     operators = {}
     if args.operator:
         operators = args.operator
@@ -238,6 +241,18 @@ def _cmd_stability(args) -> int:
     return 0
 
 
+def _cmd_info(args) -> int:
+    from .io import info
+
+    d = info(args.file)
+    if args.json:
+        print(json.dumps(d, indent=1, default=str))
+    else:
+        for k, v in d.items():
+            print(f"{k:18s} {v}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warp-sph", description="SPH gradient operators on NVIDIA Warp: list the "
                                 "registered plugins, verify their declared properties.")
@@ -281,8 +296,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dtype", default=None, choices=["float32", "float64"])
     r.add_argument("--device", default=None, help="Warp device (cpu, cuda, ...)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="any case or scheme parameter (repeatable)")
+    r.add_argument("--output", default=None, metavar="FILE.h5", help="HDF5 run file (+ .xdmf for ParaView)")
+    r.add_argument("--output-interval", dest="output_interval", type=float, default=None,
+                   help="time between field snapshots (default: final fields only)")
+    r.add_argument("--fields", dest="output_fields", default=None, help="comma-separated fields to snapshot")
+    r.add_argument("--checkpoint", default=None, metavar="FILE.h5", help="checkpoint file (atomic rewrites)")
+    r.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="steps between "
+                   "checkpoints (default: only at the end)")
+    r.add_argument("--restart", default=None, metavar="FILE.h5", help="continue the run saved in this checkpoint")
     r.add_argument("--json", action="store_true", help="one JSON object on stdout")
     r.set_defaults(func=_cmd_run)
+
+    inf = sub.add_parser("info", help="summary of a run, checkpoint or study file")
+    inf.add_argument("file")
+    inf.add_argument("--json", action="store_true")
+    inf.set_defaults(func=_cmd_info)
 
     st = sub.add_parser("study", help="every operator on the same cases: error against run time, convergence orders, "
                         "Pareto front; resumable (--out), table in CSV and HDF5")

@@ -31,6 +31,13 @@ COMMON_PARAMS = {
     "dtype": ("float64", "float32 or float64"),
     "device": (None, "Warp device (cpu, cuda, ...)"),
     "seed": (0, "seed of the random initial noise"),
+    "output": ("", "HDF5 run file to write (with an .xdmf beside it for ParaView); empty: none"),
+    "output_interval": (0.0, "time between field snapshots in the output (0: final fields only)"),
+    "output_fields": ("", "comma-separated fields to snapshot (empty: all)"),
+    "checkpoint": ("", "checkpoint file, rewritten atomically every checkpoint_every steps and at the end"),
+    "checkpoint_every": (0, "steps between checkpoints (0: only at the end)"),
+    "restart": ("", "continue from this checkpoint (case, operators and parameters come from it)"),
+    "progress": (False, "print progress to stderr (only on a terminal)"),
 }
 
 
@@ -223,6 +230,17 @@ def simulate(case: str, scheme: str | None = None, operators=None, **params) -> 
     Returns a :class:`RunResult`: final fields, diagnostics time series, named errors, wall time and
     compile time, steps, particle-steps per second and a status (``ok`` or the failure with step, time,
     particle and field). A numerical failure is recorded, not raised; bad input raises InputError."""
+    if params.get("restart"):
+        from .io import read_checkpoint
+
+        ck = read_checkpoint(params["restart"])
+        if ck["case"] != case:
+            raise InputError(f"checkpoint {params['restart']!r} is a run of case {ck['case']!r}, not {case!r}")
+        merged = dict(ck["params"])
+        merged.update(params)
+        params = merged
+        operators = operators or ck["operators"]
+        scheme = scheme or ck["scheme"]
     cspec = get_case(case)
     sname = scheme or cspec.scheme
     sspec = get_scheme(sname)
