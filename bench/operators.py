@@ -63,9 +63,7 @@ def main():
                     ev = warp_sph.Evaluator(p, args.kernel, dtype, device)
                     wp.synchronize_device(device)
                     setup = time.perf_counter() - t0
-                    count = wp.zeros(ev.n, dtype=wp.int32, device=device)
-                    wp.launch(factory.pair_count_kernel(dim, ev.periodic, ev.dtype), dim=ev.n,
-                              inputs=[ev.grid.context, ev.x, ev.h, count], device=device)
+                    count = ev.grid.pair_counts(ev.x, ev.h)
                     pairs = int(count.numpy().astype(np.int64).sum())
                     f = wp.array(np.sin(p.positions[:, 0]).astype(ev.np_dtype).reshape(-1, 1), device=device)
                     out = wp.zeros((ev.n, 1), dtype=ev._vec, device=device)

@@ -55,8 +55,8 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
     T, vec, mat = factory._types(dtype)
     grad_l = spec.needs_grad_h
     needs_B = spec.needs_correction
-    ctx_t, separation, pair_gradients = factory._loop_parts(kernel, 1, dtype, (periodic,), spec.pair_gradient,
-                                                            grad_l, True)
+    ctx_t, neighbour_test, pair_gradients = factory._loop_parts(kernel, 1, dtype, (periodic,), spec.pair_gradient,
+                                                                grad_l, True)
     flux_pair = spec.flux_pair
     hll = flux == "hll"
     muscl = order == 2
@@ -139,75 +139,72 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
             aw = zero
             arho = zero
             for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-                if j != i:
-                    xij = separation(xi, x[j], ctx.box_len)
-                    lj = ell[j]
-                    rc = ctx.support * wp.max(li, lj)
-                    r2 = wp.dot(xij, xij)
-                    if r2 < rc * rc:
-                        if wp.static(grad_l):
-                            glj = grad_ell[j]
-                        if wp.static(needs_B):
-                            Bj = B[j]
-                        gi, gj = pair_gradients(xij, wp.sqrt(r2), li, lj, gli, glj)
-                        pv = flux_pair(gi, gj, Bi, Bj)[0]
-                        a = wp.abs(pv)
-                        n = wp.sign(pv)
-                        hj = h[j]
-                        qj = q[j]
-                        Zj = Z[j]
-                        Hj = hj + Zj
-                        Xj = zero
-                        if Hj > zero:
-                            Xj = hj / Hj
-                        uj = velocity(hj, qj, h_dry)
-                        v0j = zero
-                        if wp.static(lagrangian):
-                            v0j = uj
-                        # states at the pair interface (MUSCL: H and q reconstructed at the midpoint)
-                        HL = Hi
-                        HR = Hj
-                        qL = qi
-                        qR = qj
-                        if wp.static(muscl):
-                            d = -xij[0]  # x_j - x_i (minimum image)
-                            sj = slope[j]
-                            HL = Hi + half * minmod(si[0] * d, Hj - Hi)
-                            HR = Hj - half * minmod(sj[0] * d, Hj - Hi)
-                            qL = qi + half * minmod(si[1] * d, qj - qi)
-                            qR = qj - half * minmod(sj[1] * d, qj - qi)
-                        wj = w[j]
-                        if wp.static(wbx):
-                            hL = Xi * HL
-                            hR = Xj * HR
-                            uL = velocity(hL, qL, h_dry)
-                            uR = velocity(hR, qR, h_dry)
-                            qhL = qL - v0i * hL
-                            qhR = qR - v0j * hR
-                            lam = wp.max(wp.abs(uL - v0i) + wp.sqrt(g * wp.max(hL, zero)),
-                                         wp.abs(uR - v0j) + wp.sqrt(g * wp.max(hR, zero)))
-                            Gh = half * (qhL + qhR) * n - half * lam * (HR - HL)
-                            Gq = half * (qhL * uL + qhR * uR) * n - half * lam * (qR - qL)
-                            Hij = half * (Hi + Hj)
-                            Xij = half * (Xi + Xj)
-                            press = half * g * Xij * (Hij * Hij - Hi * Hi) * n
-                            am = am - two * wj * a * Gh
-                            ap = ap - two * wj * a * (Gq + press)
-                            arho = arho + two * wj * a * lam
-                        else:
-                            hLc = wp.max(HL - Zi, zero)
-                            Zs = wp.max(Zi, Zj)
-                            hsL = wp.max(HL - Zs, zero)
-                            hsR = wp.max(HR - Zs, zero)
-                            uL = velocity(wp.max(HL - Zi, zero), qL, h_dry)
-                            uR = velocity(wp.max(HR - Zj, zero), qR, h_dry)
-                            Gh, Gq, lam = normal_flux(hsL, hsL * uL, uL, hsR, hsR * uR, uR, n, g)
-                            Fqi = (qi * ui + half * g * hi * hi) * n
-                            am = am - two * wj * a * Gh
-                            ap = ap - two * wj * a * (Gq + half * g * (hLc * hLc - hsL * hsL) * n - Fqi)
-                            arho = arho + two * wj * a * lam
-                        if wp.static(lagrangian):
-                            aw = aw + wj * (v0j - v0i) * pv
+                lj = ell[j]
+                inside, xij, r2 = neighbour_test(ctx, i, j, xi, li, x[j], lj)
+                if inside:
+                    if wp.static(grad_l):
+                        glj = grad_ell[j]
+                    if wp.static(needs_B):
+                        Bj = B[j]
+                    gi, gj = pair_gradients(xij, wp.sqrt(r2), li, lj, gli, glj)
+                    pv = flux_pair(gi, gj, Bi, Bj)[0]
+                    a = wp.abs(pv)
+                    n = wp.sign(pv)
+                    hj = h[j]
+                    qj = q[j]
+                    Zj = Z[j]
+                    Hj = hj + Zj
+                    Xj = zero
+                    if Hj > zero:
+                        Xj = hj / Hj
+                    uj = velocity(hj, qj, h_dry)
+                    v0j = zero
+                    if wp.static(lagrangian):
+                        v0j = uj
+                    # states at the pair interface (MUSCL: H and q reconstructed at the midpoint)
+                    HL = Hi
+                    HR = Hj
+                    qL = qi
+                    qR = qj
+                    if wp.static(muscl):
+                        d = -xij[0]  # x_j - x_i (minimum image)
+                        sj = slope[j]
+                        HL = Hi + half * minmod(si[0] * d, Hj - Hi)
+                        HR = Hj - half * minmod(sj[0] * d, Hj - Hi)
+                        qL = qi + half * minmod(si[1] * d, qj - qi)
+                        qR = qj - half * minmod(sj[1] * d, qj - qi)
+                    wj = w[j]
+                    if wp.static(wbx):
+                        hL = Xi * HL
+                        hR = Xj * HR
+                        uL = velocity(hL, qL, h_dry)
+                        uR = velocity(hR, qR, h_dry)
+                        qhL = qL - v0i * hL
+                        qhR = qR - v0j * hR
+                        lam = wp.max(wp.abs(uL - v0i) + wp.sqrt(g * wp.max(hL, zero)),
+                                     wp.abs(uR - v0j) + wp.sqrt(g * wp.max(hR, zero)))
+                        Gh = half * (qhL + qhR) * n - half * lam * (HR - HL)
+                        Gq = half * (qhL * uL + qhR * uR) * n - half * lam * (qR - qL)
+                        Hij = half * (Hi + Hj)
+                        Xij = half * (Xi + Xj)
+                        press = half * g * Xij * (Hij * Hij - Hi * Hi) * n
+                        am = am - two * wj * a * Gh
+                        ap = ap - two * wj * a * (Gq + press)
+                        arho = arho + two * wj * a * lam
+                    else:
+                        hLc = wp.max(HL - Zi, zero)
+                        Zs = wp.max(Zi, Zj)
+                        hsL = wp.max(HL - Zs, zero)
+                        hsR = wp.max(HR - Zs, zero)
+                        uL = velocity(wp.max(HL - Zi, zero), qL, h_dry)
+                        uR = velocity(wp.max(HR - Zj, zero), qR, h_dry)
+                        Gh, Gq, lam = normal_flux(hsL, hsL * uL, uL, hsR, hsR * uR, uR, n, g)
+                        Fqi = (qi * ui + half * g * hi * hi) * n
+                        am = am - two * wj * a * Gh
+                        ap = ap - two * wj * a * (Gq + half * g * (hLc * hLc - hsL * hsL) * n - Fqi)
+                        arho = arho + two * wj * a * lam
+                    if wp.static(lagrangian):
+                        aw = aw + wj * (v0j - v0i) * pv
             # (wb_x: the source g/2 H_i^2 sum_j w_j 2 X_ij dW_ij is folded into the pairwise pressure term)
             wi = w[i]
             dm[i] = wi * am

@@ -64,6 +64,24 @@ def separation_func(dtype: str, periodic: tuple):
 
 
 @functools.cache
+def neighbour_test_func(dtype: str, periodic: tuple):
+    """(ctx, i, j, x_i, h_i, x_j, h_j) -> (inside, x_ij, r^2): j != i and r_ij < R max(h_i, h_j), minimum image
+    on the periodic axes. The one candidate filter of every neighbour loop."""
+    T, vec, _ = _types(dtype)
+    ctx_t = neighbour_context(dtype)
+    separation = separation_func(dtype, periodic)
+
+    @wp.func
+    def neighbour_test(ctx: ctx_t, i: int, j: int, xi: vec, hi: T, xj: vec, hj: T):
+        xij = separation(xi, xj, ctx.box_len)
+        r2 = wp.dot(xij, xij)
+        rc = ctx.support * wp.max(hi, hj)
+        return j != i and r2 < rc * rc, xij, r2
+
+    return neighbour_test
+
+
+@functools.cache
 def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h: bool, reverse: bool):
     """(x_ij, r, h_i, h_j, grad h_i, grad h_j) -> (g_ij, g_ji): the per-pair kernel gradients.
 
@@ -109,7 +127,7 @@ def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h
 
 
 def _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, reverse):
-    return (neighbour_context(dtype), separation_func(dtype, periodic),
+    return (neighbour_context(dtype), neighbour_test_func(dtype, periodic),
             pair_gradient_func(kernel, dim, dtype, form, with_grad_h, reverse))
 
 
@@ -123,8 +141,8 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     spec = operator_info(operator)
     T, vec, mat = _types(dtype)
     grad_h_term = bool(spec.needs_grad_h and with_grad_h)
-    ctx_t, separation, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, spec.pair_gradient,
-                                                    grad_h_term, spec.needs_reverse)
+    ctx_t, neighbour_test, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, spec.pair_gradient,
+                                                        grad_h_term, spec.needs_reverse)
     pair = spec.pair
     needs_B = spec.needs_correction
     K = int(components)
@@ -147,21 +165,17 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
             Bi = B[i]
         acc = acc_t()
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if j != i:
-                xij = separation(xi, x[j], ctx.box_len)
-                hj = h[j]
-                rc = ctx.support * wp.max(hi, hj)
-                r2 = wp.dot(xij, xij)
-                if r2 < rc * rc:
-                    r = wp.sqrt(r2)
-                    if wp.static(grad_h_term):
-                        ghj = grad_h[j]
-                    if wp.static(needs_B):
-                        Bj = B[j]
-                    gi, gj = pair_gradients(xij, r, hi, hj, ghi, ghj)
-                    wj = w[j]
-                    for c in range(wp.static(K)):
-                        acc[c] = acc[c] + wj * pair(f[i, c], f[j, c], gi, gj, Bi, Bj)
+            hj = h[j]
+            inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
+            if inside:
+                if wp.static(grad_h_term):
+                    ghj = grad_h[j]
+                if wp.static(needs_B):
+                    Bj = B[j]
+                gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
+                wj = w[j]
+                for c in range(wp.static(K)):
+                    acc[c] = acc[c] + wj * pair(f[i, c], f[j, c], gi, gj, Bi, Bj)
         for c in range(wp.static(K)):
             out[i, c] = acc[c]
 
@@ -175,7 +189,7 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
     fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max; flag[i] = 1
     marks a fallback. Unused axes (d < 3) get M_aa = 1."""
     T, vec, mat = _types(dtype)
-    ctx_t, separation, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, False)
+    ctx_t, neighbour_test, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, False)
 
     @wp.kernel(enable_backward=False, module="unique")
     def correction(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
@@ -190,16 +204,13 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
             ghi = grad_h[i]
         M = mat()
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if j != i:
-                xij = separation(xi, x[j], ctx.box_len)
-                hj = h[j]
-                rc = ctx.support * wp.max(hi, hj)
-                r2 = wp.dot(xij, xij)
-                if r2 < rc * rc:
-                    if wp.static(with_grad_h):
-                        ghj = grad_h[j]
-                    gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
-                    M = M + w[j] * wp.outer(gi, -xij)
+            hj = h[j]
+            inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
+            if inside:
+                if wp.static(with_grad_h):
+                    ghj = grad_h[j]
+                gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
+                M = M + w[j] * wp.outer(gi, -xij)
         if wp.static(dim < 3):
             M[2, 2] = T(1.0)
         if wp.static(dim < 2):
@@ -220,52 +231,32 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
 
 
 @functools.cache
-def pair_count_kernel(dim: int, periodic: tuple, dtype: str):
-    """count[i] = number of j != i with r_ij < R max(h_i, h_j)."""
+def pair_list_kernel(dim: int, periodic: tuple, dtype: str, fill: bool):
+    """fill=False: count[i] = number of interacting j; fill=True: their indices into
+    pairs[offset[i] : offset[i] + count[i]] (candidate order)."""
     T, vec, _ = _types(dtype)
     ctx_t = neighbour_context(dtype)
-    separation = separation_func(dtype, periodic)
+    neighbour_test = neighbour_test_func(dtype, periodic)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def pair_count(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), count: wp.array(dtype=wp.int32)):
+    def pair_list(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), offset: wp.array(dtype=wp.int32),
+                  out: wp.array(dtype=wp.int32)):
         i = wp.hash_grid_point_id(ctx.grid, wp.tid())
         xi = x[i]
         hi = h[i]
-        n = int(0)
+        k = int(0)
+        if wp.static(fill):
+            k = offset[i]
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if j != i:
-                xij = separation(xi, x[j], ctx.box_len)
-                rc = ctx.support * wp.max(hi, h[j])
-                if wp.dot(xij, xij) < rc * rc:
-                    n += 1
-        count[i] = n
+            inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], h[j])
+            if inside:
+                if wp.static(fill):
+                    out[k] = j
+                k += 1
+        if wp.static(not fill):
+            out[i] = k
 
-    return pair_count
-
-
-@functools.cache
-def pair_fill_kernel(dim: int, periodic: tuple, dtype: str):
-    """Writes the neighbours of i into pairs[offset[i] : offset[i] + count[i]] (candidate order)."""
-    T, vec, _ = _types(dtype)
-    ctx_t = neighbour_context(dtype)
-    separation = separation_func(dtype, periodic)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def pair_fill(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), offset: wp.array(dtype=wp.int32),
-                  pairs: wp.array(dtype=wp.int32)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
-        xi = x[i]
-        hi = h[i]
-        k = offset[i]
-        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if j != i:
-                xij = separation(xi, x[j], ctx.box_len)
-                rc = ctx.support * wp.max(hi, h[j])
-                if wp.dot(xij, xij) < rc * rc:
-                    pairs[k] = j
-                    k += 1
-
-    return pair_fill
+    return pair_list
 
 
 @functools.cache

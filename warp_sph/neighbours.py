@@ -84,16 +84,21 @@ class NeighbourGrid:
                   inputs=[positions_wp, self.context.inv_cell, self._scaled], device=self.device)
         self.grid.build(self._scaled, 1.0)
 
+    def pair_counts(self, positions_wp, h_wp):
+        """Per particle, the number of interacting neighbours (a Warp int32 array)."""
+        count = wp.zeros(self.n, dtype=wp.int32, device=self.device)
+        wp.launch(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, False), dim=self.n,
+                  inputs=[self.context, positions_wp, h_wp, count, count], device=self.device)
+        return count
+
     def pairs(self, positions_wp, h_wp) -> tuple[np.ndarray, np.ndarray]:
         """Every ordered pair (i, j), i != j, with r_ij < R max(h_i, h_j), sorted by (i, j)."""
-        count = wp.zeros(self.n, dtype=wp.int32, device=self.device)
-        wp.launch(factory.pair_count_kernel(self.dim, self.periodic, self.dtype), dim=self.n,
-                  inputs=[self.context, positions_wp, h_wp, count], device=self.device)
+        count = self.pair_counts(positions_wp, h_wp)
         c = count.numpy().astype(np.int64)
         offset = np.concatenate([[0], np.cumsum(c)[:-1]]).astype(np.int32)
         total = int(c.sum())
         out = wp.zeros(max(total, 1), dtype=wp.int32, device=self.device)
-        wp.launch(factory.pair_fill_kernel(self.dim, self.periodic, self.dtype), dim=self.n,
+        wp.launch(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, True), dim=self.n,
                   inputs=[self.context, positions_wp, h_wp, wp.array(offset, device=self.device), out],
                   device=self.device)
         j = out.numpy()[:total].astype(np.int64)

@@ -96,25 +96,34 @@ def unregister_operator(name: str) -> None:
     _SOURCES.pop(name, None)
 
 
+def iter_plugins(group: str, kind: str, expected: type):
+    """Load every entry point of `group`: yields (entry point, objects), objects being the `expected`
+    instances it provides (one, a list, or a factory returning either). A broken plugin names itself."""
+    for ep in importlib.metadata.entry_points(group=group):
+        try:
+            obj = ep.load()
+            if callable(obj) and not isinstance(obj, (expected, list, tuple)):
+                obj = obj()
+        except Exception as exc:
+            raise InputError(f"{kind} plugin {ep.name!r} ({ep.value}) failed to load: {exc}") from exc
+        objs = list(obj) if isinstance(obj, (list, tuple)) else [obj]
+        if not objs or not all(isinstance(o, expected) for o in objs):
+            raise InputError(f"{kind} plugin {ep.name!r} ({ep.value}) does not provide {expected.__name__} objects")
+        yield ep, objs
+
+
 def _load_entry_points() -> None:
     global _loaded
     if _loaded:
         return
     _loaded = True
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            spec = ep.load()
-        except Exception as exc:  # a broken plugin must say which one it is
-            raise InputError(f"operator plugin {ep.name!r} ({ep.value}) failed to load: {exc}") from exc
-        if callable(spec) and not isinstance(spec, OperatorSpec):
-            spec = spec()
-        if not isinstance(spec, OperatorSpec):
-            raise InputError(f"operator plugin {ep.name!r} ({ep.value}) does not provide an OperatorSpec")
-        if spec.name != ep.name:
-            raise InputError(f"operator plugin {ep.value} registers {spec.name!r} under entry point {ep.name!r}")
-        if spec.name not in _REGISTRY:
-            _REGISTRY[spec.name] = spec
-            _SOURCES[spec.name] = f"entry point {ep.value}"
+    for ep, specs in iter_plugins(ENTRY_POINT_GROUP, "operator", OperatorSpec):
+        for spec in specs:
+            if spec.name != ep.name:
+                raise InputError(f"operator plugin {ep.value} registers {spec.name!r} under entry point {ep.name!r}")
+            if spec.name not in _REGISTRY:
+                _REGISTRY[spec.name] = spec
+                _SOURCES[spec.name] = f"entry point {ep.value}"
 
 
 def operator_names() -> list[str]:

@@ -9,7 +9,6 @@ case and a choice of operators (by slot) into a run.
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import math
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import InputError, unknown_name
-from .registry import operator_info
+from .registry import iter_plugins, operator_info
 
 SCHEME_GROUP = "warp_sph.schemes"
 CASE_GROUP = "warp_sph.cases"
@@ -129,22 +128,13 @@ def _load() -> None:
     if _loaded:
         return
     _loaded = True
-    for ep in importlib.metadata.entry_points(group=SCHEME_GROUP):
-        try:
-            spec = ep.load()
-        except Exception as exc:
-            raise InputError(f"scheme plugin {ep.name!r} ({ep.value}) failed to load: {exc}") from exc
-        if not isinstance(spec, SchemeSpec) or spec.name != ep.name:
-            raise InputError(f"scheme plugin {ep.name!r} ({ep.value}) does not provide a SchemeSpec named {ep.name!r}")
-        _SCHEMES.setdefault(spec.name, spec)
-    for ep in importlib.metadata.entry_points(group=CASE_GROUP):
-        try:
-            obj = ep.load()
-        except Exception as exc:
-            raise InputError(f"case plugin {ep.name!r} ({ep.value}) failed to load: {exc}") from exc
-        for spec in obj if isinstance(obj, (list, tuple)) else [obj]:
-            if not isinstance(spec, CaseSpec):
-                raise InputError(f"case plugin {ep.name!r} ({ep.value}) does not provide CaseSpec objects")
+    for ep, specs in iter_plugins(SCHEME_GROUP, "scheme", SchemeSpec):
+        for spec in specs:
+            if spec.name != ep.name:
+                raise InputError(f"scheme plugin {ep.value} registers {spec.name!r} under entry point {ep.name!r}")
+            _SCHEMES.setdefault(spec.name, spec)
+    for ep, specs in iter_plugins(CASE_GROUP, "case", CaseSpec):
+        for spec in specs:
             _CASES.setdefault(spec.name, spec)
 
 
