@@ -31,7 +31,7 @@ import warp as wp
 
 import sys
 
-from warp_sph import factory
+from warp_sph import factory, timestep
 from warp_sph import io as run_io
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype, warp_dtype
 from warp_sph.errors import InputError
@@ -218,35 +218,6 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
 @functools.cache
 def step_kernels(dtype: str):
     T, vec, mat = factory._types(dtype)
-    BLOCK = 256
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def partial_max(rho: wp.array(dtype=T), nf: int, out: wp.array(dtype=T)):
-        b = wp.tid()
-        m = T(0.0)
-        start = b * BLOCK
-        end = wp.min(start + BLOCK, nf)
-        for k in range(start, end):
-            m = wp.max(m, rho[k])
-        out[b] = m
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def choose_dt(partials: wp.array(dtype=T), nb: int, cfl: T, dt_max: T, t_end: T, clock: wp.array(dtype=T),
-                  counter: wp.array(dtype=wp.int32)):
-        # clock = [t, dt, last dt > 0]; the step is clipped at t_end, a zero dt leaves the state unchanged
-        m = T(0.0)
-        for b in range(nb):
-            m = wp.max(m, partials[b])
-        dt = dt_max
-        if m > T(0.0):
-            dt = wp.min(cfl / m, dt_max)
-        t = clock[0]
-        dt = wp.max(wp.min(dt, t_end - t), T(0.0))
-        clock[1] = dt
-        clock[0] = t + dt
-        if dt > T(0.0):
-            counter[0] = counter[0] + 1
-            clock[2] = dt  # the last step actually taken (a clipped, zero step leaves it)
 
     @wp.kernel(enable_backward=False, module="unique")
     def advance(clock: wp.array(dtype=T), a: T, b: T, m0: wp.array(dtype=T), p0: wp.array(dtype=T),
@@ -354,7 +325,7 @@ def step_kernels(dtype: str):
                 fail_time[i] = clock[0]
                 fail_value[i] = v
 
-    return partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health, BLOCK
+    return advance, ghosts, ghost_slopes, ghost_geometry, health
 
 
 FAILURE_FIELDS = {1: ("depth", "non-finite"), 2: ("discharge", "non-finite"), 3: ("depth", "negative depth"),
@@ -528,7 +499,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
     extent = np.array([[x3[:, 0].min() - reach, x3[:, 0].max() + reach]])
     grid = NeighbourGrid(x, 1, support * float(ell.max()), support, box, (setup.periodic,), dtype, device,
                          extent=extent)
-    partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health, BLOCK = step_kernels(dtype)
+    advance, ghosts, ghost_slopes, ghost_geometry, health = step_kernels(dtype)
+    partial_max, choose_dt = timestep.clock_kernels(dtype, "max")
     t_compile0 = time.perf_counter()
     kern = rates_kernel(spec.name, params["kernel"], dtype, setup.periodic, form, params["flux_function"], order,
                         lagrangian)
@@ -561,7 +533,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     Hq = wp.zeros((n, 2), dtype=T, device=device) if order == 2 else None
     dm, dp, dw, rho = zeros(), zeros(), zeros(), zeros()
     m0, p0, w0, x0 = zeros(), zeros(), zeros(), zeros(vec)
-    nb = (nf + BLOCK - 1) // BLOCK
+    nb = timestep.blocks(nf)
     partials = wp.zeros(nb, dtype=T, device=device)
     clock = wp.zeros(3, dtype=T, device=device)
     counter = wp.zeros(1, dtype=wp.int32, device=device)
@@ -612,8 +584,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
         rates_of_current_state()
         if pick_dt:
             wp.launch(partial_max, dim=nb, inputs=[rho, nf, partials], device=device)
-            wp.launch(choose_dt, dim=1, inputs=[partials, nb, T(cfl), T(dt_max), T(t_stop[0]), clock, counter],
-                      device=device)
+            wp.launch(choose_dt, dim=1, inputs=[partials, nb, T(cfl), T(dt_max), T(0.0), T(t_stop[0]), clock,
+                                                counter], device=device)
         wp.launch(advance, dim=nf, inputs=[clock, T(a), T(b), m0, p0, w0, x0, m, p, w, x, dm, dp, dw, h, q,
                                            int(lagrangian), T(h_dry), m, p, w, x], device=device)
         if lagrangian:

@@ -1,0 +1,70 @@
+# NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
+"""Adaptive time steps chosen on the device: a two-level reduction (no atomics) and a clock update, so
+that a step loop needs no host synchronisation.
+
+clock = [t, dt, last dt > 0], counter = [steps taken]. The step is clipped at t_stop (an output time or
+t_end); once t reaches t_stop, dt = 0 and a step leaves the state unchanged.
+"""
+
+import functools
+
+import warp as wp
+
+from .config import warp_dtype
+
+BLOCK = 256
+
+
+@functools.cache
+def clock_kernels(dtype: str, reduce: str):
+    """(partial, choose) kernels. reduce="max": dt = cfl / max_i v_i (v: a rate, e.g. a spectral radius);
+    reduce="min": dt = cfl * min_i v_i (v: a per-particle time-step bound)."""
+    T = warp_dtype(dtype)
+    use_max = reduce == "max"
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def partial(values: wp.array(dtype=T), n: int, out: wp.array(dtype=T)):
+        b = wp.tid()
+        start = b * BLOCK
+        end = wp.min(start + BLOCK, n)
+        m = T(0.0)
+        if wp.static(not use_max):
+            m = T(1.0e30)
+        for k in range(start, end):
+            if wp.static(use_max):
+                m = wp.max(m, values[k])
+            else:
+                m = wp.min(m, values[k])
+        out[b] = m
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def choose(partials: wp.array(dtype=T), nb: int, cfl: T, dt_max: T, growth: T, t_stop: T,
+               clock: wp.array(dtype=T), counter: wp.array(dtype=wp.int32)):
+        m = partials[0]
+        for b in range(1, nb):
+            if wp.static(use_max):
+                m = wp.max(m, partials[b])
+            else:
+                m = wp.min(m, partials[b])
+        dt = dt_max
+        if wp.static(use_max):
+            if m > T(0.0):
+                dt = wp.min(cfl / m, dt_max)
+        else:
+            dt = wp.min(cfl * m, dt_max)
+        last = clock[2]
+        if growth > T(0.0) and last > T(0.0):
+            dt = wp.min(dt, growth * last)
+        t = clock[0]
+        dt = wp.max(wp.min(dt, t_stop - t), T(0.0))
+        clock[1] = dt
+        clock[0] = t + dt
+        if dt > T(0.0):
+            counter[0] = counter[0] + 1
+            clock[2] = dt
+
+    return partial, choose
+
+
+def blocks(n: int) -> int:
+    return (n + BLOCK - 1) // BLOCK
