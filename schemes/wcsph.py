@@ -1,0 +1,765 @@
+# NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
+"""Weakly-compressible SPH for free-surface Navier-Stokes flows, in the style of SPH-Flow (theory.md §3).
+
+    d rho_i / dt = -rho_i <div u>_i + delta h c0 sum_j V_j psi_ij . gradW_ij          (continuity, delta-SPH)
+    d u_i / dt   = -<grad p>_i / rho_i + g + <nu lap u>_i + Pi_ij terms               (momentum)
+    p            = B ((rho / rho0)^gamma - 1) + p_bg,   B = rho0 c0^2 / gamma          (Tait)
+
+<div u> comes from the `divergence` operator slot (default `classic`, the difference form) and <grad p>
+from the `pressure_gradient` slot (default `conservative`, its exact adjoint, so that the semi-discrete
+energy exchange between the two is exact, theory.md §2.2 item 2). Both are registered operators used
+through their pair terms with weights V_j = m_j / rho_j. Laminar viscosity: Morris et al. (1997);
+artificial viscosity: Monaghan (1992); density diffusion: Molteni & Colagrossi (2009) or Antuono et al.
+(2010); walls: the generalised wall boundary of Adami, Hu & Adams (2012) (dummy particles with pressure
+extrapolated from the fluid, no-slip or free-slip); periodic axes by the minimum image. Time integration:
+symplectic position Verlet (default, one evaluation per step), predictor-corrector (midpoint) or RK4, with
+dt = cfl * min_i min(h_i/(c0 + |u_i|), sqrt(h_i/|a_i|), 0.5 h_i^2/nu) chosen on the device.
+
+A case declares its physics; the kernels are built with only those terms (wp.static) and only the passes it
+needs are launched (no wall pass without walls, no density-gradient pass without Antuono diffusion).
+"""
+
+import functools
+import math
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+from warp_sph import factory, timestep
+from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
+from warp_sph.errors import InputError
+from warp_sph.kernels import get_kernel, kernel_functions
+from warp_sph.neighbours import NeighbourGrid
+from warp_sph.registry import operator_info
+from warp_sph.simulation import RunResult, SchemeSpec
+
+TERMS = ("gravity", "laminar_viscosity", "artificial_viscosity", "diffusion_molteni", "diffusion_antuono",
+         "walls", "no_slip", "summation_density")
+
+
+@functools.cache
+def _params_struct(dtype: str):
+    T, vec, _ = factory._types(dtype)
+
+    @wp.struct
+    class Physics:
+        g: vec
+        nu: T
+        alpha: T
+        delta: T
+        c0: T
+        rho0: T
+        B: T
+        gamma: T
+        p_bg: T
+        wall_clamp: int
+
+    return Physics
+
+
+@functools.cache
+def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: str, periodic: tuple, terms: tuple):
+    """The fused neighbour loop of the fluid particles: d rho/dt, du/dt and the per-particle dt bound."""
+    T, vec, mat = factory._types(dtype)
+    P = _params_struct(dtype)
+    sd, sp = operator_info(div_op), operator_info(grad_op)
+    gh = sd.needs_grad_h or sp.needs_grad_h
+    ctx_t, neighbour_test, g_div = factory._loop_parts(kernel, dim, dtype, periodic, sd.pair_gradient,
+                                                       sd.needs_grad_h, sd.needs_reverse)
+    g_p = factory.pair_gradient_func(kernel, dim, dtype, sp.pair_gradient, sp.needs_grad_h, sp.needs_reverse)
+    g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
+    pair_div, pair_p = sd.pair, sp.pair
+    needs_B = sd.needs_correction or sp.needs_correction
+    gravity = "gravity" in terms
+    laminar = "laminar_viscosity" in terms
+    artificial = "artificial_viscosity" in terms
+    molteni = "diffusion_molteni" in terms
+    antuono = "diffusion_antuono" in terms
+    walls = "walls" in terms
+    no_slip = "no_slip" in terms
+    D = dim
+
+    @wp.func
+    def laminar_viscosity(mj: T, rhoi: T, rhoj: T, nu: T, xij: vec, r2: T, hij: T, gw: vec, vij: vec):
+        # Morris et al. (1997) with mu = rho nu: m_j (mu_i + mu_j)/(rho_i rho_j) x.gradW/(r^2 + 0.01 h^2) u_ij
+        return (mj * nu * (rhoi + rhoj) / (rhoi * rhoj) * wp.dot(xij, gw) / (r2 + T(0.01) * hij * hij)) * vij
+
+    @wp.func
+    def artificial_viscosity(mj: T, rhoi: T, rhoj: T, alpha: T, c0: T, xij: vec, r2: T, hij: T, gw: vec, vij: vec):
+        # Monaghan (1992): -m_j Pi_ij gradW_ij, Pi_ij = -alpha c0 mu_ij / rho_ij for approaching pairs
+        vx = wp.dot(vij, xij)
+        out = vec()
+        if vx < T(0.0):
+            mu = hij * vx / (r2 + T(0.01) * hij * hij)
+            out = (mj * alpha * c0 * mu / (T(0.5) * (rhoi + rhoj))) * gw
+        return out
+
+    @wp.func
+    def density_diffusion(rhoi: T, rhoj: T, gri: vec, grj: vec, xij: vec, r2: T, gw: vec):
+        # psi_ij . gradW_ij with psi = [2 (rho_j - rho_i) - (grad rho_i + grad rho_j).(x_j - x_i)] (x_j - x_i)/r^2
+        s = T(2.0) * (rhoj - rhoi)
+        if wp.static(antuono):
+            s = s + wp.dot(gri + grj, xij)
+        return -s * wp.dot(xij, gw) / r2
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def interaction(ctx: ctx_t, nf: int, phys: P, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                    rho: wp.array(dtype=T), m: wp.array(dtype=T), p: wp.array(dtype=T), h: wp.array(dtype=T),
+                    grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), wall_v: wp.array(dtype=vec),
+                    grad_rho: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=T),
+                    dt_bound: wp.array(dtype=T)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        if i < nf:
+            xi = x[i]
+            vi = v[i]
+            rhoi = rho[i]
+            pi = p[i]
+            hi = h[i]
+            ghi = vec()
+            ghj = vec()
+            if wp.static(gh):
+                ghi = grad_h[i]
+            Bi = wp.identity(n=3, dtype=T)
+            Bj = wp.identity(n=3, dtype=T)
+            if wp.static(needs_B):
+                Bi = B[i]
+            gri = vec()
+            grj = vec()
+            if wp.static(antuono):
+                gri = grad_rho[i]
+            div = T(0.0)
+            gp = vec()
+            acc = vec()
+            drho_diff = T(0.0)
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+                hj = h[j]
+                inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
+                if inside:
+                    r = wp.sqrt(r2)
+                    if wp.static(gh):
+                        ghj = grad_h[j]
+                    if wp.static(needs_B):
+                        Bj = B[j]
+                    rhoj = rho[j]
+                    Vj = m[j] / rhoj
+                    vj = v[j]
+                    gdi, gdj = g_div(xij, r, hi, hj, ghi, ghj)
+                    gpi, gpj = g_p(xij, r, hi, hj, ghi, ghj)
+                    for c in range(wp.static(D)):
+                        div = div + Vj * pair_div(vi[c], vj[c], gdi, gdj, Bi, Bj)[c]
+                    gp = gp + Vj * pair_p(pi, p[j], gpi, gpj, Bi, Bj)
+                    hij = T(0.5) * (hi + hj)
+                    gw, gw_ = g_w(xij, r, hi, hj, ghi, ghj)
+                    if wp.static(laminar):
+                        vv = vj
+                        use = True
+                        if wp.static(walls):
+                            if j >= nf:
+                                if wp.static(no_slip):
+                                    vv = wall_v[j]
+                                else:
+                                    use = False
+                        if use:
+                            acc = acc + laminar_viscosity(m[j], rhoi, rhoj, phys.nu, xij, r2, hij, gw, vi - vv)
+                    if wp.static(artificial):
+                        acc = acc + artificial_viscosity(m[j], rhoi, rhoj, phys.alpha, phys.c0, xij, r2, hij, gw,
+                                                         vi - vj)
+                    if wp.static(molteni or antuono):
+                        if j < nf:
+                            if wp.static(antuono):
+                                grj = grad_rho[j]
+                            drho_diff = drho_diff + Vj * density_diffusion(rhoi, rhoj, gri, grj, xij, r2, gw)
+            a = acc - gp / rhoi
+            if wp.static(gravity):
+                a = a + phys.g
+            dv[i] = a
+            rate = -rhoi * div
+            if wp.static(molteni or antuono):
+                rate = rate + phys.delta * hi * phys.c0 * drho_diff
+            drho[i] = rate
+            bound = hi / (phys.c0 + wp.length(vi))
+            amag = wp.length(a)
+            if amag > T(0.0):
+                bound = wp.min(bound, wp.sqrt(hi / amag))
+            if wp.static(laminar):
+                bound = wp.min(bound, T(0.5) * hi * hi / phys.nu)
+            dt_bound[i] = bound
+
+    return interaction
+
+
+@functools.cache
+def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: bool):
+    """Adami et al. (2012): wall pressure, density and no-slip velocity extrapolated from the fluid."""
+    T, vec, _ = factory._types(dtype)
+    P = _params_struct(dtype)
+    ctx_t = factory.neighbour_context(dtype)
+    neighbour_test = factory.neighbour_test_func(dtype, periodic)
+    kf = kernel_functions(kernel, dim, dtype)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def wall_state(ctx: ctx_t, nf: int, phys: P, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+                   rho: wp.array(dtype=T), p: wp.array(dtype=T), h: wp.array(dtype=T), wall_v: wp.array(dtype=vec)):
+        k = wp.tid()
+        i = nf + k
+        xi = x[i]
+        hi = h[i]
+        sw = T(0.0)
+        spw = T(0.0)
+        srr = vec()
+        sv = vec()
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            if j < nf:
+                inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], h[j])
+                if inside:
+                    Wij = kf.W(wp.sqrt(r2), T(0.5) * (hi + h[j]))
+                    sw = sw + Wij
+                    spw = spw + p[j] * Wij
+                    srr = srr + (rho[j] * Wij) * xij
+                    sv = sv + Wij * v[j]
+        pw = phys.p_bg
+        vt = v[i]
+        if sw > T(1.0e-12):
+            pw = spw
+            if wp.static(gravity):
+                pw = pw + wp.dot(phys.g, srr)
+            pw = pw / sw
+            vt = sv / sw
+        if phys.wall_clamp != 0:
+            pw = wp.max(pw, phys.p_bg)
+        p[i] = pw
+        rho[i] = phys.rho0 * wp.pow(wp.max((pw - phys.p_bg) / phys.B + T(1.0), T(1.0e-6)), T(1.0) / phys.gamma)
+        wall_v[i] = T(2.0) * v[i] - vt
+
+    return wall_state
+
+
+@functools.cache
+def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_surface: bool):
+    """delta+ SPH particle shifting (Sun et al. 2017): dx_i = -4 dt U h sum_j [1 + R (W_ij/W(dx))^4] gradW_ij V_j,
+    R = 0.2 (CFL Ma (2h)^2 with CFL Ma = dt U / h). With a free surface the normal part is removed where the
+    position divergence sum_j V_j (x_j - x_i).gradW_ij falls below d - 0.5 (normal: -sum_j V_j gradW_ij)."""
+    T, vec, _ = factory._types(dtype)
+    ctx_t = factory.neighbour_context(dtype)
+    neighbour_test = factory.neighbour_test_func(dtype, periodic)
+    kf = kernel_functions(kernel, dim, dtype)
+    g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def shift(ctx: ctx_t, nf: int, clock: wp.array(dtype=T), U: T, dx: T, x: wp.array(dtype=vec),
+              m: wp.array(dtype=T), rho: wp.array(dtype=T), h: wp.array(dtype=T), out: wp.array(dtype=vec)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        if i < nf:
+            xi = x[i]
+            hi = h[i]
+            s = vec()
+            m0 = vec()
+            divr = T(0.0)
+            Wdx = kf.W(dx, hi)
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+                hj = h[j]
+                inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
+                if inside:
+                    r = wp.sqrt(r2)
+                    gw, gw_ = g_w(xij, r, hi, hj, vec(), vec())
+                    Vj = m[j] / rho[j]
+                    q = kf.W(r, T(0.5) * (hi + hj)) / Wdx
+                    s = s + (Vj * (T(1.0) + T(0.2) * q * q * q * q)) * gw
+                    if wp.static(free_surface):
+                        m0 = m0 + Vj * gw
+                        divr = divr - Vj * wp.dot(xij, gw)
+            d = -(T(4.0) * clock[1] * U * hi) * s
+            if wp.static(free_surface):
+                if divr < T(dim) - T(0.5):
+                    nm = wp.length(m0)
+                    if nm > T(0.0):
+                        nrm = -m0 / nm
+                        d = d - wp.dot(d, nrm) * nrm
+            lim = T(0.2) * dx  # never move a particle by more than a fifth of the spacing in one step
+            ld = wp.length(d)
+            if ld > lim:
+                d = d * (lim / ld)
+            out[i] = d
+
+    return shift
+
+
+@functools.cache
+def step_kernels(dtype: str, periodic: tuple):
+    T, vec, _ = factory._types(dtype)
+    P = _params_struct(dtype)
+    per = tuple(periodic) + (False,) * (3 - len(periodic))
+
+    @wp.func
+    def wrap(xn: vec, lo: vec, L: vec):
+        if wp.static(per[0]):
+            xn[0] = lo[0] + wp.mod(wp.mod(xn[0] - lo[0], L[0]) + L[0], L[0])
+        if wp.static(per[1]):
+            xn[1] = lo[1] + wp.mod(wp.mod(xn[1] - lo[1], L[1]) + L[1], L[1])
+        if wp.static(per[2]):
+            xn[2] = lo[2] + wp.mod(wp.mod(xn[2] - lo[2], L[2]) + L[2], L[2])
+        return xn
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def shift_positions(x: wp.array(dtype=vec), d: wp.array(dtype=vec), lo: vec, L: vec):
+        i = wp.tid()
+        x[i] = wrap(x[i] + d[i], lo, L)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def eos(phys: P, rho: wp.array(dtype=T), p: wp.array(dtype=T)):
+        i = wp.tid()
+        p[i] = phys.B * (wp.pow(rho[i] / phys.rho0, phys.gamma) - T(1.0)) + phys.p_bg
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def update(clock: wp.array(dtype=T), cx: T, cv: T, x0: wp.array(dtype=vec), v0: wp.array(dtype=vec),
+               r0: wp.array(dtype=T), ux: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=T),
+               lo: vec, L: vec, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T)):
+        # x = x0 + cx dt ux, v = v0 + cv dt dv, rho = r0 + cv dt drho (the building block of every integrator)
+        i = wp.tid()
+        dt = clock[1]
+        x[i] = wrap(x0[i] + (cx * dt) * ux[i], lo, L)
+        v[i] = v0[i] + (cv * dt) * dv[i]
+        rho[i] = r0[i] + cv * dt * drho[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def accumulate(clock: wp.array(dtype=T), c: T, ux: wp.array(dtype=vec), dv: wp.array(dtype=vec),
+                   drho: wp.array(dtype=T), ax: wp.array(dtype=vec), av: wp.array(dtype=vec), ar: wp.array(dtype=T)):
+        i = wp.tid()
+        dt = clock[1]
+        ax[i] = ax[i] + (c * dt) * ux[i]
+        av[i] = av[i] + (c * dt) * dv[i]
+        ar[i] = ar[i] + c * dt * drho[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def health(nf: int, rho0: T, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T),
+               clock: wp.array(dtype=T), counter: wp.array(dtype=wp.int32), fail_step: wp.array(dtype=wp.int32),
+               fail_code: wp.array(dtype=wp.int32), fail_time: wp.array(dtype=T), fail_value: wp.array(dtype=T)):
+        # codes: 1 non-finite position, 2 non-finite velocity, 3 density outside [0.5, 2] rho0
+        i = wp.tid()
+        if fail_step[i] == 0:
+            code = int(0)
+            val = rho[i]
+            if not (wp.isfinite(x[i][0]) and wp.isfinite(x[i][1]) and wp.isfinite(x[i][2])):
+                code = 1
+                val = x[i][0]
+            elif not (wp.isfinite(v[i][0]) and wp.isfinite(v[i][1]) and wp.isfinite(v[i][2])):
+                code = 2
+                val = v[i][0]
+            elif not (rho[i] > T(0.5) * rho0 and rho[i] < T(2.0) * rho0):
+                code = 3
+            if code != 0:
+                fail_step[i] = counter[0]
+                fail_code[i] = code
+                fail_time[i] = clock[0]
+                fail_value[i] = val
+
+    return eos, update, accumulate, health, shift_positions
+
+
+FAILURE_FIELDS = {1: ("position", "non-finite"), 2: ("velocity", "non-finite"),
+                  3: ("density", "density outside [0.5, 2] rho0")}
+
+
+class WCSPHSetup:
+    """What a case hands the scheme: fluid and wall particles, physics terms and constants."""
+
+    def __init__(self, dim, fluid_x, fluid_v, rho0, dx, wall_x=None, wall_v=None, box=None, periodic=None,
+                 gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
+                 no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
+                 free_surface=False, U_ref=1.0):
+        self.dim = int(dim)
+        self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
+        self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
+        self.wall_x = (np.zeros((0, self.dim)) if wall_x is None else
+                       np.asarray(wall_x, dtype=np.float64).reshape(-1, self.dim))
+        self.wall_v = np.zeros_like(self.wall_x) if wall_v is None else np.asarray(wall_v, dtype=np.float64)
+        self.rho0, self.dx = float(rho0), float(dx)
+        self.fluid_rho = (np.full(len(self.fluid_x), self.rho0) if fluid_rho is None else
+                          np.asarray(fluid_rho, dtype=np.float64))
+        self.box = None if box is None else np.asarray(box, dtype=np.float64)
+        self.periodic = tuple(periodic) if periodic is not None else (False,) * self.dim
+        self.gravity = None if gravity is None else np.asarray(gravity, dtype=np.float64)
+        self.nu, self.alpha, self.c0, self.gamma, self.p_bg = float(nu), float(alpha), float(c0), float(gamma), \
+            float(p_bg)
+        if diffusion not in ("none", "molteni", "antuono"):
+            raise InputError(f"diffusion must be 'none', 'molteni' or 'antuono', got {diffusion!r}")
+        self.diffusion, self.delta, self.no_slip, self.wall_clamp = diffusion, float(delta), bool(no_slip), \
+            bool(wall_clamp)
+        self.gravity_ramp = float(gravity_ramp)
+        self.reference = reference or {}
+        self.shifting, self.free_surface, self.U_ref = bool(shifting), bool(free_surface), float(U_ref)
+
+    def terms(self) -> tuple:
+        t = []
+        if self.gravity is not None and np.any(self.gravity != 0):
+            t.append("gravity")
+        if self.nu > 0:
+            t.append("laminar_viscosity")
+        if self.alpha > 0:
+            t.append("artificial_viscosity")
+        if self.diffusion != "none":
+            t.append(f"diffusion_{self.diffusion}")
+        if len(self.wall_x):
+            t.append("walls")
+            if self.no_slip and self.nu > 0:
+                t.append("no_slip")
+        if self.shifting:
+            t.append("shifting_free_surface" if self.free_surface else "shifting")
+        return tuple(t)
+
+
+def block(lo, hi, dx, dim):
+    """Cell-centred lattice points filling the box [lo, hi] (per-axis)."""
+    axes = [np.arange(lo[a] + 0.5 * dx, hi[a] - 1e-9 * dx, dx) for a in range(dim)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in mesh], axis=1)
+
+
+def walls_around(lo, hi, dx, layers, dim, sides):
+    """Wall particles in `layers` rows outside the faces of [lo, hi] named in sides (e.g. 'left','right','bottom',
+    'top'), corners included."""
+    glo = [lo[a] - (layers * dx if (a == 0 and "left" in sides) or (a == 1 and "bottom" in sides) else 0.0)
+           for a in range(dim)]
+    ghi = [hi[a] + (layers * dx if (a == 0 and "right" in sides) or (a == 1 and "top" in sides) else 0.0)
+           for a in range(dim)]
+    pts = block(glo, ghi, dx, dim)
+    inside = np.all((pts > np.asarray(lo)[:dim]) & (pts < np.asarray(hi)[:dim]), axis=1)
+    return pts[~inside]
+
+
+# --------------------------------------------------------------------------------------------------- run
+
+
+def _check_operators(ops: dict, params: dict) -> None:
+    div, grad = operator_info(ops["divergence"]), operator_info(ops["pressure_gradient"])
+    if not div.exact_constant and not params["allow_pairing"]:
+        raise InputError(
+            f"divergence operator {div.name!r} is not exact for constants: a uniform velocity would change the "
+            f"density (continuity needs the difference form); use 'classic', 'renormalised' or 'lacome_strong', "
+            f"or pass allow_pairing=True to run it anyway (recorded in the result)")
+    if not grad.conservative and not params["allow_pairing"]:
+        raise InputError(
+            f"pressure-gradient operator {grad.name!r} is not conservative: momentum would not be conserved; use "
+            f"'conservative' (the adjoint of 'classic'), 'renormalised_conservative' or 'lacome', or pass "
+            f"allow_pairing=True to run it anyway (recorded in the result)")
+    if params["integrator"] not in ("verlet", "predictor_corrector", "rk4"):
+        raise InputError(f"integrator must be 'verlet', 'predictor_corrector' or 'rk4', got {params['integrator']!r}")
+
+
+def run(case, params: dict, ops: dict) -> RunResult:
+    t_wall0 = time.perf_counter()
+    init()
+    dtype = resolve_dtype(params["dtype"])
+    device = resolve_device(params["device"])
+    kname = params["kernel"]
+    K = get_kernel(kname)
+    setup = case.setup(params)
+    dim = setup.dim
+    T, vec, mat = factory._types(dtype)
+    npt = numpy_dtype(dtype)
+    nf, nw = len(setup.fluid_x), len(setup.wall_x)
+    n = nf + nw
+    dx = setup.dx
+    hval = float(params["h_factor"]) * dx
+    pad = lambda a: np.pad(a, ((0, 0), (0, 3 - a.shape[1])))  # noqa: E731
+    xs = np.concatenate([setup.fluid_x, setup.wall_x]) if nw else setup.fluid_x
+    vs = np.concatenate([setup.fluid_v, setup.wall_v]) if nw else setup.fluid_v
+    x = wp.array(pad(xs).astype(npt), dtype=vec, device=device)
+    v = wp.array(pad(vs).astype(npt), dtype=vec, device=device)
+    rho = wp.array(np.concatenate([setup.fluid_rho, np.full(nw, setup.rho0)]).astype(npt), dtype=T, device=device)
+    m = wp.array(np.full(n, setup.rho0 * dx**dim).astype(npt), dtype=T, device=device)
+    h = wp.array(np.full(n, hval).astype(npt), dtype=T, device=device)
+    p = wp.zeros(n, dtype=T, device=device)
+    wall_v = wp.zeros(n, dtype=vec, device=device)
+    terms = setup.terms()
+    periodic = tuple(setup.periodic)
+    box = setup.box
+    lo = vec(*(list(box[:, 0]) + [0.0] * (3 - dim))) if box is not None else vec()
+    L = vec(*(list(box[:, 1] - box[:, 0]) + [1.0] * (3 - dim))) if box is not None else vec(1.0, 1.0, 1.0)
+    extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
+    grid = NeighbourGrid(x, dim, K.support * hval, K.support, box, periodic, dtype, device, extent=extent)
+    ctx = grid.context
+
+    phys = _params_struct(dtype)()
+    g = np.zeros(3)
+    if setup.gravity is not None:
+        g[:dim] = setup.gravity
+    phys.g = vec(*g)
+    phys.nu, phys.alpha, phys.delta, phys.c0 = T(setup.nu), T(setup.alpha), T(setup.delta), T(setup.c0)
+    phys.rho0, phys.gamma, phys.p_bg = T(setup.rho0), T(setup.gamma), T(setup.p_bg)
+    phys.B = T(setup.rho0 * setup.c0**2 / setup.gamma)
+    phys.wall_clamp = int(setup.wall_clamp)
+
+    t_c0 = time.perf_counter()
+    sd, sp = operator_info(ops["divergence"]), operator_info(ops["pressure_gradient"])
+    inter = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms)
+    eos, update, accumulate, health, shift_positions = step_kernels(dtype, periodic)
+    partial, choose = timestep.clock_kernels(dtype, "min")
+    kernels = [inter, eos, update, accumulate, health, partial, choose]
+    wallk = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if nw else None
+    needs_B = sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms
+    corr = factory.correction_kernel(kname, dim, periodic, dtype) if needs_B else None
+    grho = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) if "diffusion_antuono" in terms \
+        else None
+    ghk = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) \
+        if (sd.needs_grad_h or sp.needs_grad_h) else None
+    shiftk = shifting_kernel(kname, dim, dtype, periodic, setup.free_surface) if setup.shifting else None
+    for k in kernels + [k for k in (wallk, corr, grho, ghk, shiftk) if k is not None]:
+        wp.load_module(k.module, device=device)
+    compile_time = time.perf_counter() - t_c0
+
+    dvw = wp.zeros(n, dtype=vec, device=device)
+    drho = wp.zeros(n, dtype=T, device=device)
+    bound = wp.zeros(n, dtype=T, device=device)
+    B = wp.zeros(n if needs_B else 1, dtype=mat, device=device)
+    flag = wp.zeros(n, dtype=wp.int32, device=device)
+    grad_rho = wp.zeros(n if grho is not None else 1, dtype=vec, device=device)
+    grad_rho2 = wp.zeros((n, 1), dtype=vec, device=device) if grho is not None else None
+    grad_h = wp.zeros(n if ghk is not None else 1, dtype=vec, device=device)
+    grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if ghk is not None else None
+    no_vec = wp.zeros(1, dtype=vec, device=device)
+    det_min, cond_max = T(1e-6), T(1e3)
+    nb = timestep.blocks(nf)
+    partials = wp.zeros(nb, dtype=T, device=device)
+    clock = wp.zeros(3, dtype=T, device=device)
+    counter = wp.zeros(1, dtype=wp.int32, device=device)
+    fail_step = wp.zeros(nf, dtype=wp.int32, device=device)
+    fail_code = wp.zeros(nf, dtype=wp.int32, device=device)
+    fail_time = wp.zeros(nf, dtype=T, device=device)
+    fail_value = wp.zeros(nf, dtype=T, device=device)
+    # integrator storage
+    x0, v0, r0 = (wp.zeros(n, dtype=vec, device=device), wp.zeros(n, dtype=vec, device=device),
+                  wp.zeros(n, dtype=T, device=device))
+    shift_dx = wp.zeros(n, dtype=vec, device=device)
+    ax, av, ar = (wp.zeros(n, dtype=vec, device=device), wp.zeros(n, dtype=vec, device=device),
+                  wp.zeros(n, dtype=T, device=device))
+    cfl = float(params["cfl"])
+    t_end = float(params["t_end"])
+    ramp = setup.gravity_ramp
+    g_full = g.copy()
+
+    def rates():
+        """Neighbours, EOS, walls, corrections, then the fused interaction: dv, drho, dt bounds."""
+        grid.build(x)
+        wp.launch(eos, dim=nf, inputs=[phys, rho, p], device=device)
+        if wallk is not None:
+            wp.launch(wallk, dim=nw, inputs=[ctx, nf, phys, x, v, rho, p, h, wall_v], device=device)
+        if corr is not None:
+            wp.launch(corr, dim=n, inputs=[ctx, x, m, h, no_vec, det_min, cond_max, B, flag], device=device)
+        if ghk is not None:
+            wp.launch(ghk, dim=n, inputs=[ctx, x, _volumes(), h, no_vec, B, h.reshape((n, 1)), grad_h2], device=device)
+            wp.copy(grad_h, grad_h2.reshape((n,)))
+        if grho is not None:
+            wp.launch(grho, dim=n, inputs=[ctx, x, _volumes(), h, no_vec, B, rho.reshape((n, 1)), grad_rho2],
+                      device=device)
+            wp.copy(grad_rho, grad_rho2.reshape((n,)))
+        wp.launch(inter, dim=n, inputs=[ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
+                                        bound], device=device)
+
+    vol = wp.zeros(n, dtype=T, device=device)
+
+    def _volumes():
+        wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, vol], device=device)
+        return vol
+
+    def pick_dt():
+        wp.launch(partial, dim=nb, inputs=[bound, nf, partials], device=device)
+        wp.launch(choose, dim=1, inputs=[partials, nb, T(cfl), T(float(params["dt_max"])), T(1.1), T(t_end), clock,
+                                         counter], device=device)
+
+    def upd(cx, cv, xb, vb, rb, ux, out=(None, None, None)):
+        xo, vo, ro = out
+        wp.launch(update, dim=nf, inputs=[clock, T(cx), T(cv), xb, vb, rb, ux, dvw, drho, lo, L, xo or x, vo or v,
+                                          ro or rho], device=device)
+
+    def save():
+        wp.copy(x0, x)
+        wp.copy(v0, v)
+        wp.copy(r0, rho)
+
+    integ = params["integrator"]
+
+    def step():
+        if integ == "verlet":
+            # symplectic position Verlet (the DualSPHysics form): a half step with the last rates, one evaluation
+            # at the half step, then u^{n+1} = u^n + dt a_1/2, rho^{n+1} = rho^n + dt drho_1/2,
+            # x^{n+1} = x_1/2 + dt/2 u^{n+1}
+            pick_dt()
+            save()
+            upd(0.5, 0.5, x0, v0, r0, v0)
+            rates()
+            upd(0.0, 1.0, x, v0, r0, v)
+            upd(0.5, 0.0, x, v, rho, v)
+        elif integ == "predictor_corrector":
+            rates()
+            pick_dt()
+            save()
+            upd(0.5, 0.5, x0, v0, r0, v0)
+            rates()
+            upd(1.0, 1.0, x0, v0, r0, v)
+        else:  # classical RK4
+            rates()
+            pick_dt()
+            save()
+            wp.copy(ax, x0)
+            wp.copy(av, v0)
+            wp.copy(ar, r0)
+            for c_stage, c_acc in ((0.5, 1.0 / 6.0), (0.5, 1.0 / 3.0), (1.0, 1.0 / 3.0), (None, 1.0 / 6.0)):
+                wp.launch(accumulate, dim=nf, inputs=[clock, T(c_acc), v, dvw, drho, ax, av, ar], device=device)
+                if c_stage is None:
+                    break
+                upd(c_stage, c_stage, x0, v0, r0, v)
+                rates()
+            wp.copy(x, ax)
+            wp.copy(v, av)
+            wp.copy(rho, ar)
+            upd(0.0, 0.0, x, v, rho, v)  # wraps periodic positions
+        if shiftk is not None:
+            grid.build(x)
+            wp.launch(shiftk, dim=n, inputs=[ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx],
+                      device=device)
+            wp.launch(shift_positions, dim=nf, inputs=[x, shift_dx, lo, L], device=device)
+        wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), x, v, rho, clock, counter, fail_step, fail_code,
+                                          fail_time, fail_value], device=device)
+
+    def set_gravity(t):
+        if ramp > 0 and "gravity" in terms:  # Adami (2012) eq. 13: g ramped over t_damp
+            f = 0.5 * (math.sin(math.pi * (min(t / ramp, 1.0) - 0.5)) + 1.0)
+            phys.g = vec(*(g_full * f))
+
+    set_gravity(0.0)
+    rates()
+    fallbacks = int(flag.numpy()[:n].sum()) if corr is not None else 0
+    diag = {k: [] for k in ("t", "dt", "mass", "kinetic_energy", "max_velocity", "density_min", "density_max",
+                            "momentum_x", "momentum_y", "momentum_z", "front_x")}
+    mass_w = m.numpy()[:nf].astype(np.float64)
+
+    def record():
+        xx = x.numpy()[:nf, :dim].astype(np.float64)
+        vv = v.numpy()[:nf, :dim].astype(np.float64)
+        rr = rho.numpy()[:nf].astype(np.float64)
+        c = clock.numpy()
+        diag["t"].append(float(c[0]))
+        diag["dt"].append(float(c[2]))
+        diag["mass"].append(float(mass_w.sum()))
+        diag["kinetic_energy"].append(float(0.5 * np.sum(mass_w * np.sum(vv**2, axis=1))))
+        diag["max_velocity"].append(float(np.sqrt(np.sum(vv**2, axis=1)).max()))
+        diag["density_min"].append(float(rr.min()))
+        diag["density_max"].append(float(rr.max()))
+        mom = (mass_w[:, None] * vv).sum(axis=0)
+        for a, k in enumerate(("momentum_x", "momentum_y", "momentum_z")):
+            diag[k].append(float(mom[a]) if a < dim else 0.0)
+        diag["front_x"].append(float(xx[:, 0].max()))
+
+    def fields_now():
+        xx = x.numpy()[:nf, :dim].astype(np.float64)
+        vv = v.numpy()[:nf, :dim].astype(np.float64)
+        return {"x": xx, "velocity": vv, "density": rho.numpy()[:nf].astype(np.float64),
+                "pressure": p.numpy()[:nf].astype(np.float64), "mass": mass_w.copy(),
+                "smoothing_length": np.full(nf, hval)}
+
+    record()
+    chunk = max(1, int(params["diag_every"]))
+    max_steps = int(params["max_steps"]) if params["max_steps"] else 0
+    status, failure = "ok", None
+    last = fields_now()
+    last_t = 0.0
+    steps_done = 0
+    show = bool(params["progress"]) and sys.stderr.isatty()
+    t_loop = time.perf_counter()
+    while True:
+        nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
+        for _ in range(nstep):
+            step()
+        steps_done += nstep
+        seen = fail_step.numpy()
+        tnow, _, dtnow = (float(c) for c in clock.numpy())
+        if seen.any():
+            first = np.where(seen > 0, seen, np.iinfo(np.int32).max)
+            k = int(np.argmin(first))
+            fld, why = FAILURE_FIELDS[int(fail_code.numpy()[k])]
+            failure = {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
+                       "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
+            status = "failed"
+            break
+        if tnow < t_end and dtnow < float(params["dt_min"]):
+            failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": int(np.argmin(bound.numpy()[:nf])),
+                       "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
+            status = "failed"
+            break
+        record()
+        last = fields_now()
+        last_t = tnow
+        set_gravity(tnow)
+        if show:
+            sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps   ")
+        if tnow >= t_end or (max_steps and steps_done >= max_steps):
+            break
+    if show:
+        sys.stderr.write("\n")
+    wp.synchronize_device(device)
+    loop_time = time.perf_counter() - t_loop
+    steps = int(counter.numpy()[0]) if failure is None else failure["step"]
+    res = RunResult(case=case.name, scheme="wcsph", operators=dict(ops), params=dict(params), status=status,
+                    failure=failure, steps=steps, time=failure["time"] if failure else float(clock.numpy()[0]),
+                    particles=nf, wall_time_s=time.perf_counter() - t_wall0, compile_time_s=compile_time,
+                    particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=last,
+                    diagnostics={k: np.asarray(val) for k, val in diag.items()})
+    res.params["device"] = device
+    passes = ["eos"] + (["walls"] if wallk else []) + (["correction matrix"] if corr else []) + \
+        (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
+        (["shifting"] if shiftk else [])
+    res.summary = {"dim": dim, "terms": list(terms), "passes": passes, "integrator": integ,
+                   "wall_particles": nw, "correction_fallbacks": fallbacks, "h": hval, "c0": setup.c0,
+                   "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
+    if status == "ok":
+        res.errors = case.errors(res, params)
+    if params["output"]:
+        from warp_sph import io as run_io
+
+        run_io.write_result(res, params["output"], [])
+    return res
+
+
+@functools.cache
+def _volume_kernel(dtype: str):
+    T = factory._types(dtype)[0]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), out: wp.array(dtype=T)):
+        i = wp.tid()
+        out[i] = m[i] / rho[i]
+
+    return volume
+
+
+def _refuse_unsupported(ops, params):
+    _check_operators(ops, params)
+    for k in ("checkpoint", "restart"):
+        if params.get(k):
+            raise InputError(f"{k} is not supported by the wcsph scheme yet (the shallow_water scheme has it)")
+    if float(params.get("output_interval") or 0) > 0:
+        raise InputError("output_interval is not supported by the wcsph scheme yet; the final fields are written")
+
+
+SCHEME = SchemeSpec(
+    name="wcsph",
+    summary="weakly-compressible SPH (Tait EOS, continuity, delta-SPH, Adami walls), SPH-Flow style",
+    slots={"divergence": ("classic", "velocity divergence of the continuity equation"),
+           "pressure_gradient": ("conservative", "pressure gradient of the momentum equation")},
+    check_operators=_refuse_unsupported,
+    run=run,
+    params={
+        "kernel": ("wendland_c2", "smoothing kernel"),
+        "h_factor": (1.3, "smoothing length / dx"),
+        "integrator": ("verlet", "verlet (symplectic position Verlet), predictor_corrector or rk4"),
+        "cfl": (0.25, "dt = cfl * min_i min(h/(c0+|u|), sqrt(h/|a|), 0.5 h^2/nu)"),
+        "dt_max": (1.0, "largest time step"),
+        "dt_min": (1e-12, "a smaller time step before t_end is a failure"),
+        "max_steps": (0, "stop after this many steps (0: run to t_end)"),
+        "diag_every": (20, "steps between diagnostics and health checks"),
+        "allow_pairing": (False, "run an operator pairing the scheme would refuse (recorded in the result)"),
+    },
+)

@@ -1,0 +1,206 @@
+"""Verification cases of the weakly-compressible scheme (theory.md §5).
+
+taylor_green   2-D periodic vortex, Re = 100: velocity_l1 (PySPH's definition), decay_rate, decay_rate_error
+hydrostatic    tank with walls and (ramped) gravity: pressure_l2 against rho0 g (H - y), max_velocity
+poiseuille     periodic channel between no-slip plates with a body force: velocity_l2 against the start-up series
+dam_break      column a x 2a in a closed tank: front_error against Martin & Moyce (T <= 3)
+"""
+
+import numpy as np
+
+from warp_sph.simulation import CaseSpec
+from warp_sph_schemes.wcsph import WCSPHSetup, block, walls_around
+
+
+def _jitter(x, p, box=None, periodic=False):
+    j = float(p["jitter"])
+    if j:
+        rng = np.random.default_rng(int(p["seed"]))
+        x = x + rng.uniform(-j, j, x.shape) * float(p["dx"])
+        if periodic:
+            x = box[:, 0] + np.mod(x - box[:, 0], box[:, 1] - box[:, 0])
+    return x
+
+
+# -------------------------------------------------------------------------------------------- Taylor-Green
+
+
+def _tg_exact(x, t, Re, U=1.0):
+    b = -8 * np.pi**2 / Re
+    u = -U * np.exp(b * t) * np.cos(2 * np.pi * x[:, 0]) * np.sin(2 * np.pi * x[:, 1])
+    v = U * np.exp(b * t) * np.sin(2 * np.pi * x[:, 0]) * np.cos(2 * np.pi * x[:, 1])
+    return np.stack([u, v], axis=1), b
+
+
+def _tg_setup(p):
+    dx = float(p["dx"])
+    box = np.array([[0.0, 1.0], [0.0, 1.0]])
+    x = _jitter(block([0, 0], [1, 1], dx, 2), p, box, True)
+    vel, _ = _tg_exact(x, 0.0, float(p["Re"]))
+    c0 = float(p["c0"])
+    rho0 = 1.0
+    pres = -0.25 * rho0 * (np.cos(4 * np.pi * x[:, 0]) + np.cos(4 * np.pi * x[:, 1]))
+    gamma = float(p["gamma"])
+    Bc = rho0 * c0**2 / gamma
+    rho = rho0 * (pres / Bc + 1.0) ** (1.0 / gamma)
+    pbg = float(p["p_bg"])
+    return WCSPHSetup(2, x, vel, rho0, dx, box=box, periodic=(True, True), nu=1.0 / float(p["Re"]),
+                      alpha=float(p["alpha"]), c0=c0, gamma=gamma, diffusion=p["diffusion"], fluid_rho=rho, p_bg=pbg,
+                      shifting=bool(p["shifting"]), U_ref=1.0)
+
+
+def _tg_errors(res, p):
+    Re = float(p["Re"])
+    ue, b = _tg_exact(res.fields["x"], res.time, Re)
+    sp = np.linalg.norm(res.fields["velocity"], axis=1)
+    se = np.linalg.norm(ue, axis=1)
+    d = res.diagnostics
+    t, vmax = d["t"], d["max_velocity"]
+    sel = t > 0.1 * t[-1]
+    fit = float(np.polyfit(t[sel], np.log(vmax[sel]), 1)[0]) if sel.sum() >= 2 else float("nan")
+    return {"velocity_l1": float(np.mean(np.abs(sp - se)) / np.mean(se)), "decay_rate": fit,
+            "decay_rate_exact": b, "decay_rate_error": abs(fit - b) / abs(b)}
+
+
+TAYLOR_GREEN = CaseSpec(
+    name="taylor_green", scheme="wcsph",
+    summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",
+    params={"dx": (0.02, "particle spacing"), "t_end": (1.0, "end time"), "Re": (100.0, "Reynolds number (U=L=1)"),
+            "c0": (10.0, "artificial sound speed (10 U)"), "gamma": (7.0, "EOS exponent"),
+            "alpha": (0.0, "Monaghan artificial viscosity"), "diffusion": ("none", "none, molteni or antuono"),
+            "p_bg": (0.0, "background pressure (keeps p > 0 against the tensile instability)"),
+            "shifting": (True, "delta+ particle shifting (regularises the Lagrangian particle distribution)")},
+    setup=_tg_setup, errors=_tg_errors, error_names=("velocity_l1", "decay_rate", "decay_rate_error"),
+    reference="Taylor & Green (1937); PySPH taylor_green.py; theory.md §5")
+
+
+# --------------------------------------------------------------------------------------------- hydrostatic
+
+
+def _hs_setup(p):
+    dx = float(p["dx"])
+    Lx, H, g = float(p["Lx"]), float(p["H"]), float(p["g"])
+    fluid = block([0, 0], [Lx, H], dx, 2)
+    layers = 3
+    walls = walls_around([0, 0], [Lx, H + 0.2 * H], dx, layers, 2, ("left", "right", "bottom"))
+    c0 = float(p["c0"]) * np.sqrt(g * H)
+    U = np.sqrt(g * H)
+    nu = U * float(p["Ly"]) / float(p["Re"]) if float(p["Re"]) > 0 else 0.0
+    return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, gravity=[0.0, -g], nu=nu,
+                      alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], gravity_ramp=float(p["t_damp"]),
+                      reference={"H": H, "g": g})
+
+
+def _hs_errors(res, p):
+    H, g = float(p["H"]), float(p["g"])
+    y = res.fields["x"][:, 1]
+    pref = 1.0 * g * (H - y)
+    err = res.fields["pressure"] - pref
+    return {"pressure_l2": float(np.sqrt(np.mean(err**2)) / (1.0 * g * H)),
+            "max_velocity": float(np.max(np.linalg.norm(res.fields["velocity"], axis=1)))}
+
+
+HYDROSTATIC = CaseSpec(
+    name="hydrostatic", scheme="wcsph",
+    summary="water at rest in a tank (Adami 2012 §6): pressure against rho0 g (H - y), spurious velocity",
+    params={"dx": (0.05, "particle spacing"), "t_end": (5.0, "end time"), "Lx": (2.0, "tank width"),
+            "Ly": (1.0, "tank height (viscosity scale)"), "H": (0.9, "water depth"), "g": (1.0, "gravity"),
+            "c0": (10.0, "sound speed / sqrt(g H)"), "Re": (100.0, "Reynolds number for nu = U Ly / Re (0: inviscid)"),
+            "alpha": (0.0, "artificial viscosity"), "diffusion": ("antuono", "density diffusion"),
+            "t_damp": (1.0, "gravity ramp time")},
+    setup=_hs_setup, errors=_hs_errors, error_names=("pressure_l2", "max_velocity"),
+    reference="Adami, Hu & Adams (2012); PySPH hydrostatic_tank.py")
+
+
+# ---------------------------------------------------------------------------------------------- Poiseuille
+
+
+def poiseuille_series(y, t, F, nu, L, terms=200):
+    u = F / (2 * nu) * y * (L - y)
+    for k in range(terms):
+        n = 2 * k + 1
+        u -= 4 * F * L**2 / (nu * np.pi**3 * n**3) * np.sin(n * np.pi * y / L) * np.exp(-(n**2) * np.pi**2 * nu * t / L**2)
+    return u
+
+
+def _pf_setup(p):
+    dx = float(p["dx"])
+    L = float(p["L"])
+    Lx = max(8 * dx * 1.3 * 2 / 2, 0.4 * L)
+    Lx = dx * np.ceil(Lx / dx)
+    fluid = block([0, 0], [Lx, L], dx, 2)
+    layers = 3
+    lower = block([0, -layers * dx], [Lx, 0], dx, 2)
+    upper = block([0, L], [Lx, L + layers * dx], dx, 2)
+    walls = np.concatenate([lower, upper])
+    F, nu = float(p["F"]), float(p["nu"])
+    umax = F * L**2 / (8 * nu)
+    c0 = max(float(p["c0"]), 10 * umax, np.sqrt(nu * umax / (L * 0.01)), np.sqrt(F * L / 0.01))
+    box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
+    return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, box=box, periodic=(True, False),
+                      gravity=[F, 0.0], nu=nu, c0=c0, diffusion="none", reference={"umax": umax})
+
+
+def _pf_errors(res, p):
+    L, F, nu = float(p["L"]), float(p["F"]), float(p["nu"])
+    y = res.fields["x"][:, 1]
+    ue = poiseuille_series(y, res.time, F, nu, L)
+    umax = F * L**2 / (8 * nu)
+    return {"velocity_l2": float(np.sqrt(np.mean((res.fields["velocity"][:, 0] - ue) ** 2)) / umax),
+            "centreline_velocity": float(np.interp(L / 2, np.sort(y), res.fields["velocity"][np.argsort(y), 0])),
+            "centreline_exact": float(poiseuille_series(np.array([L / 2]), res.time, F, nu, L)[0])}
+
+
+POISEUILLE = CaseSpec(
+    name="poiseuille", scheme="wcsph",
+    summary="start-up Poiseuille flow between no-slip plates (periodic in x), series solution",
+    params={"dx": (0.05, "particle spacing"), "t_end": (0.5, "end time"), "L": (1.0, "channel width"),
+            "F": (8.0, "body force (peak velocity F L^2 / 8 nu)"), "nu": (1.0, "kinematic viscosity"),
+            "c0": (10.0, "minimum sound speed (raised by the Morris bounds)")},
+    setup=_pf_setup, errors=_pf_errors, error_names=("velocity_l2",),
+    reference="Morris, Fox & Zhu (1997); theory.md §5")
+
+
+# ----------------------------------------------------------------------------------------------- dam break
+
+#: Martin & Moyce (1952), a = 2.25 in: (T, Z) with T = t sqrt(2 g / a), Z = front / a
+MARTIN_MOYCE = np.array([(0.832, 1.217), (1.219, 1.474), (1.997, 2.292), (2.547, 2.995), (3.345, 4.134),
+                         (4.034, 4.944), (4.418, 5.881), (5.091, 6.980), (5.685, 7.945), (6.306, 8.966)])
+
+
+def _db_setup(p):
+    dx = float(p["dx"])
+    a, g = float(p["a"]), float(p["g"])
+    fluid = block([0, 0], [a, 2 * a], dx, 2)
+    tank = float(p["tank"]) * a
+    walls = walls_around([0, 0], [tank, tank], dx, 3, 2, ("left", "right", "bottom", "top"))
+    c0 = float(p["c0"]) * np.sqrt(2 * g * 2 * a)
+    return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, gravity=[0.0, -g],
+                      nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False,
+                      wall_clamp=True, reference={"a": a, "g": g})
+
+
+def _db_errors(res, p):
+    a, g = float(p["a"]), float(p["g"])
+    d = res.diagnostics
+    T = d["t"] * np.sqrt(2 * g / a)
+    Z = d["front_x"] / a
+    ref = MARTIN_MOYCE[MARTIN_MOYCE[:, 0] <= min(3.0, T[-1])]
+    out = {"T_end": float(T[-1])}
+    if len(ref):
+        Zs = np.interp(ref[:, 0], T, Z)
+        out["front_error"] = float(np.max(np.abs(Zs - ref[:, 1]) / ref[:, 1]))
+    return out
+
+
+DAM_BREAK = CaseSpec(
+    name="dam_break", scheme="wcsph",
+    summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
+    params={"dx": (0.03, "particle spacing"), "t_end": (0.7, "end time (T = t sqrt(2g/a) = 3.1)"),
+            "a": (1.0, "column width"), "g": (9.81, "gravity"), "tank": (4.0, "tank size / a"),
+            "c0": (10.0, "sound speed / sqrt(2 g 2a)"), "alpha": (0.1, "artificial viscosity"),
+            "nu": (0.0, "laminar viscosity"), "diffusion": ("molteni", "density diffusion")},
+    setup=_db_setup, errors=_db_errors, error_names=("front_error",),
+    reference="Martin & Moyce (1952); PySPH dam_break_2d.py; theory.md §5")
+
+CASES = [TAYLOR_GREEN, HYDROSTATIC, POISEUILLE, DAM_BREAK]
