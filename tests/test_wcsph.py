@@ -1,0 +1,111 @@
+"""The weakly-compressible scheme: quantitative checks on the verification cases (tolerances stated
+with the resolution that justifies them), conservation, operator pairing rules, only the needed terms
+compiled, failure reports."""
+
+import json
+
+import numpy as np
+import pytest
+
+import warp_sph
+from warp_sph import InputError, cli, factory
+
+
+def test_hydrostatic_tank_stays_at_rest():
+    # dx = 0.05 (36 x 18 fluid particles), h = 1.3 dx, c0 = 10 sqrt(gH): 15 acoustic periods (2H/c0 = 0.19 s)
+    # after the gravity ramp; measured: pressure error 1.3 % of rho g H, spurious speed 6e-4 sqrt(gH)
+    r = warp_sph.simulate("hydrostatic", dx=0.05, t_end=3.0)
+    assert r.status == "ok" and r.summary["wall_particles"] > 0
+    assert r.errors["pressure_l2"] < 0.03
+    assert r.errors["max_velocity"] < 5e-3 * np.sqrt(0.9)
+    assert np.ptp(r.diagnostics["mass"]) == 0.0
+
+
+@pytest.mark.parametrize("ops,tol", [(None, 0.2), ({"divergence": "renormalised",
+                                                    "pressure_gradient": "renormalised_conservative"}, 0.12)])
+def test_taylor_green_decay_rate(ops, tol):
+    # dx = 1/32 (1024 particles), Re = 100, t = 0.5: decay rate of max|u| within 20 % (default operators;
+    # measured 10 %) and 12 % (renormalised pair; measured 6 %) of -8 pi^2 / Re, with delta+ shifting
+    r = warp_sph.simulate("taylor_green", operators=ops, dx=1 / 32, t_end=0.5)
+    assert r.status == "ok"
+    assert r.errors["decay_rate_error"] < tol, r.errors
+    assert r.errors["velocity_l1"] < 0.1
+
+
+def test_poiseuille_start_up():
+    # dx = 0.05 (20 particles across), t = 0.3 (0.3 viscous times): L2 error below 5 % of the peak velocity
+    r = warp_sph.simulate("poiseuille", dx=0.05, t_end=0.3)
+    assert r.status == "ok" and r.errors["velocity_l2"] < 0.05
+    assert abs(r.errors["centreline_velocity"] - r.errors["centreline_exact"]) < 0.06 * r.errors["centreline_exact"]
+
+
+def test_dam_break_front_and_long_run():
+    # dx = 0.1 a (200 fluid particles): front within 15 % of Martin & Moyce up to T = 3 (measured 3 %), and the run
+    # continues past the impact on the far wall to T = 8 without blow-up
+    r = warp_sph.simulate("dam_break", dx=0.1, t_end=8 / np.sqrt(2 * 9.81))
+    assert r.status == "ok" and r.errors["T_end"] >= 7.99
+    assert r.errors["front_error"] < 0.15
+    assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])
+def test_momentum_conserved_in_a_periodic_box(integrator):
+    # closed periodic box, no walls, no body force: the conservative pressure gradient and the Morris and Monaghan
+    # pair terms are antisymmetric, so total momentum stays at round-off; mass (constant masses) is exact
+    r = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.05, jitter=0.1, alpha=0.05, integrator=integrator)
+    assert r.status == "ok"
+    d = r.diagnostics
+    scale = np.sum(r.fields["mass"]) * 1.0  # total mass x U
+    for k in ("momentum_x", "momentum_y"):
+        assert np.max(np.abs(d[k] - d[k][0])) <= 1e-12 * scale, k
+    assert np.ptp(d["mass"]) == 0.0
+
+
+def test_pairings_are_checked():
+    with pytest.raises(InputError, match="divergence operator 'conservative' is not exact for constants"):
+        warp_sph.simulate("taylor_green", operators={"divergence": "conservative"})
+    with pytest.raises(InputError, match="pressure-gradient operator 'classic' is not conservative"):
+        warp_sph.simulate("taylor_green", operators={"pressure_gradient": "classic"})
+    r = warp_sph.simulate("taylor_green", operators={"pressure_gradient": "classic"}, allow_pairing=True,
+                          dx=1 / 16, t_end=0.01)
+    assert r.status == "ok" and r.summary["allow_pairing"] is True and r.params["allow_pairing"] is True
+    with pytest.raises(InputError, match="integrator must be"):
+        warp_sph.simulate("taylor_green", integrator="euler")
+    with pytest.raises(InputError, match="checkpoint is not supported by the wcsph scheme yet"):
+        warp_sph.simulate("taylor_green", checkpoint="x.h5")
+
+
+def test_a_scene_compiles_only_what_it_needs():
+    from warp_sph_schemes import wcsph
+
+    tg = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.005)
+    hs = warp_sph.simulate("hydrostatic", dx=0.1, t_end=0.005)
+    assert "walls" not in tg.summary["passes"] and "walls" in hs.summary["passes"]
+    assert "gravity" not in tg.summary["terms"] and "walls" not in tg.summary["terms"]
+    assert {"gravity", "walls", "diffusion_antuono"} <= set(hs.summary["terms"])
+    src_tg = factory.generated_source(wcsph.interaction_kernel("classic", "conservative", "wendland_c2", 2,
+                                                               "float64", (True, True), tuple(tg.summary["terms"])))
+    src_hs = factory.generated_source(wcsph.interaction_kernel("classic", "conservative", "wendland_c2", 2,
+                                                               "float64", (False, False), tuple(hs.summary["terms"])))
+    assert "(var_phys).g" not in src_tg and "(var_phys).g" in src_hs  # gravity
+    assert "density_diffusion" not in src_tg and "density_diffusion" in src_hs
+    assert "artificial_viscosity" not in src_tg and "artificial_viscosity" not in src_hs
+    assert "laminar_viscosity" in src_tg
+
+
+def test_blow_up_is_reported():
+    r = warp_sph.simulate("dam_break", dx=0.1, cfl=5.0, t_end=0.3, diag_every=5)
+    assert r.status == "failed"
+    f = r.failure
+    assert f["step"] >= 1 and f["time"] > 0 and 0 <= f["particle"] < r.particles
+    assert f["field"] in ("density", "velocity", "position", "dt")
+    assert np.all(np.isfinite(r.fields["velocity"]))  # the last good state
+
+
+def test_cli_run_wcsph_json(capsys):
+    assert cli.main(["run", "taylor_green", "--divergence", "renormalised", "--pressure-gradient",
+                     "renormalised_conservative", "--dx", "0.0625", "--t-end", "0.02", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scheme"] == "wcsph" and out["operators"] == {"divergence": "renormalised",
+                                                             "pressure_gradient": "renormalised_conservative"}
+    assert {"velocity_l1", "decay_rate"} <= set(out["errors"]) and out["particles"] == 256
