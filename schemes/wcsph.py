@@ -368,7 +368,7 @@ class WCSPHSetup:
     def __init__(self, dim, fluid_x, fluid_v, rho0, dx, wall_x=None, wall_v=None, box=None, periodic=None,
                  gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
                  no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
-                 free_surface=False, U_ref=1.0):
+                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False):
         self.dim = int(dim)
         self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
         self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
@@ -390,6 +390,11 @@ class WCSPHSetup:
         self.gravity_ramp = float(gravity_ramp)
         self.reference = reference or {}
         self.shifting, self.free_surface, self.U_ref = bool(shifting), bool(free_surface), float(U_ref)
+        if density not in ("continuity", "summation"):
+            raise InputError(f"density must be 'continuity' or 'summation', got {density!r}")
+        self.density = density
+        self.fluid_m = None if fluid_m is None else np.asarray(fluid_m, dtype=np.float64)
+        self.variable_h = bool(variable_h)
 
     def terms(self) -> tuple:
         t = []
@@ -407,6 +412,10 @@ class WCSPHSetup:
                 t.append("no_slip")
         if self.shifting:
             t.append("shifting_free_surface" if self.free_surface else "shifting")
+        if self.density == "summation":
+            t.append("summation_density")
+        if self.variable_h:
+            t.append("variable_h")
         return tuple(t)
 
 
@@ -469,8 +478,16 @@ def run(case, params: dict, ops: dict) -> RunResult:
     x = wp.array(pad(xs).astype(npt), dtype=vec, device=device)
     v = wp.array(pad(vs).astype(npt), dtype=vec, device=device)
     rho = wp.array(np.concatenate([setup.fluid_rho, np.full(nw, setup.rho0)]).astype(npt), dtype=T, device=device)
-    m = wp.array(np.full(n, setup.rho0 * dx**dim).astype(npt), dtype=T, device=device)
-    h = wp.array(np.full(n, hval).astype(npt), dtype=T, device=device)
+    masses = np.full(n, setup.rho0 * dx**dim)
+    if setup.fluid_m is not None:
+        masses[:nf] = setup.fluid_m
+    hs = np.full(n, hval)
+    hf = float(params["h_factor"])
+    if setup.variable_h:  # h_i = h_factor (m_i / rho_i)^(1/d)
+        hs[:nf] = hf * (masses[:nf] / setup.fluid_rho) ** (1.0 / dim)
+    m = wp.array(masses.astype(npt), dtype=T, device=device)
+    h = wp.array(hs.astype(npt), dtype=T, device=device)
+    h_cap = 1.25 * float(hs.max())  # the grid covers R h_cap; h_i is kept below it
     p = wp.zeros(n, dtype=T, device=device)
     wall_v = wp.zeros(n, dtype=vec, device=device)
     terms = setup.terms()
@@ -479,7 +496,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
     lo = vec(*(list(box[:, 0]) + [0.0] * (3 - dim))) if box is not None else vec()
     L = vec(*(list(box[:, 1] - box[:, 0]) + [1.0] * (3 - dim))) if box is not None else vec(1.0, 1.0, 1.0)
     extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
-    grid = NeighbourGrid(x, dim, K.support * hval, K.support, box, periodic, dtype, device, extent=extent)
+    grid = NeighbourGrid(x, dim, K.support * (h_cap if setup.variable_h else hval), K.support, box, periodic, dtype,
+                         device, extent=extent)
     ctx = grid.context
 
     phys = _params_struct(dtype)()
@@ -499,14 +517,17 @@ def run(case, params: dict, ops: dict) -> RunResult:
     partial, choose = timestep.clock_kernels(dtype, "min")
     kernels = [inter, eos, update, accumulate, health, partial, choose]
     wallk = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if nw else None
-    needs_B = sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms
+    needs_B = (sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms or sd.needs_grad_h
+               or sp.needs_grad_h)  # renormalised density gradient and grad h need B
     corr = factory.correction_kernel(kname, dim, periodic, dtype) if needs_B else None
     grho = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) if "diffusion_antuono" in terms \
         else None
     ghk = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) \
         if (sd.needs_grad_h or sp.needs_grad_h) else None
     shiftk = shifting_kernel(kname, dim, dtype, periodic, setup.free_surface) if setup.shifting else None
-    for k in kernels + [k for k in (wallk, corr, grho, ghk, shiftk) if k is not None]:
+    sumk = summation_kernel(kname, dim, dtype, periodic) if setup.density == "summation" else None
+    hk = _h_kernel(dtype, dim) if setup.variable_h else None
+    for k in kernels + [k for k in (wallk, corr, grho, ghk, shiftk, sumk, hk) if k is not None]:
         wp.load_module(k.module, device=device)
     compile_time = time.perf_counter() - t_c0
 
@@ -541,28 +562,29 @@ def run(case, params: dict, ops: dict) -> RunResult:
     g_full = g.copy()
 
     def rates():
-        """Neighbours, EOS, walls, corrections, then the fused interaction: dv, drho, dt bounds."""
+        """Neighbours, density (summation), h, EOS, walls, corrections, then the fused interaction."""
         grid.build(x)
+        if sumk is not None:
+            wp.launch(sumk, dim=n, inputs=[ctx, nf, x, m, h, rho], device=device)
+        if hk is not None:
+            wp.launch(hk, dim=nf, inputs=[m, rho, T(hf), T(h_cap), h], device=device)
         wp.launch(eos, dim=nf, inputs=[phys, rho, p], device=device)
         if wallk is not None:
             wp.launch(wallk, dim=nw, inputs=[ctx, nf, phys, x, v, rho, p, h, wall_v], device=device)
+        if corr is not None or ghk is not None or grho is not None:
+            wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, vol], device=device)
         if corr is not None:
-            wp.launch(corr, dim=n, inputs=[ctx, x, m, h, no_vec, det_min, cond_max, B, flag], device=device)
+            wp.launch(corr, dim=n, inputs=[ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device=device)
         if ghk is not None:
-            wp.launch(ghk, dim=n, inputs=[ctx, x, _volumes(), h, no_vec, B, h.reshape((n, 1)), grad_h2], device=device)
+            wp.launch(ghk, dim=n, inputs=[ctx, x, vol, h, no_vec, B, h.reshape((n, 1)), grad_h2], device=device)
             wp.copy(grad_h, grad_h2.reshape((n,)))
         if grho is not None:
-            wp.launch(grho, dim=n, inputs=[ctx, x, _volumes(), h, no_vec, B, rho.reshape((n, 1)), grad_rho2],
-                      device=device)
+            wp.launch(grho, dim=n, inputs=[ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device=device)
             wp.copy(grad_rho, grad_rho2.reshape((n,)))
         wp.launch(inter, dim=n, inputs=[ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
                                         bound], device=device)
 
     vol = wp.zeros(n, dtype=T, device=device)
-
-    def _volumes():
-        wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, vol], device=device)
-        return vol
 
     def pick_dt():
         wp.launch(partial, dim=nb, inputs=[bound, nf, partials], device=device)
@@ -708,7 +730,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
                     particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=last,
                     diagnostics={k: np.asarray(val) for k, val in diag.items()})
     res.params["device"] = device
-    passes = ["eos"] + (["walls"] if wallk else []) + (["correction matrix"] if corr else []) + \
+    passes = (["summation density"] if sumk else []) + (["h from volume"] if hk else []) + ["eos"] + \
+        (["walls"] if wallk else []) + (["correction matrix"] if corr else []) + \
         (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
         (["shifting"] if shiftk else [])
     res.summary = {"dim": dim, "terms": list(terms), "passes": passes, "integrator": integ,
@@ -721,6 +744,44 @@ def run(case, params: dict, ops: dict) -> RunResult:
 
         run_io.write_result(res, params["output"], [])
     return res
+
+
+@functools.cache
+def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
+    """rho_i = sum_j m_j W_ij over every neighbour, self included (fluid particles; walls keep theirs)."""
+    T, vec, _ = factory._types(dtype)
+    ctx_t = factory.neighbour_context(dtype)
+    neighbour_test = factory.neighbour_test_func(dtype, periodic)
+    kf = kernel_functions(kernel, dim, dtype)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def summation(ctx: ctx_t, nf: int, x: wp.array(dtype=vec), m: wp.array(dtype=T), h: wp.array(dtype=T),
+                  rho: wp.array(dtype=T)):
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        if i < nf:
+            xi = x[i]
+            hi = h[i]
+            s = m[i] * kf.W(T(0.0), hi)
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+                hj = h[j]
+                inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
+                if inside:
+                    s = s + m[j] * kf.W(wp.sqrt(r2), T(0.5) * (hi + hj))
+            rho[i] = s
+
+    return summation
+
+
+@functools.cache
+def _h_kernel(dtype: str, dim: int):
+    T = factory._types(dtype)[0]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def h_from_volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), hf: T, h_cap: T, h: wp.array(dtype=T)):
+        i = wp.tid()
+        h[i] = wp.min(hf * wp.pow(m[i] / rho[i], T(1.0) / T(dim)), h_cap)
+
+    return h_from_volume
 
 
 @functools.cache

@@ -35,18 +35,29 @@ def _tg_exact(x, t, Re, U=1.0):
 def _tg_setup(p):
     dx = float(p["dx"])
     box = np.array([[0.0, 1.0], [0.0, 1.0]])
-    x = _jitter(block([0, 0], [1, 1], dx, 2), p, box, True)
+    ratio = float(p["graded"])
+    masses = None
+    if ratio > 1.0:  # variable resolution: a periodic graded lattice, h_i from the particle volume
+        from warp_sph import graded_lattice
+
+        g = graded_lattice(int(round(1.0 / dx)), 2, ratio=ratio, periodic=True)
+        x, vols = g.positions, g.volumes
+    else:
+        x = _jitter(block([0, 0], [1, 1], dx, 2), p, box, True)
+        vols = np.full(len(x), dx * dx)
     vel, _ = _tg_exact(x, 0.0, float(p["Re"]))
     c0 = float(p["c0"])
     rho0 = 1.0
     pres = -0.25 * rho0 * (np.cos(4 * np.pi * x[:, 0]) + np.cos(4 * np.pi * x[:, 1]))
     gamma = float(p["gamma"])
     Bc = rho0 * c0**2 / gamma
-    rho = rho0 * (pres / Bc + 1.0) ** (1.0 / gamma)
     pbg = float(p["p_bg"])
+    rho = rho0 * (pres / Bc + 1.0) ** (1.0 / gamma)
+    masses = rho * vols
     return WCSPHSetup(2, x, vel, rho0, dx, box=box, periodic=(True, True), nu=1.0 / float(p["Re"]),
                       alpha=float(p["alpha"]), c0=c0, gamma=gamma, diffusion=p["diffusion"], fluid_rho=rho, p_bg=pbg,
-                      shifting=bool(p["shifting"]), U_ref=1.0)
+                      shifting=bool(p["shifting"]), U_ref=1.0, density=p["density"], fluid_m=masses,
+                      variable_h=ratio > 1.0)
 
 
 def _tg_errors(res, p):
@@ -69,7 +80,9 @@ TAYLOR_GREEN = CaseSpec(
             "c0": (10.0, "artificial sound speed (10 U)"), "gamma": (7.0, "EOS exponent"),
             "alpha": (0.0, "Monaghan artificial viscosity"), "diffusion": ("none", "none, molteni or antuono"),
             "p_bg": (0.0, "background pressure (keeps p > 0 against the tensile instability)"),
-            "shifting": (True, "delta+ particle shifting (regularises the Lagrangian particle distribution)")},
+            "shifting": (True, "delta+ particle shifting (regularises the Lagrangian particle distribution)"),
+            "density": ("continuity", "continuity or summation"),
+            "graded": (1.0, "> 1: variable resolution (graded lattice, spacing ratio), h_i from the volume")},
     setup=_tg_setup, errors=_tg_errors, error_names=("velocity_l1", "decay_rate", "decay_rate_error"),
     reference="Taylor & Green (1937); PySPH taylor_green.py; theory.md §5")
 

@@ -109,3 +109,20 @@ def test_cli_run_wcsph_json(capsys):
     assert out["scheme"] == "wcsph" and out["operators"] == {"divergence": "renormalised",
                                                              "pressure_gradient": "renormalised_conservative"}
     assert {"velocity_l1", "decay_rate"} <= set(out["errors"]) and out["particles"] == 256
+
+
+@pytest.mark.parametrize("ops", [{"divergence": "lacome_strong", "pressure_gradient": "lacome"},
+                                 {"divergence": "classic", "pressure_gradient": "conservative"}])
+def test_variable_resolution_taylor_green(ops):
+    # graded periodic lattice (spacing ratio 1.5), h_i = 1.3 (m_i / rho_i)^(1/2): the Lacome pair with its grad h
+    # terms runs and decays at the right rate (measured 2 % at dx = 1/32, t = 0.3)
+    r = warp_sph.simulate("taylor_green", operators=ops, graded=1.5, dx=1 / 32, t_end=0.3)
+    assert r.status == "ok" and "variable_h" in r.summary["terms"]
+    assert ("grad h" in r.summary["passes"]) == (ops["pressure_gradient"] == "lacome")
+    assert r.errors["decay_rate_error"] < 0.1 and r.errors["velocity_l1"] < 0.06
+
+
+def test_summation_density():
+    r = warp_sph.simulate("taylor_green", density="summation", dx=1 / 32, t_end=0.3)
+    assert r.status == "ok" and "summation density" in r.summary["passes"]
+    assert r.errors["decay_rate_error"] < 0.15
