@@ -674,6 +674,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     status, failure = "ok", None
     last = {k: a.numpy().copy() for k, a in (("h", h), ("q", q), ("w", w), ("x", x))}
     last_t = t_start
+    t_end_dev = float(npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
     t_loop = time.perf_counter()
     steps_done = 0
     ck_every = int(params["checkpoint_every"])
@@ -692,7 +693,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                        "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
             status = "failed"
             break
-        if tnow < t_end and dtnow < float(params["dt_min"]):
+        if tnow < t_end_dev and dtnow < float(params["dt_min"]):
             failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": int(np.argmax(rho.numpy()[:nf])),
                        "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
             status = "failed"
@@ -711,7 +712,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
             last_show = time.perf_counter()
             sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps, "
                              f"dt = {dtnow:.3g}   ")
-        if tnow >= t_end or (max_steps and steps_done >= max_steps):
+        if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
             break
     if show:
         sys.stderr.write("\n")

@@ -690,6 +690,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     last_t = 0.0
     steps_done = 0
     show = bool(params["progress"]) and sys.stderr.isatty()
+    t_end_dev = float(npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
     t_loop = time.perf_counter()
     while True:
         nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
@@ -706,7 +707,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                        "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
             status = "failed"
             break
-        if tnow < t_end and dtnow < float(params["dt_min"]):
+        if tnow < t_end_dev and dtnow < float(params["dt_min"]):
             failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": int(np.argmin(bound.numpy()[:nf])),
                        "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
             status = "failed"
@@ -717,7 +718,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         set_gravity(tnow)
         if show:
             sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps   ")
-        if tnow >= t_end or (max_steps and steps_done >= max_steps):
+        if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
             break
     if show:
         sys.stderr.write("\n")

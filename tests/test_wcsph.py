@@ -126,3 +126,13 @@ def test_summation_density():
     r = warp_sph.simulate("taylor_green", density="summation", dx=1 / 32, t_end=0.3)
     assert r.status == "ok" and "summation density" in r.summary["passes"]
     assert r.errors["decay_rate_error"] < 0.15
+
+
+def test_float32_runs_end_at_t_end():
+    # float32 stores t_end rounded; runs must stop there (regression: an endless loop of zero steps)
+    for case, kw in (("taylor_green", {"dx": 1 / 16, "t_end": 0.05}), ("stoker", {"dx": 0.1})):
+        a = warp_sph.simulate(case, dtype="float32", **kw)
+        b = warp_sph.simulate(case, dtype="float64", **kw)
+        assert a.status == "ok" and abs(a.time - b.time) < 1e-6 * b.time
+        for k, v in b.errors.items():
+            assert abs(a.errors[k] - v) <= 1e-3 * abs(v) + 1e-4, (case, k)

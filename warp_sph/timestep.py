@@ -56,9 +56,13 @@ def clock_kernels(dtype: str, reduce: str):
         if growth > T(0.0) and last > T(0.0):
             dt = wp.min(dt, growth * last)
         t = clock[0]
-        dt = wp.max(wp.min(dt, t_stop - t), T(0.0))
+        rem = t_stop - t
+        t_new = t + dt
+        if dt >= rem:  # clipped: land exactly on t_stop (no float32 creep below it), then zero steps
+            dt = wp.max(rem, T(0.0))
+            t_new = wp.max(t_stop, t)
         clock[1] = dt
-        clock[0] = t + dt
+        clock[0] = t_new
         if dt > T(0.0):
             counter[0] = counter[0] + 1
             clock[2] = dt

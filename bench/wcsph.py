@@ -1,0 +1,64 @@
+"""WCSPH throughput on the 2-D dam break: particle-steps per second at several resolutions, float32 and float64,
+cpu and (where present) cuda, with PySPH 1.0b2's figures on its own dam break for reference.
+
+    python bench/wcsph.py                          # dx = 0.03 (PySPH's set-up), 0.015, cpu, to t = 0.1
+    python bench/wcsph.py --devices cuda --dx 0.004 0.002 0.001 --t-end 0.02
+
+PySPH reference (same CPU class, from the issue): dam_break_2d.py, dx = 0.03, Wendland, h = 1.3 dx,
+3938 particles: 8.7e5 particle-steps/s on one thread, 1.27e6 on two OpenMP threads, to t = 0.6. Here the
+set-up is the same (column 1 x 2 in a 4 x 4 tank, dx = 0.03, Wendland C2, h = 1.3 dx, alpha = 0.1,
+delta-SPH), three wall layers; particle-steps count fluid particles, as PySPH's count includes its walls
+the table gives both. Compile time is reported apart and excluded from the rate.
+"""
+
+import argparse
+import json
+import sys
+import time
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dx", type=float, nargs="+", default=[0.03, 0.015])
+    ap.add_argument("--t-end", type=float, default=0.1)
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
+    ap.add_argument("--devices", nargs="+", default=None)
+    ap.add_argument("--integrator", default="verlet")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    import warp as wp
+
+    import warp_sph
+
+    warp_sph.config.init()
+    devices = args.devices or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
+    rows = []
+    print(f"warp {wp.__version__}; dam break 2-D, Wendland C2, h = 1.3 dx, {args.integrator}, to t = {args.t_end}")
+    for device in devices:
+        print(f"device {device}: {wp.get_device(device).name}")
+        for dtype in args.dtypes:
+            for dx in args.dx:
+                warp_sph.simulate("dam_break", dx=dx, t_end=2e-4, dtype=dtype, device=device)  # compile / warm up
+                t0 = time.perf_counter()
+                r = warp_sph.simulate("dam_break", dx=dx, t_end=args.t_end, dtype=dtype, device=device,
+                                      integrator=args.integrator, diag_every=100)
+                wall = time.perf_counter() - t0
+                total = r.particles + r.summary["wall_particles"]
+                row = dict(device=device, dtype=dtype, dx=dx, fluid=r.particles, with_walls=total, steps=r.steps,
+                           status=r.status, particle_steps_per_s=r.particle_steps_per_s,
+                           all_particle_steps_per_s=r.particle_steps_per_s * total / r.particles,
+                           wall_s=wall, compile_s=r.compile_time_s)
+                rows.append(row)
+                print(f"[{device}] {dtype:7s} dx={dx:<7g} fluid {r.particles:8d} (+walls {total:8d}) steps {r.steps:6d}"
+                      f" {r.status:6s} {r.particle_steps_per_s:9.3e} fluid particle-steps/s "
+                      f"({row['all_particle_steps_per_s']:9.3e} counting walls)  wall {wall:7.2f} s", flush=True)
+    print("PySPH 1.0b2 reference, dx = 0.03 (3938 particles with walls): 8.7e5 particle-steps/s (1 thread), "
+          "1.27e6 (2 threads)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
