@@ -813,6 +813,7 @@ SCHEME = SchemeSpec(
            "pressure_gradient": ("conservative", "pressure gradient of the momentum equation")},
     check_operators=_refuse_unsupported,
     run=run,
+    primary_slot="pressure_gradient",
     params={
         "kernel": ("wendland_c2", "smoothing kernel"),
         "h_factor": (1.3, "smoothing length / dx"),

@@ -138,3 +138,15 @@ def test_cli_study_with_toml(tmp_path, capsys):
     assert cli.main(["study", "--config", str(bad)]) == 2
     assert "unknown key(s)" in capsys.readouterr().err
     assert cli.main(["study", "--cases", "stokr", "--operators", "classic", "--resolutions", "0.1"]) == 2
+
+
+def test_wcsph_study_uses_the_pressure_gradient_slot():
+    res = S.study(["taylor_green"], ["conservative", "classic"], [1 / 16], params={"t_end": 0.02}, repeats=1,
+                  executor="serial", progress=False)
+    ok, refused = res.rows
+    assert ok["operators"] == "pressure_gradient=conservative" and ok["status"] == "ok"
+    assert "error_velocity_l1" in ok and np.isfinite(ok["error_velocity_l1"])
+    assert refused["status"] == "refused" and "not conservative" in refused["failure"]
+    smap = S.stability("taylor_green", ["classic"], sweep="c0", values=[10.0], params={"dx": 1 / 16, "t_end": 0.01},
+                       progress=False)["map"]
+    assert "refused" in smap["pressure_gradient=classic"]

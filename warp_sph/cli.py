@@ -235,6 +235,9 @@ def _cmd_stability(args) -> int:
         return 0
     print(f"stability map: {args.case}, sweep {res['sweep']} over {res['values']}")
     for op, m in res["map"].items():
+        if "refused" in m:
+            print(f"  {op:34s} refused: {m['refused']}")
+            continue
         failed = f"failed at {m['failed_at']} (t = {m['time_to_failure']:.4g})" if m["failed_at"] is not None else \
             "never failed"
         print(f"  {op:34s} stable up to {m['stable_up_to']}, {failed}")
@@ -318,7 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(command-line values override it)")
     st.add_argument("--cases", nargs="+", help="case names (gradient_lattice, gradient_jittered, gradient_graded, "
                     "gradient_truncated, or scheme cases such as stoker)")
-    st.add_argument("--operators", nargs="+", help="operator names (the scheme's first slot)")
+    st.add_argument("--operators", nargs="+", help="operator names (for the scheme's primary slot: flux, "
+                    "pressure_gradient)")
     st.add_argument("--resolutions", nargs="+", type=float, help="dx values")
     st.add_argument("--kernels", nargs="+", help="smoothing kernels (default wendland_c2)")
     st.add_argument("--dtypes", nargs="+", choices=["float32", "float64"], help="default float64")
@@ -336,8 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     sb = sub.add_parser("stability", help="sweep a parameter per operator until failure: the stability map")
     sb.add_argument("case")
     sb.add_argument("--operators", nargs="+", required=True)
-    sb.add_argument("--sweep", default="cfl", help="cfl, disorder, contrast, long, or any parameter name "
-                    "(with --values)")
+    sb.add_argument("--sweep", default="cfl", help="cfl, disorder, contrast, long, stiffness, grading, or any "
+                    "parameter name (with --values)")
     sb.add_argument("--values", nargs="+", type=float, default=None)
     sb.add_argument("--set", action="append", metavar="KEY=VALUE")
     sb.add_argument("--out", default=None)

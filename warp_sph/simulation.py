@@ -69,6 +69,10 @@ class SchemeSpec:
     check_operators: Callable[[dict, dict], None]  # (operators by slot, params) -> raises InputError
     run: Callable[..., "RunResult"]  # (case, params, operators) -> RunResult
     params: dict = field(default_factory=dict)  # scheme options every case of it accepts
+    primary_slot: str = ""  # the slot a bare operator name sets in studies (default: the first slot)
+
+    def primary(self) -> str:
+        return self.primary_slot or next(iter(self.slots))
 
 
 @dataclass

@@ -315,7 +315,7 @@ def _expand(cases, operators, resolutions, kernels, dtypes, device, repeats, dim
             slots, primary = {"gradient": None}, "gradient"
         else:
             sch = get_scheme(get_case(case).scheme)
-            slots, primary = sch.slots, next(iter(sch.slots))
+            slots, primary = sch.slots, sch.primary()
         for ops in operators:
             if isinstance(ops, str):
                 ops_d = {primary: ops}
@@ -438,6 +438,8 @@ SWEEPS = {
     "disorder": ("jitter", [0.0, 0.1, 0.2, 0.3, 0.4, 0.45], "initial disorder: jitter as a fraction of dx"),
     "contrast": ("h_variation", [0.0, 0.2, 0.4, 0.6, 0.8], "resolution contrast: per-particle h variation"),
     "long": ("max_steps", [1_000, 10_000, 100_000], "long runs: steps at rest"),
+    "stiffness": ("c0", [10.0, 20.0, 50.0, 100.0, 200.0], "stiffness: sound speed / U_max (wcsph cases)"),
+    "grading": ("graded", [1.0, 1.5, 2.0, 3.0, 4.0], "resolution contrast: spacing ratio of a graded set"),
 }
 
 
@@ -476,6 +478,9 @@ def stability(case, operators, sweep="cfl", values=None, params=None, out=None, 
     smap = {}
     for r in rows:
         m = smap.setdefault(r["operators"], {"stable_up_to": None, "failed_at": None})
+        if r["status"] == "refused":
+            m["refused"] = r["failure"]
+            continue
         if r["status"] == "ok" and m["failed_at"] is None:
             m["stable_up_to"] = r["value"]
         elif r["status"] != "ok" and m["failed_at"] is None:
