@@ -34,7 +34,7 @@ import sys
 from warp_sph import factory, timestep
 from warp_sph import io as run_io
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype, warp_dtype
-from warp_sph.errors import InputError
+from warp_sph.errors import InputError, check_support
 from warp_sph.kernels import get_kernel
 from warp_sph.neighbours import NeighbourGrid
 from warp_sph.registry import operator_info
@@ -405,6 +405,7 @@ def particle_line(lo: float, hi: float, dx: float, jitter: float = 0.0, h_factor
 
 
 def _check_operators(ops: dict, params: dict) -> None:
+    check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
     for slot in ("flux",):
         spec = operator_info(ops[slot])
         if spec.flux_pair is None:

@@ -29,7 +29,7 @@ import warp as wp
 
 from warp_sph import factory, timestep
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import InputError
+from warp_sph.errors import InputError, check_support
 from warp_sph.kernels import get_kernel, kernel_functions
 from warp_sph.neighbours import NeighbourGrid
 from warp_sph.registry import operator_info
@@ -798,6 +798,7 @@ def _volume_kernel(dtype: str):
 
 
 def _refuse_unsupported(ops, params):
+    check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
     _check_operators(ops, params)
     for k in ("checkpoint", "restart"):
         if params.get(k):

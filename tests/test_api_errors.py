@@ -81,3 +81,15 @@ def test_generators_validate():
         warp_sph.lattice(8, 4)
     with pytest.raises(InputError, match="ratio"):
         warp_sph.graded_lattice(8, 2, ratio=0.5)
+
+
+def test_resolution_too_coarse_for_the_support():
+    p = warp_sph.lattice(12, 2, h_factor=0.4)  # support 2 h = 0.8 dx reaches no neighbour
+    with pytest.raises(InputError, match="resolution too coarse for the kernel support.*use h >="):
+        warp_sph.gradient(p, np.ones(p.n))
+    with pytest.raises(InputError, match="resolution too coarse"):
+        warp_sph.simulate("stoker", h_factor=0.45)
+    with pytest.raises(InputError, match="resolution too coarse"):
+        warp_sph.simulate("taylor_green", h_factor=0.3)
+    with pytest.raises(InputError, match="'t_end' is NaN"):
+        warp_sph.simulate("stoker", t_end=float("nan"))

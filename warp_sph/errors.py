@@ -22,3 +22,19 @@ def unknown_name(kind: str, name: object, valid: Iterable[str]) -> InputError:
     if close:
         msg += f". Did you mean {close[0]!r}?"
     return InputError(msg)
+
+
+def check_support(h, spacing, support: float, what: str = "particle") -> None:
+    """Refuse a resolution too coarse for the kernel: the support R h must reach past the particle spacing."""
+    import numpy as np
+
+    h = np.broadcast_to(np.asarray(h, dtype=float), np.shape(spacing))
+    bad = np.nonzero(support * h <= np.asarray(spacing, dtype=float))[0] if np.ndim(spacing) else \
+        ([0] if support * float(h) <= float(spacing) else [])
+    if len(bad):
+        k = int(bad[0])
+        hk = float(np.ravel(h)[k]) if np.ndim(h) else float(h)
+        sk = float(np.ravel(spacing)[k]) if np.ndim(spacing) else float(spacing)
+        raise InputError(f"resolution too coarse for the kernel support: {what} {k} has h = {hk:.4g} and spacing "
+                         f"{sk:.4g}, so its support {support:g} h reaches no neighbour; use h >= {1.2 * sk:.4g} "
+                         f"(h/dx = 1.2-1.5 is typical)")

@@ -15,7 +15,7 @@ import warp as wp
 
 from . import factory
 from .config import init, numpy_dtype, resolve_device, resolve_dtype
-from .errors import InputError
+from .errors import InputError, check_support
 from .kernels import get_kernel
 from .neighbours import NeighbourGrid
 from .particles import Particles
@@ -71,6 +71,7 @@ class Evaluator:
         self._no_vec = wp.zeros(1, dtype=vec, device=self.device)
         self._no_mat = wp.zeros(1, dtype=mat, device=self.device)
         support = get_kernel(self.kernel).support
+        check_support(particles.h, particles.volumes ** (1.0 / particles.dim), support)
         self.radius = support * float(particles.h.max())
         self.grid = NeighbourGrid(self.x, self.dim, self.radius, support, particles.box, self.periodic, self.dtype,
                                   self.device)

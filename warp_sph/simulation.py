@@ -201,6 +201,8 @@ def resolve_params(case: CaseSpec, scheme: SchemeSpec, given: dict) -> dict:
                 v = type(default)(v) if not (isinstance(default, int) and isinstance(v, float)) else v
             except (TypeError, ValueError):
                 raise InputError(f"parameter {k!r} must be a number, got {v!r}") from None
+        if isinstance(v, float) and v != v:
+            raise InputError(f"parameter {k!r} is NaN; give a number")
         params[k] = v
     return params
 
