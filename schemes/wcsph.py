@@ -586,10 +586,12 @@ def run(case, params: dict, ops: dict) -> RunResult:
 
     vol = wp.zeros(n, dtype=T, device=device)
 
+    t_stop = [t_end]
+
     def pick_dt():
         wp.launch(partial, dim=nb, inputs=[bound, nf, partials], device=device)
-        wp.launch(choose, dim=1, inputs=[partials, nb, T(cfl), T(float(params["dt_max"])), T(1.1), T(t_end), clock,
-                                         counter], device=device)
+        wp.launch(choose, dim=1, inputs=[partials, nb, T(cfl), T(float(params["dt_max"])), T(1.1), T(t_stop[0]),
+                                         clock, counter], device=device)
 
     def upd(cx, cv, xb, vb, rb, ux, out=(None, None, None)):
         xo, vo, ro = out
@@ -682,12 +684,41 @@ def run(case, params: dict, ops: dict) -> RunResult:
                 "pressure": p.numpy()[:nf].astype(np.float64), "mass": mass_w.copy(),
                 "smoothing_length": np.full(nf, hval)}
 
-    record()
+    from warp_sph import io as run_io
+
+    state = {"x": x, "v": v, "rho": rho, "h": h, "dv": dvw, "drho": drho, "bound": bound}
+    if params["restart"]:
+        ck = run_io.read_checkpoint(params["restart"])
+        for k, a in state.items():
+            if ck["state"][k].shape[0] != a.shape[0]:
+                raise InputError(f"checkpoint {params['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
+                                 f"set-up {a.shape[0]}: the case parameters changed")
+            a.assign(ck["state"][k].astype(npt))
+        clock.assign(np.asarray(ck["clock"]).astype(npt))
+        counter.assign(np.array([ck["counter"]], dtype=np.int32))
+        for k in diag:
+            diag[k] = list(ck["diagnostics"].get(k, []))
+        set_gravity(float(ck["clock"][0]))
+    else:
+        record()
+
+    def checkpoint_now():
+        run_io.write_checkpoint(params["checkpoint"], case.name, "wcsph", dict(ops), dict(params),
+                                {k: a.numpy() for k, a in state.items()}, clock.numpy(), int(counter.numpy()[0]), diag)
+
+    interval = float(params["output_interval"])
+    t_start = float(clock.numpy()[0])
+    next_out = t_start + interval if interval > 0 else float("inf")
+    t_stop[0] = min(t_end, next_out)
+    snapshots = []
+    if params["output"] and interval > 0 and not params["restart"]:
+        snapshots.append((t_start, int(counter.numpy()[0]), fields_now()))
+    ck_every = int(params["checkpoint_every"])
     chunk = max(1, int(params["diag_every"]))
     max_steps = int(params["max_steps"]) if params["max_steps"] else 0
     status, failure = "ok", None
     last = fields_now()
-    last_t = 0.0
+    last_t = t_start
     steps_done = 0
     show = bool(params["progress"]) and sys.stderr.isatty()
     t_end_dev = float(npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
@@ -716,6 +747,13 @@ def run(case, params: dict, ops: dict) -> RunResult:
         last = fields_now()
         last_t = tnow
         set_gravity(tnow)
+        if params["output"] and tnow >= next_out * (1 - 1e-12):
+            snapshots.append((tnow, int(counter.numpy()[0]), last))
+            while next_out <= tnow * (1 + 1e-12):
+                next_out += interval
+            t_stop[0] = min(t_end, next_out)
+        if params["checkpoint"] and ck_every and steps_done % ck_every < nstep:
+            checkpoint_now()
         if show:
             sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps   ")
         if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
@@ -740,10 +778,14 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
     if status == "ok":
         res.errors = case.errors(res, params)
+    if params["checkpoint"] and status == "ok":
+        checkpoint_now()
     if params["output"]:
-        from warp_sph import io as run_io
-
-        run_io.write_result(res, params["output"], [])
+        if interval > 0 and status == "ok" and (not snapshots or snapshots[-1][0] < res.time):
+            snapshots.append((res.time, res.steps, last))
+        res.summary["snapshots"] = len(snapshots)
+        run_io.write_result(res, params["output"], snapshots)
+        res.summary["output"] = params["output"]
     return res
 
 
@@ -797,14 +839,9 @@ def _volume_kernel(dtype: str):
     return volume
 
 
-def _refuse_unsupported(ops, params):
+def _check_params(ops, params):
     check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
     _check_operators(ops, params)
-    for k in ("checkpoint", "restart"):
-        if params.get(k):
-            raise InputError(f"{k} is not supported by the wcsph scheme yet (the shallow_water scheme has it)")
-    if float(params.get("output_interval") or 0) > 0:
-        raise InputError("output_interval is not supported by the wcsph scheme yet; the final fields are written")
 
 
 SCHEME = SchemeSpec(
@@ -812,7 +849,7 @@ SCHEME = SchemeSpec(
     summary="weakly-compressible SPH (Tait EOS, continuity, delta-SPH, Adami walls), SPH-Flow style",
     slots={"divergence": ("classic", "velocity divergence of the continuity equation"),
            "pressure_gradient": ("conservative", "pressure gradient of the momentum equation")},
-    check_operators=_refuse_unsupported,
+    check_operators=_check_params,
     run=run,
     primary_slot="pressure_gradient",
     params={

@@ -71,8 +71,6 @@ def test_pairings_are_checked():
     assert r.status == "ok" and r.summary["allow_pairing"] is True and r.params["allow_pairing"] is True
     with pytest.raises(InputError, match="integrator must be"):
         warp_sph.simulate("taylor_green", integrator="euler")
-    with pytest.raises(InputError, match="checkpoint is not supported by the wcsph scheme yet"):
-        warp_sph.simulate("taylor_green", checkpoint="x.h5")
 
 
 def test_a_scene_compiles_only_what_it_needs():
@@ -136,3 +134,28 @@ def test_float32_runs_end_at_t_end():
         assert a.status == "ok" and abs(a.time - b.time) < 1e-6 * b.time
         for k, v in b.errors.items():
             assert abs(a.errors[k] - v) <= 1e-3 * abs(v) + 1e-4, (case, k)
+
+
+@pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.3}),
+                                     ("taylor_green", {"dx": 1 / 16, "t_end": 0.1, "integrator": "rk4"})])
+def test_wcsph_restart_is_bit_identical(tmp_path, case, kw):
+    full = warp_sph.simulate(case, **kw)
+    ck = str(tmp_path / "ck.h5")
+    part = warp_sph.simulate(case, checkpoint=ck, max_steps=40, **kw)
+    assert part.steps == 40 and part.time < full.time
+    rest = warp_sph.simulate(case, restart=ck, max_steps=0)
+    assert rest.steps == full.steps and rest.time == full.time
+    for k in ("x", "velocity", "density"):
+        assert np.array_equal(rest.fields[k], full.fields[k]), k
+    assert rest.errors == full.errors
+
+
+def test_wcsph_output_snapshots(tmp_path):
+    from warp_sph import io as run_io
+
+    path = tmp_path / "db.h5"
+    warp_sph.simulate("dam_break", dx=0.1, t_end=0.2, output=str(path), output_interval=0.05)
+    back = run_io.read_result(str(path))
+    assert [round(s[0], 12) for s in back.snapshots] == [0.0, 0.05, 0.1, 0.15, 0.2]
+    assert back.snapshots[-1][2]["x"].shape == (back.particles, 2)
+    assert (tmp_path / "db.xdmf").exists()

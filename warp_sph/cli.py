@@ -258,7 +258,9 @@ def _cmd_info(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="warp-sph", description="SPH gradient operators on NVIDIA Warp: list the "
-                                "registered plugins, verify their declared properties.")
+                                "registered plugins, verify their declared properties, run cases, compare operators "
+                                "(error against run time, stability maps), inspect result files. Exit codes: 0 ok, "
+                                "1 numerical failure, 2 bad input.")
     sub = p.add_subparsers(dest="command", required=True)
 
     q = sub.add_parser("list", help="registered operators and smoothing kernels with their declared properties")
