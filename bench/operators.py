@@ -13,7 +13,6 @@ computed once per set and timed separately as 'prep'.
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time

@@ -23,21 +23,19 @@ pair spectral radius, reduced on the device (no atomics, no host synchronisation
 """
 
 import functools
-import math
 import time
 
 import numpy as np
 import warp as wp
 
-import sys
 
 from warp_sph import factory, timestep
-from warp_sph import io as run_io
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype, warp_dtype
 from warp_sph.errors import InputError, check_support
 from warp_sph.kernels import get_kernel
 from warp_sph.neighbours import NeighbourGrid
 from warp_sph.registry import operator_info
+from warp_sph.runloop import RunLoop
 from warp_sph.simulation import RunResult, SchemeSpec
 
 GHOST_WALL, GHOST_COPY, GHOST_INFLOW, GHOST_OUTFLOW = 0, 1, 2, 3
@@ -607,8 +605,6 @@ def run(case, params: dict, ops: dict) -> RunResult:
 
     geometry()
     fallbacks = int(flag.numpy()[:n].sum()) if corr is not None else 0
-    max_steps = int(params["max_steps"]) if params["max_steps"] else 0
-    chunk = max(1, int(params["diag_every"]))
     diag = {k: [] for k in ("t", "mass", "momentum", "max_velocity", "max_surface_deviation", "dt", "min_depth")}
     H0 = setup.H0
 
@@ -630,112 +626,27 @@ def run(case, params: dict, ops: dict) -> RunResult:
         diag["max_surface_deviation"].append(dev)
         return hh, qq, ww
 
-    state_arrays = {"m": m, "p": p, "w": w, "x": x, "h": h, "q": q}
-    if params["restart"]:
-        ck = run_io.read_checkpoint(params["restart"])
-        for k, a in state_arrays.items():
-            if ck["state"][k].shape[0] != a.shape[0]:
-                raise InputError(f"checkpoint {params['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
-                                 f"set-up {a.shape[0]}: the case parameters changed")
-            a.assign(ck["state"][k].astype(npt))
-        clock.assign(np.asarray(ck["clock"]).astype(npt))
-        counter.assign(np.array([ck["counter"]], dtype=np.int32))
-        for k in diag:
-            diag[k] = list(ck["diagnostics"].get(k, []))
-        if lagrangian or corr is not None or gl_kernel is not None:
-            geometry()
-    else:
-        record()
     out_fields = [f.strip() for f in str(params["output_fields"]).split(",") if f.strip()]
-    interval = float(params["output_interval"])
-    snapshots = []
 
     def fields_now():
         hh = h.numpy()[:nf].astype(np.float64)
         qq = q.numpy()[:nf].astype(np.float64)
-        xx = x.numpy()[:nf, 0].astype(np.float64)
         ZZ = Z.numpy()[:nf].astype(np.float64)
-        u = np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0)
-        allf = {"x": xx, "depth": hh, "discharge": qq, "velocity": u, "surface": hh + ZZ, "bed": ZZ,
-                "weight": w.numpy()[:nf].astype(np.float64)}
-        return {k: v for k, v in allf.items() if k == "x" or not out_fields or k in out_fields}
+        return {"x": x.numpy()[:nf, 0].astype(np.float64), "depth": hh, "discharge": qq,
+                "velocity": np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0), "surface": hh + ZZ,
+                "bed": ZZ, "weight": w.numpy()[:nf].astype(np.float64), "smoothing_length": setup.ell.copy()}
 
-    def checkpoint_now():
-        run_io.write_checkpoint(params["checkpoint"], case.name, "shallow_water", dict(ops), dict(params),
-                                {k: a.numpy() for k, a in state_arrays.items()}, clock.numpy(),
-                                int(counter.numpy()[0]), diag)
+    def snapshot_fields():
+        return {k: v for k, v in fields_now().items() if k == "x" or not out_fields or k in out_fields}
 
-    t_start = float(clock.numpy()[0])
-    next_out = t_start + interval if interval > 0 else float("inf")
-    t_stop[0] = min(t_end, next_out)  # steps land exactly on the output times
-    if params["output"] and interval > 0 and not params["restart"]:
-        snapshots.append((t_start, int(counter.numpy()[0]), fields_now()))
-    show = bool(params["progress"]) and sys.stderr.isatty()
-    last_show = time.perf_counter()
-    status, failure = "ok", None
-    last = {k: a.numpy().copy() for k, a in (("h", h), ("q", q), ("w", w), ("x", x))}
-    last_t = t_start
-    t_end_dev = float(npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
-    t_loop = time.perf_counter()
-    steps_done = 0
-    ck_every = int(params["checkpoint_every"])
-    while True:
-        nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
-        for _ in range(nstep):
-            step()
-        steps_done += nstep
-        steps_seen = fail_step.numpy()
-        tnow, _, dtnow = (float(v) for v in clock.numpy())
-        if steps_seen.any():
-            first = np.where(steps_seen > 0, steps_seen, np.iinfo(np.int32).max)
-            k = int(np.argmin(first))
-            fld, why = FAILURE_FIELDS[int(fail_code.numpy()[k])]
-            failure = {"step": int(steps_seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
-                       "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
-            status = "failed"
-            break
-        if tnow < t_end_dev and dtnow < float(params["dt_min"]):
-            failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": int(np.argmax(rho.numpy()[:nf])),
-                       "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
-            status = "failed"
-            break
-        record()
-        last = {k: a.numpy().copy() for k, a in (("h", h), ("q", q), ("w", w), ("x", x))}
-        last_t = tnow
-        if params["output"] and tnow >= next_out * (1 - 1e-12):
-            snapshots.append((tnow, int(counter.numpy()[0]), fields_now()))
-            while next_out <= tnow * (1 + 1e-12):
-                next_out += interval
-            t_stop[0] = min(t_end, next_out)
-        if params["checkpoint"] and ck_every and steps_done % ck_every < nstep:
-            checkpoint_now()
-        if show and time.perf_counter() - last_show > 0.5:
-            last_show = time.perf_counter()
-            sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps, "
-                             f"dt = {dtnow:.3g}   ")
-        if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
-            break
-    if show:
-        sys.stderr.write("\n")
-    wp.synchronize_device(device)
-    loop_time = time.perf_counter() - t_loop
-    steps = int(counter.numpy()[0]) if failure is None else failure["step"]
-    # a failed run returns the last good state (checked every diag_every steps), never the broken one
-    fields = {"x": last["x"][:nf, 0].astype(np.float64), "depth": last["h"][:nf].astype(np.float64),
-              "discharge": last["q"][:nf].astype(np.float64), "weight": last["w"][:nf].astype(np.float64)}
-    hh = fields["depth"]
-    fields["bed"] = setup.bathymetry(fields["x"]) if (lagrangian and setup.bathymetry) else setup.Z.copy()
-    fields["velocity"] = np.where(hh > h_dry, fields["discharge"] / np.where(hh > h_dry, hh, 1.0), 0.0)
-    fields["surface"] = hh + fields["bed"]
-    fields["smoothing_length"] = setup.ell.copy()
-    wall = time.perf_counter() - t_wall0
-    res = RunResult(case=case.name, scheme="shallow_water", operators=dict(ops), params=dict(params), status=status,
-                    failure=failure, steps=steps, time=failure["time"] if failure else float(clock.numpy()[0]),
-                    particles=nf, wall_time_s=wall, compile_time_s=compile_time,
-                    particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=fields,
-                    diagnostics={k: np.asarray(v) for k, v in diag.items()})
-    res.params["form"] = form
-    res.params["device"] = device
+    loop = RunLoop(case.name, "shallow_water", ops, params, npt, clock, counter, t_stop,
+                   {"m": m, "p": p, "w": w, "x": x, "h": h, "q": q}, (fail_step, fail_code, fail_time, fail_value),
+                   FAILURE_FIELDS, step, record, fields_now, snapshot_fields, diag,
+                   dt_particle=lambda: np.argmax(rho.numpy()[:nf]),
+                   after_restore=lambda t: geometry() if (lagrangian or corr is not None or gl_kernel is not None)
+                   else None)
+    res = loop.execute(nf, t_wall0, compile_time, device)
+    status = res.status
     res.summary = {"dim": 1, "form": form, "flux_function": params["flux_function"], "order": order,
                    "integrator": "euler" if order == 1 else "ssp_rk2", "lagrangian": lagrangian,
                    "pair_gradient": f"{spec.name}.flux_pair ({spec.pair_gradient})",
@@ -745,16 +656,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    "ghost_particles": ng, "correction_fallbacks": fallbacks, "cfl": cfl}
     if status == "ok":
         res.errors = case.errors(res, params)
-    if params["checkpoint"] and status == "ok":
-        checkpoint_now()
-    if params["output"]:
-        if not snapshots or snapshots[-1][0] < res.time:
-            if status == "ok":
-                snapshots.append((res.time, res.steps, fields_now()))
-        if interval > 0 or snapshots:
-            res.summary["snapshots"] = len(snapshots)
-        run_io.write_result(res, params["output"], snapshots if interval > 0 else [])
-        res.summary["output"] = params["output"]
+    loop.finish(res)
     return res
 
 

@@ -21,7 +21,6 @@ needs are launched (no wall pass without walls, no density-gradient pass without
 
 import functools
 import math
-import sys
 import time
 
 import numpy as np
@@ -33,6 +32,7 @@ from warp_sph.errors import InputError, check_support
 from warp_sph.kernels import get_kernel, kernel_functions
 from warp_sph.neighbours import NeighbourGrid
 from warp_sph.registry import operator_info
+from warp_sph.runloop import RunLoop
 from warp_sph.simulation import RunResult, SchemeSpec
 
 TERMS = ("gravity", "laminar_viscosity", "artificial_viscosity", "diffusion_molteni", "diffusion_antuono",
@@ -684,91 +684,13 @@ def run(case, params: dict, ops: dict) -> RunResult:
                 "pressure": p.numpy()[:nf].astype(np.float64), "mass": mass_w.copy(),
                 "smoothing_length": np.full(nf, hval)}
 
-    from warp_sph import io as run_io
-
-    state = {"x": x, "v": v, "rho": rho, "h": h, "dv": dvw, "drho": drho, "bound": bound}
-    if params["restart"]:
-        ck = run_io.read_checkpoint(params["restart"])
-        for k, a in state.items():
-            if ck["state"][k].shape[0] != a.shape[0]:
-                raise InputError(f"checkpoint {params['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
-                                 f"set-up {a.shape[0]}: the case parameters changed")
-            a.assign(ck["state"][k].astype(npt))
-        clock.assign(np.asarray(ck["clock"]).astype(npt))
-        counter.assign(np.array([ck["counter"]], dtype=np.int32))
-        for k in diag:
-            diag[k] = list(ck["diagnostics"].get(k, []))
-        set_gravity(float(ck["clock"][0]))
-    else:
-        record()
-
-    def checkpoint_now():
-        run_io.write_checkpoint(params["checkpoint"], case.name, "wcsph", dict(ops), dict(params),
-                                {k: a.numpy() for k, a in state.items()}, clock.numpy(), int(counter.numpy()[0]), diag)
-
-    interval = float(params["output_interval"])
-    t_start = float(clock.numpy()[0])
-    next_out = t_start + interval if interval > 0 else float("inf")
-    t_stop[0] = min(t_end, next_out)
-    snapshots = []
-    if params["output"] and interval > 0 and not params["restart"]:
-        snapshots.append((t_start, int(counter.numpy()[0]), fields_now()))
-    ck_every = int(params["checkpoint_every"])
-    chunk = max(1, int(params["diag_every"]))
-    max_steps = int(params["max_steps"]) if params["max_steps"] else 0
-    status, failure = "ok", None
-    last = fields_now()
-    last_t = t_start
-    steps_done = 0
-    show = bool(params["progress"]) and sys.stderr.isatty()
-    t_end_dev = float(npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
-    t_loop = time.perf_counter()
-    while True:
-        nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
-        for _ in range(nstep):
-            step()
-        steps_done += nstep
-        seen = fail_step.numpy()
-        tnow, _, dtnow = (float(c) for c in clock.numpy())
-        if seen.any():
-            first = np.where(seen > 0, seen, np.iinfo(np.int32).max)
-            k = int(np.argmin(first))
-            fld, why = FAILURE_FIELDS[int(fail_code.numpy()[k])]
-            failure = {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
-                       "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
-            status = "failed"
-            break
-        if tnow < t_end_dev and dtnow < float(params["dt_min"]):
-            failure = {"step": int(counter.numpy()[0]), "time": tnow, "particle": int(np.argmin(bound.numpy()[:nf])),
-                       "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
-            status = "failed"
-            break
-        record()
-        last = fields_now()
-        last_t = tnow
-        set_gravity(tnow)
-        if params["output"] and tnow >= next_out * (1 - 1e-12):
-            snapshots.append((tnow, int(counter.numpy()[0]), last))
-            while next_out <= tnow * (1 + 1e-12):
-                next_out += interval
-            t_stop[0] = min(t_end, next_out)
-        if params["checkpoint"] and ck_every and steps_done % ck_every < nstep:
-            checkpoint_now()
-        if show:
-            sys.stderr.write(f"\r{case.name}: t = {tnow:.5g} / {t_end:.5g}, {int(counter.numpy()[0])} steps   ")
-        if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
-            break
-    if show:
-        sys.stderr.write("\n")
-    wp.synchronize_device(device)
-    loop_time = time.perf_counter() - t_loop
-    steps = int(counter.numpy()[0]) if failure is None else failure["step"]
-    res = RunResult(case=case.name, scheme="wcsph", operators=dict(ops), params=dict(params), status=status,
-                    failure=failure, steps=steps, time=failure["time"] if failure else float(clock.numpy()[0]),
-                    particles=nf, wall_time_s=time.perf_counter() - t_wall0, compile_time_s=compile_time,
-                    particle_steps_per_s=nf * steps / loop_time if loop_time > 0 else 0.0, fields=last,
-                    diagnostics={k: np.asarray(val) for k, val in diag.items()})
-    res.params["device"] = device
+    loop = RunLoop(case.name, "wcsph", ops, params, npt, clock, counter, t_stop,
+                   {"x": x, "v": v, "rho": rho, "h": h, "dv": dvw, "drho": drho, "bound": bound},
+                   (fail_step, fail_code, fail_time, fail_value), FAILURE_FIELDS, step, record, fields_now,
+                   diag=diag, dt_particle=lambda: np.argmin(bound.numpy()[:nf]), after_restore=set_gravity,
+                   after_chunk=set_gravity)
+    res = loop.execute(nf, t_wall0, compile_time, device)
+    status = res.status
     passes = (["summation density"] if sumk else []) + (["h from volume"] if hk else []) + ["eos"] + \
         (["walls"] if wallk else []) + (["correction matrix"] if corr else []) + \
         (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
@@ -778,14 +700,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
     if status == "ok":
         res.errors = case.errors(res, params)
-    if params["checkpoint"] and status == "ok":
-        checkpoint_now()
-    if params["output"]:
-        if interval > 0 and status == "ok" and (not snapshots or snapshots[-1][0] < res.time):
-            snapshots.append((res.time, res.steps, last))
-        res.summary["snapshots"] = len(snapshots)
-        run_io.write_result(res, params["output"], snapshots)
-        res.summary["output"] = params["output"]
+    loop.finish(res)
     return res
 
 

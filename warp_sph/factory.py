@@ -13,7 +13,6 @@ outputs, no atomics) and runs in cell order through ``wp.hash_grid_point_id``.
 """
 
 import functools
-from typing import Any
 
 import warp as wp
 

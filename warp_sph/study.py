@@ -312,10 +312,9 @@ def _expand(cases, operators, resolutions, kernels, dtypes, device, repeats, dim
     rows = []
     for case in cases:
         if case in OPERATOR_CASES:
-            slots, primary = {"gradient": None}, "gradient"
+            primary = "gradient"
         else:
-            sch = get_scheme(get_case(case).scheme)
-            slots, primary = sch.slots, sch.primary()
+            primary = get_scheme(get_case(case).scheme).primary()
         for ops in operators:
             if isinstance(ops, str):
                 ops_d = {primary: ops}

@@ -1,0 +1,175 @@
+"""The time loop every scheme shares: chunks of device steps between host checks, failure detection,
+diagnostics, snapshots at exact output times, checkpoints, restart and progress.
+
+A scheme hands over its step function and device arrays; the loop synchronises with the host only every
+``diag_every`` steps. Between checks nothing is copied back: dt is chosen on the device, clipped at the next
+output time or t_end (``t_stop``), and a per-particle health kernel records the first failing step.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from . import io as run_io
+from .errors import InputError
+
+
+@dataclass
+class LoopResult:
+    status: str
+    failure: dict | None
+    fields: dict  # the last good fields
+    time: float
+    steps: int
+    loop_time_s: float
+    snapshots: list = field(default_factory=list)
+
+
+class RunLoop:
+    """step(): advance one step on the device; record(): append diagnostics; fields(): the fields now (full);
+    snapshot_fields(): what an output snapshot keeps; state: the device arrays a checkpoint holds; health:
+    (fail_step, fail_code, fail_time, fail_value) device arrays; failure_fields: code -> (field, reason);
+    dt_particle(): the particle limiting dt (for a dt collapse); after_restore / after_chunk: hooks."""
+
+    def __init__(self, case: str, scheme: str, ops: dict, params: dict, np_dtype, clock, counter, t_stop: list,
+                 state: dict, health: tuple, failure_fields: dict, step: Callable, record: Callable,
+                 fields: Callable, snapshot_fields: Callable | None = None, diag: dict | None = None,
+                 dt_particle: Callable | None = None, after_restore: Callable | None = None,
+                 after_chunk: Callable | None = None):
+        self.case, self.scheme, self.ops, self.params = case, scheme, ops, params
+        self.npt = np_dtype
+        self.clock, self.counter, self.t_stop = clock, counter, t_stop
+        self.state, self.health, self.failure_fields = state, health, failure_fields
+        self.step, self.record, self.fields = step, record, fields
+        self.snapshot_fields = snapshot_fields or fields
+        self.diag = diag if diag is not None else {}
+        self.dt_particle = dt_particle or (lambda: -1)
+        self.after_restore = after_restore or (lambda t: None)
+        self.after_chunk = after_chunk or (lambda t: None)
+
+    def _restore(self) -> bool:
+        p = self.params
+        if not p["restart"]:
+            return False
+        ck = run_io.read_checkpoint(p["restart"])
+        for k, a in self.state.items():
+            if ck["state"][k].shape[0] != a.shape[0]:
+                raise InputError(f"checkpoint {p['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
+                                 f"set-up {a.shape[0]}: the case parameters changed")
+            a.assign(ck["state"][k].astype(self.npt))
+        self.clock.assign(np.asarray(ck["clock"]).astype(self.npt))
+        self.counter.assign(np.array([ck["counter"]], dtype=np.int32))
+        for k in self.diag:
+            self.diag[k] = list(ck["diagnostics"].get(k, []))
+        self.after_restore(float(ck["clock"][0]))
+        return True
+
+    def checkpoint(self) -> None:
+        run_io.write_checkpoint(self.params["checkpoint"], self.case, self.scheme, dict(self.ops), dict(self.params),
+                                {k: a.numpy() for k, a in self.state.items()}, self.clock.numpy(),
+                                int(self.counter.numpy()[0]), self.diag)
+
+    def _failure(self, last_t: float) -> dict | None:
+        fail_step, fail_code, fail_time, fail_value = self.health
+        seen = fail_step.numpy()
+        if not seen.any():
+            return None
+        k = int(np.argmin(np.where(seen > 0, seen, np.iinfo(np.int32).max)))
+        fld, why = self.failure_fields[int(fail_code.numpy()[k])]
+        return {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
+                "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
+
+    def run(self) -> LoopResult:
+        p = self.params
+        t_end = float(p["t_end"])
+        t_end_dev = float(self.npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
+        restarted = self._restore()
+        if not restarted:
+            self.record()
+        interval = float(p["output_interval"])
+        t_start = float(self.clock.numpy()[0])
+        next_out = t_start + interval if interval > 0 else float("inf")
+        self.t_stop[0] = min(t_end, next_out)  # steps land exactly on the output times
+        snapshots = []
+        if p["output"] and interval > 0 and not restarted:
+            snapshots.append((t_start, int(self.counter.numpy()[0]), self.snapshot_fields()))
+        chunk = max(1, int(p["diag_every"]))
+        max_steps = int(p["max_steps"]) if p["max_steps"] else 0
+        ck_every = int(p["checkpoint_every"])
+        show = bool(p["progress"]) and sys.stderr.isatty()
+        last_show = time.perf_counter()
+        status, failure = "ok", None
+        last, last_t = self.fields(), t_start
+        steps_done = 0
+        t_loop = time.perf_counter()
+        while True:
+            nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
+            for _ in range(nstep):
+                self.step()
+            steps_done += nstep
+            tnow, _, dtnow = (float(v) for v in self.clock.numpy())
+            failure = self._failure(last_t)
+            if failure is None and tnow < t_end_dev and dtnow < float(p["dt_min"]):
+                failure = {"step": int(self.counter.numpy()[0]), "time": tnow, "particle": int(self.dt_particle()),
+                           "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
+            if failure is not None:
+                status = "failed"
+                break
+            self.record()
+            last, last_t = self.fields(), tnow
+            self.after_chunk(tnow)
+            if p["output"] and tnow >= next_out * (1 - 1e-12):
+                snapshots.append((tnow, int(self.counter.numpy()[0]), self.snapshot_fields()))
+                while next_out <= tnow * (1 + 1e-12):
+                    next_out += interval
+                self.t_stop[0] = min(t_end, next_out)
+            if p["checkpoint"] and ck_every and steps_done % ck_every < nstep:
+                self.checkpoint()
+            if show and time.perf_counter() - last_show > 0.5:
+                last_show = time.perf_counter()
+                sys.stderr.write(f"\r{self.case}: t = {tnow:.5g} / {t_end:.5g}, {int(self.counter.numpy()[0])} steps, "
+                                 f"dt = {dtnow:.3g}   ")
+            if tnow >= t_end_dev or (max_steps and steps_done >= max_steps):
+                break
+        if show:
+            sys.stderr.write("\n")
+        loop_time = time.perf_counter() - t_loop
+        steps = int(self.counter.numpy()[0]) if failure is None else failure["step"]
+        t_final = failure["time"] if failure else float(self.clock.numpy()[0])
+        return LoopResult(status, failure, last, t_final, steps, loop_time, snapshots)
+
+    def finish(self, res) -> None:
+        """Checkpoint and output files for a finished RunResult."""
+        p = self.params
+        if p["checkpoint"] and res.status == "ok":
+            self.checkpoint()
+        if p["output"]:
+            snaps = self._snapshots
+            interval = float(p["output_interval"])
+            if interval > 0 and res.status == "ok" and (not snaps or snaps[-1][0] < res.time):
+                snaps.append((res.time, res.steps, self.snapshot_fields()))
+            res.summary["snapshots"] = len(snaps)
+            run_io.write_result(res, p["output"], snaps)
+            res.summary["output"] = p["output"]
+
+    def execute(self, particles: int, t_wall0: float, compile_time: float, device: str):
+        """Run the loop and return the RunResult (fields: the last good state; errors are the case's to add)."""
+        from .simulation import RunResult
+
+        out = self.run()
+        self._snapshots = out.snapshots
+        import warp as wp
+
+        wp.synchronize_device(device)
+        res = RunResult(case=self.case, scheme=self.scheme, operators=dict(self.ops), params=dict(self.params),
+                        status=out.status, failure=out.failure, steps=out.steps, time=out.time, particles=particles,
+                        wall_time_s=time.perf_counter() - t_wall0, compile_time_s=compile_time,
+                        particle_steps_per_s=particles * out.steps / out.loop_time_s if out.loop_time_s > 0 else 0.0,
+                        fields=out.fields, diagnostics={k: np.asarray(v) for k, v in self.diag.items()})
+        res.params["device"] = device
+        return res
