@@ -106,7 +106,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
               grad_ell: wp.array(dtype=vec), B: wp.array(dtype=mat), Z: wp.array(dtype=T), h: wp.array(dtype=T),
               q: wp.array(dtype=T), slope: wp.array(dtype=vec), g: T, h_dry: T,
               dm: wp.array(dtype=T), dp: wp.array(dtype=T), dw: wp.array(dtype=T), rho: wp.array(dtype=T)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         if i < nf:
             xi = x[i]
             li = ell[i]
@@ -555,10 +555,9 @@ def run(case, params: dict, ops: dict) -> RunResult:
                       device=device)
         grid.build(x)
         if corr is not None:
-            wp.launch(corr, dim=n, inputs=[ctx, x, w, ellw, no_vec, det_min, cond_max, B, flag], device=device)
+            factory.launch_gather(corr, n, [ctx, x, w, ellw, no_vec, det_min, cond_max, B, flag], device)
         if gl_kernel is not None:
-            wp.launch(gl_kernel, dim=n, inputs=[ctx, x, w, ellw, no_vec, B, ellw.reshape((n, 1)), grad_ell2],
-                      device=device)
+            factory.launch_gather(gl_kernel, n, [ctx, x, w, ellw, no_vec, B, ellw.reshape((n, 1)), grad_ell2], device)
             wp.copy(grad_ell, grad_ell2.reshape((n,)))
         if ng and (corr is not None or gl_kernel is not None):
             wp.launch(ghost_geometry, dim=ng, inputs=[nf, mother_w, grad_ell, B, int(gl_kernel is not None),
@@ -570,12 +569,12 @@ def run(case, params: dict, ops: dict) -> RunResult:
                       device=device)
         if order == 2:
             wp.launch(Hq_kernel, dim=n, inputs=[h, q, Z, Hq], device=device)
-            wp.launch(rec_kernel, dim=n, inputs=[ctx, x, w, ellw, no_vec, B_rec, Hq, slope2], device=device)
+            factory.launch_gather(rec_kernel, n, [ctx, x, w, ellw, no_vec, B_rec, Hq, slope2], device)
             wp.launch(_pack_slope_kernel(dtype), dim=n, inputs=[slope2, slope], device=device)
             if ng:
                 wp.launch(ghost_slopes, dim=ng, inputs=[nf, mother_w, kind_w, slope], device=device)
-        wp.launch(kern, dim=n, inputs=[ctx, nf, x, w, ellw, grad_ell, B, Z, h, q, slope, T(g), T(h_dry),
-                                       dm, dp, dw, rho], device=device)
+        factory.launch_gather(kern, n, [ctx, nf, x, w, ellw, grad_ell, B, Z, h, q, slope, T(g), T(h_dry),
+                                       dm, dp, dw, rho], device)
 
     t_stop = [t_end]
 

@@ -110,7 +110,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                     grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), wall_v: wp.array(dtype=vec),
                     grad_rho: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=T),
                     dt_bound: wp.array(dtype=T)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         if i < nf:
             xi = x[i]
             vi = v[i]
@@ -202,7 +202,7 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
     @wp.kernel(enable_backward=False, module="unique")
     def wall_state(ctx: ctx_t, nf: int, phys: P, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
                    rho: wp.array(dtype=T), p: wp.array(dtype=T), h: wp.array(dtype=T), wall_v: wp.array(dtype=vec)):
-        k = wp.tid()
+        k = wp.tid() + ctx.offset
         i = nf + k
         xi = x[i]
         hi = h[i]
@@ -250,7 +250,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
     @wp.kernel(enable_backward=False, module="unique")
     def shift(ctx: ctx_t, nf: int, clock: wp.array(dtype=T), U: T, dx: T, x: wp.array(dtype=vec),
               m: wp.array(dtype=T), rho: wp.array(dtype=T), h: wp.array(dtype=T), out: wp.array(dtype=vec)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         if i < nf:
             xi = x[i]
             hi = h[i]
@@ -565,24 +565,24 @@ def run(case, params: dict, ops: dict) -> RunResult:
         """Neighbours, density (summation), h, EOS, walls, corrections, then the fused interaction."""
         grid.build(x)
         if sumk is not None:
-            wp.launch(sumk, dim=n, inputs=[ctx, nf, x, m, h, rho], device=device)
+            factory.launch_gather(sumk, n, [ctx, nf, x, m, h, rho], device)
         if hk is not None:
             wp.launch(hk, dim=nf, inputs=[m, rho, T(hf), T(h_cap), h], device=device)
         wp.launch(eos, dim=nf, inputs=[phys, rho, p], device=device)
         if wallk is not None:
-            wp.launch(wallk, dim=nw, inputs=[ctx, nf, phys, x, v, rho, p, h, wall_v], device=device)
+            factory.launch_gather(wallk, nw, [ctx, nf, phys, x, v, rho, p, h, wall_v], device)
         if corr is not None or ghk is not None or grho is not None:
             wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, vol], device=device)
         if corr is not None:
-            wp.launch(corr, dim=n, inputs=[ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device=device)
+            factory.launch_gather(corr, n, [ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device)
         if ghk is not None:
-            wp.launch(ghk, dim=n, inputs=[ctx, x, vol, h, no_vec, B, h.reshape((n, 1)), grad_h2], device=device)
+            factory.launch_gather(ghk, n, [ctx, x, vol, h, no_vec, B, h.reshape((n, 1)), grad_h2], device)
             wp.copy(grad_h, grad_h2.reshape((n,)))
         if grho is not None:
-            wp.launch(grho, dim=n, inputs=[ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device=device)
+            factory.launch_gather(grho, n, [ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device)
             wp.copy(grad_rho, grad_rho2.reshape((n,)))
-        wp.launch(inter, dim=n, inputs=[ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
-                                        bound], device=device)
+        factory.launch_gather(inter, n, [ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
+                                        bound], device)
 
     vol = wp.zeros(n, dtype=T, device=device)
 
@@ -642,8 +642,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
             upd(0.0, 0.0, x, v, rho, v)  # wraps periodic positions
         if shiftk is not None:
             grid.build(x)
-            wp.launch(shiftk, dim=n, inputs=[ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx],
-                      device=device)
+            factory.launch_gather(shiftk, n, [ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx], device)
             wp.launch(shift_positions, dim=nf, inputs=[x, shift_dx, lo, L], device=device)
         wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), x, v, rho, clock, counter, fail_step, fail_code,
                                           fail_time, fail_value], device=device)
@@ -715,7 +714,7 @@ def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
     @wp.kernel(enable_backward=False, module="unique")
     def summation(ctx: ctx_t, nf: int, x: wp.array(dtype=vec), m: wp.array(dtype=T), h: wp.array(dtype=T),
                   rho: wp.array(dtype=T)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         if i < nf:
             xi = x[i]
             hi = h[i]

@@ -210,3 +210,21 @@ def test_estimated_grad_h_matches_the_analytic_one():
     p = warp_sph.graded_lattice(32, 2, ratio=1.5, exact_grad_h=True)
     est = warp_sph.Evaluator(p.replace(grad_h=None)).grad_h().numpy()[:, :2]
     assert np.max(np.abs(est - p.grad_h)) < 0.02 * np.abs(p.grad_h).max()
+
+
+def test_cpu_launch_split_over_threads_is_bit_identical(monkeypatch):
+    from warp_sph import factory
+
+    p = make_set("jittered", 100, 2)  # 10^4 particles: above the split threshold
+    assert p.n >= factory.SPLIT_MIN
+    f = np.random.default_rng(7).standard_normal(p.n)
+    ev = warp_sph.Evaluator(p)
+    monkeypatch.setenv("WARP_SPH_THREADS", "1")
+    one = {op: ev.gradient(f, op) for op in ("classic", "renormalised", "lacome")}
+    monkeypatch.setenv("WARP_SPH_THREADS", "3")
+    for op, g in one.items():
+        assert np.array_equal(ev.gradient(f, op), g), op
+    i1, j1 = ev.pairs()
+    monkeypatch.setenv("WARP_SPH_THREADS", "1")
+    i2, j2 = ev.pairs()
+    assert np.array_equal(i1, i2) and np.array_equal(j1, j2)

@@ -95,8 +95,8 @@ class Evaluator:
             flag = wp.zeros(self.n, dtype=wp.int32, device=self.device)
             gh = self.grad_h() if with_grad_h else self._no_vec
             k = factory.correction_kernel(self.kernel, self.dim, self.periodic, self.dtype, form, with_grad_h)
-            wp.launch(k, dim=self.n, inputs=[self.grid.context, self.x, self.w, self.h, gh, self._T(self.det_min),
-                                             self._T(self.cond_max), B, flag], device=self.device)
+            factory.launch_gather(k, self.n, [self.grid.context, self.x, self.w, self.h, gh, self._T(self.det_min),
+                                             self._T(self.cond_max), B, flag], self.device)
             self._B[key] = B
             self._flags[key] = flag
             self.fallbacks[key] = int(flag.numpy().sum())
@@ -132,8 +132,7 @@ class Evaluator:
         use_gh = spec.needs_grad_h and with_grad_h
         B = self.correction(spec.pair_gradient, use_gh)[0] if spec.needs_correction else self._no_mat
         gh = self.grad_h() if use_gh else self._no_vec
-        wp.launch(self.kernel_for(operator, k, with_grad_h), dim=self.n,
-                  inputs=[self.grid.context, self.x, self.w, self.h, gh, B, f, out], device=self.device)
+        factory.launch_gather(self.kernel_for(operator, k, with_grad_h), self.n, [self.grid.context, self.x, self.w, self.h, gh, B, f, out], self.device)
 
     def gradient(self, values, operator: str = "classic", with_grad_h: bool = True):
         """D(values): (N, d) for values (N,), (N, k, d) for values (N, k)."""

@@ -38,6 +38,7 @@ def neighbour_context(dtype: str):
         query_radius: T  # search radius in grid coordinates
         box_len: vec  # periodic box lengths (used on periodic axes only)
         support: T  # R: pairs with r < R max(h_i, h_j) interact
+        offset: int  # first thread index of this launch (CPU launches split over threads)
 
     return NeighbourContext
 
@@ -151,7 +152,7 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     def gradient(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
                  grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), f: wp.array2d(dtype=T),
                  out: wp.array2d(dtype=vec)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         xi = x[i]
         hi = h[i]
         ghi = vec()
@@ -194,7 +195,7 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
     def correction(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
                    grad_h: wp.array(dtype=vec), det_min: T, cond_max: T, B: wp.array(dtype=mat),
                    flag: wp.array(dtype=wp.int32)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         xi = x[i]
         hi = h[i]
         ghi = vec()
@@ -240,7 +241,7 @@ def pair_list_kernel(dim: int, periodic: tuple, dtype: str, fill: bool):
     @wp.kernel(enable_backward=False, module="unique")
     def pair_list(ctx: ctx_t, x: wp.array(dtype=vec), h: wp.array(dtype=T), offset: wp.array(dtype=wp.int32),
                   out: wp.array(dtype=wp.int32)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid())
+        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         xi = x[i]
         hi = h[i]
         k = int(0)
@@ -291,3 +292,52 @@ def generated_source(kernel, device: str = "cpu") -> str:
         path = found[-1]
     with open(path, encoding="utf-8") as fh:
         return fh.read()
+
+
+# ------------------------------------------------------------------------------------------ CPU threads
+
+_POOL = None
+
+
+def cpu_threads() -> int:
+    """Threads for gather launches on the CPU: $WARP_SPH_THREADS, else the number of cores."""
+    import os
+
+    try:
+        return max(1, int(os.environ.get("WARP_SPH_THREADS", "") or (os.cpu_count() or 1)))
+    except ValueError:
+        return 1
+
+
+#: below this many threads a launch is not worth splitting (thread hand-off costs ~50 us)
+SPLIT_MIN = 8192
+
+
+def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
+    """Launch a gather kernel whose first input is a NeighbourContext. On the CPU, where Warp runs a launch on
+    one thread, the index range is split into contiguous pieces launched from Python threads (the GIL is
+    released while a CPU kernel runs). Safe because gather kernels write only their own particles' outputs;
+    results are bit-identical to one launch. On CUDA: one launch."""
+    global _POOL
+    nthreads = cpu_threads() if str(device).startswith("cpu") else 1
+    if nthreads <= 1 or dim < SPLIT_MIN:
+        wp.launch(kernel, dim=dim, inputs=inputs, device=device)
+        return
+    import concurrent.futures
+
+    if _POOL is None or _POOL._max_workers != nthreads:
+        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=nthreads, thread_name_prefix="warp_sph")
+    ctx = inputs[0]
+    bounds = [dim * k // nthreads for k in range(nthreads + 1)]
+    futures = []
+    for k in range(nthreads):
+        lo, hi = bounds[k], bounds[k + 1]
+        if hi <= lo:
+            continue
+        c = type(ctx)()
+        c.grid, c.inv_cell, c.query_radius, c.box_len, c.support = (ctx.grid, ctx.inv_cell, ctx.query_radius,
+                                                                    ctx.box_len, ctx.support)
+        c.offset = ctx.offset + lo
+        futures.append(_POOL.submit(wp.launch, kernel, dim=hi - lo, inputs=[c] + list(inputs[1:]), device=device))
+    for f in futures:
+        f.result()

@@ -87,8 +87,7 @@ class NeighbourGrid:
     def pair_counts(self, positions_wp, h_wp):
         """Per particle, the number of interacting neighbours (a Warp int32 array)."""
         count = wp.zeros(self.n, dtype=wp.int32, device=self.device)
-        wp.launch(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, False), dim=self.n,
-                  inputs=[self.context, positions_wp, h_wp, count, count], device=self.device)
+        factory.launch_gather(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, False), self.n, [self.context, positions_wp, h_wp, count, count], self.device)
         return count
 
     def pairs(self, positions_wp, h_wp) -> tuple[np.ndarray, np.ndarray]:
@@ -98,9 +97,7 @@ class NeighbourGrid:
         offset = np.concatenate([[0], np.cumsum(c)[:-1]]).astype(np.int32)
         total = int(c.sum())
         out = wp.zeros(max(total, 1), dtype=wp.int32, device=self.device)
-        wp.launch(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, True), dim=self.n,
-                  inputs=[self.context, positions_wp, h_wp, wp.array(offset, device=self.device), out],
-                  device=self.device)
+        factory.launch_gather(factory.pair_list_kernel(self.dim, self.periodic, self.dtype, True), self.n, [self.context, positions_wp, h_wp, wp.array(offset, device=self.device), out], self.device)
         j = out.numpy()[:total].astype(np.int64)
         i = np.repeat(np.arange(self.n), c)
         order = np.lexsort((j, i))
