@@ -310,7 +310,7 @@ def cpu_threads() -> int:
 
 
 #: below this many threads a launch is not worth splitting (thread hand-off costs ~50 us)
-SPLIT_MIN = 8192
+SPLIT_MIN = 2048
 
 
 def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
