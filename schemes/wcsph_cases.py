@@ -3,6 +3,7 @@
 taylor_green   2-D periodic vortex, Re = 100: velocity_l1 (PySPH's definition), decay_rate, decay_rate_error
 hydrostatic    tank with walls and (ramped) gravity: pressure_l2 against rho0 g (H - y), max_velocity
 poiseuille     periodic channel between no-slip plates with a body force: velocity_l2 against the start-up series
+couette        periodic channel, upper plate sliding: velocity_l2 against the start-up series
 dam_break      column a x 2a in a closed tank: front_error against Martin & Moyce (T <= 3)
 """
 
@@ -174,6 +175,47 @@ POISEUILLE = CaseSpec(
     reference="Morris, Fox & Zhu (1997); theory.md §5")
 
 
+# ------------------------------------------------------------------------------------------------- Couette
+
+
+def couette_series(y, t, V0, nu, L, terms=200):
+    u = V0 * y / L
+    for n in range(1, terms + 1):
+        u += 2 * V0 / (n * np.pi) * (-1) ** n * np.sin(n * np.pi * y / L) * np.exp(-nu * n**2 * np.pi**2 * t / L**2)
+    return u
+
+
+def _cf_setup(p):
+    dx = float(p["dx"])
+    L, V0, nu = float(p["L"]), float(p["V0"]), float(p["nu"])
+    Lx = dx * np.ceil(0.4 * L / dx)
+    fluid = block([0, 0], [Lx, L], dx, 2)
+    lower = block([0, -3 * dx], [Lx, 0], dx, 2)
+    upper = block([0, L], [Lx, L + 3 * dx], dx, 2)
+    walls = np.concatenate([lower, upper])
+    wall_v = np.zeros_like(walls)
+    wall_v[len(lower):, 0] = V0  # the upper plate slides at V0
+    c0 = max(float(p["c0"]), 10 * V0, np.sqrt(nu * V0 / (L * 0.01)))
+    box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
+    return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, wall_v=wall_v, box=box,
+                      periodic=(True, False), nu=nu, c0=c0)
+
+
+def _cf_errors(res, p):
+    L, V0, nu = float(p["L"]), float(p["V0"]), float(p["nu"])
+    y = res.fields["x"][:, 1]
+    ue = couette_series(y, res.time, V0, nu, L)
+    return {"velocity_l2": float(np.sqrt(np.mean((res.fields["velocity"][:, 0] - ue) ** 2)) / V0)}
+
+
+COUETTE = CaseSpec(
+    name="couette", scheme="wcsph",
+    summary="start-up Couette flow (upper plate sliding at V0, periodic in x), series solution",
+    params={"dx": (0.05, "particle spacing"), "t_end": (0.3, "end time"), "L": (1.0, "gap"),
+            "V0": (1.0, "plate velocity"), "nu": (1.0, "kinematic viscosity"), "c0": (10.0, "minimum sound speed")},
+    setup=_cf_setup, errors=_cf_errors, error_names=("velocity_l2",), reference="theory.md §5 (Couette start-up)")
+
+
 # ----------------------------------------------------------------------------------------------- dam break
 
 #: Martin & Moyce (1952), a = 2.25 in: (T, Z) with T = t sqrt(2 g / a), Z = front / a
@@ -216,4 +258,4 @@ DAM_BREAK = CaseSpec(
     setup=_db_setup, errors=_db_errors, error_names=("front_error",),
     reference="Martin & Moyce (1952); PySPH dam_break_2d.py; theory.md §5")
 
-CASES = [TAYLOR_GREEN, HYDROSTATIC, POISEUILLE, DAM_BREAK]
+CASES = [TAYLOR_GREEN, HYDROSTATIC, POISEUILLE, COUETTE, DAM_BREAK]

@@ -159,3 +159,10 @@ def test_wcsph_output_snapshots(tmp_path):
     assert [round(s[0], 12) for s in back.snapshots] == [0.0, 0.05, 0.1, 0.15, 0.2]
     assert back.snapshots[-1][2]["x"].shape == (back.particles, 2)
     assert (tmp_path / "db.xdmf").exists()
+
+
+def test_couette_start_up():
+    # dx = 0.05 (20 particles across), t = 0.3: moving no-slip wall (Adami 2 u_wall - u~), L2 error below 1 % of V0
+    # (measured 0.3 %)
+    r = warp_sph.simulate("couette", dx=0.05, t_end=0.3)
+    assert r.status == "ok" and r.errors["velocity_l2"] < 0.01
