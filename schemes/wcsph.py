@@ -333,10 +333,12 @@ def step_kernels(dtype: str, periodic: tuple):
         ar[i] = ar[i] + c * dt * drho[i]
 
     @wp.kernel(enable_backward=False, module="unique")
-    def health(nf: int, rho0: T, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T),
-               clock: wp.array(dtype=T), counter: wp.array(dtype=wp.int32), fail_step: wp.array(dtype=wp.int32),
-               fail_code: wp.array(dtype=wp.int32), fail_time: wp.array(dtype=T), fail_value: wp.array(dtype=T)):
-        # codes: 1 non-finite position, 2 non-finite velocity, 3 density outside [0.5, 2] rho0
+    def health(nf: int, rho0: T, dom_lo: vec, dom_hi: vec, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
+               rho: wp.array(dtype=T), clock: wp.array(dtype=T), counter: wp.array(dtype=wp.int32),
+               fail_step: wp.array(dtype=wp.int32), fail_code: wp.array(dtype=wp.int32), fail_time: wp.array(dtype=T),
+               fail_value: wp.array(dtype=T)):
+        # codes: 1 non-finite position, 2 non-finite velocity, 3 density outside [0.5, 2] rho0,
+        # 4 particle left the domain (bounded axes: beyond the walls' extent)
         i = wp.tid()
         if fail_step[i] == 0:
             code = int(0)
@@ -349,6 +351,12 @@ def step_kernels(dtype: str, periodic: tuple):
                 val = v[i][0]
             elif not (rho[i] > T(0.5) * rho0 and rho[i] < T(2.0) * rho0):
                 code = 3
+            else:
+                xi = x[i]
+                for a in range(3):
+                    if xi[a] < dom_lo[a] or xi[a] > dom_hi[a]:
+                        code = 4
+                        val = xi[a]
             if code != 0:
                 fail_step[i] = counter[0]
                 fail_code[i] = code
@@ -359,7 +367,7 @@ def step_kernels(dtype: str, periodic: tuple):
 
 
 FAILURE_FIELDS = {1: ("position", "non-finite"), 2: ("velocity", "non-finite"),
-                  3: ("density", "density outside [0.5, 2] rho0")}
+                  3: ("density", "density outside [0.5, 2] rho0"), 4: ("position", "particle left the domain")}
 
 
 class WCSPHSetup:
@@ -496,6 +504,12 @@ def run(case, params: dict, ops: dict) -> RunResult:
     lo = vec(*(list(box[:, 0]) + [0.0] * (3 - dim))) if box is not None else vec()
     L = vec(*(list(box[:, 1] - box[:, 0]) + [1.0] * (3 - dim))) if box is not None else vec(1.0, 1.0, 1.0)
     extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
+    span = xs.max(axis=0) - xs.min(axis=0)
+    big = 1e30
+    dlo = [xs[:, a].min() - (0.5 * span[a] if nw == 0 else 4 * hval) if not periodic[a] else -big for a in range(dim)]
+    dhi = [xs[:, a].max() + (0.5 * span[a] if nw == 0 else 4 * hval) if not periodic[a] else big for a in range(dim)]
+    dom_lo = vec(*(dlo + [-big] * (3 - dim)))
+    dom_hi = vec(*(dhi + [big] * (3 - dim)))
     grid = NeighbourGrid(x, dim, K.support * (h_cap if setup.variable_h else hval), K.support, box, periodic, dtype,
                          device, extent=extent)
     ctx = grid.context
@@ -644,8 +658,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
             grid.build(x)
             factory.launch_gather(shiftk, n, [ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx], device)
             wp.launch(shift_positions, dim=nf, inputs=[x, shift_dx, lo, L], device=device)
-        wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), x, v, rho, clock, counter, fail_step, fail_code,
-                                          fail_time, fail_value], device=device)
+        wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), dom_lo, dom_hi, x, v, rho, clock, counter, fail_step,
+                                          fail_code, fail_time, fail_value], device=device)
 
     def set_gravity(t):
         if ramp > 0 and "gravity" in terms:  # Adami (2012) eq. 13: g ramped over t_damp
