@@ -297,6 +297,7 @@ def generated_source(kernel, device: str = "cpu") -> str:
 # ------------------------------------------------------------------------------------------ CPU threads
 
 _POOL = None
+_LOADED: set = set()
 
 
 def cpu_threads() -> int:
@@ -325,6 +326,10 @@ def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
         return
     import concurrent.futures
 
+    key = (id(kernel), str(device))
+    if key not in _LOADED:  # compile / load once, in this thread, before the worker threads use it
+        wp.load_module(kernel.module, device=device)
+        _LOADED.add(key)
     if _POOL is None or _POOL._max_workers != nthreads:
         _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=nthreads, thread_name_prefix="warp_sph")
     ctx = inputs[0]
