@@ -646,7 +646,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    else None)
     res = loop.execute(nf, t_wall0, compile_time, device)
     status = res.status
-    res.summary = {"dim": 1, "form": form, "flux_function": params["flux_function"], "order": order,
+    pairs = int(grid.pair_counts(x, ellw).numpy()[:nf].astype(np.int64).sum()) if status == "ok" else -1
+    res.summary = {"dim": 1, "pairs": pairs, "form": form, "flux_function": params["flux_function"], "order": order,
                    "integrator": "euler" if order == 1 else "ssp_rk2", "lagrangian": lagrangian,
                    "pair_gradient": f"{spec.name}.flux_pair ({spec.pair_gradient})",
                    "terms": [t for t, on in (("correction matrix", corr is not None), ("grad h", gl_kernel is not None),

@@ -708,7 +708,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
         (["walls"] if wallk else []) + (["correction matrix"] if corr else []) + \
         (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
         (["shifting"] if shiftk else [])
-    res.summary = {"dim": dim, "terms": list(terms), "passes": passes, "integrator": integ,
+    pairs = int(grid.pair_counts(x, h).numpy()[:nf].astype(np.int64).sum()) if status == "ok" else -1
+    res.summary = {"dim": dim, "terms": list(terms), "passes": passes, "integrator": integ, "pairs": pairs,
                    "wall_particles": nw, "correction_fallbacks": fallbacks, "h": hval, "c0": setup.c0,
                    "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
     if status == "ok":

@@ -35,7 +35,7 @@ def test_table_has_every_column_filled(two_by_two):
         errs = [c for c in r if c.startswith("error_")]
         assert errs and all(np.isfinite(r[c]) for c in errs)
         assert r["wall_time_s"] > 0 and r["particles"] > 0 and r["device"] == "cpu"
-        assert r["pairs"] > 0 if r["case"].startswith("gradient") else True
+        assert r["pairs"] > 0  # neighbour pairs evaluated (scheme rows: interacting pairs x steps)
 
 
 def test_renormalised_converges_at_second_order_on_a_smooth_field():

@@ -166,3 +166,13 @@ def test_couette_start_up():
     # (measured 0.3 %)
     r = warp_sph.simulate("couette", dx=0.05, t_end=0.3)
     assert r.status == "ok" and r.errors["velocity_l2"] < 0.01
+
+
+def test_energy_growth_is_a_failure():
+    # Taylor-Green only decays, so with a limit of 1.0 any growth of the kinetic energy stops the run; a time step
+    # 12x too large (cfl = 3) heats it: detected at step 4 as energy growth, before anything turns non-finite
+    r = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.5, cfl=3.0, max_energy_growth=1.0, diag_every=2)
+    assert r.status == "failed" and r.failure["reason"] == "energy growth"
+    assert r.failure["field"] == "kinetic_energy" and r.failure["last_good_time"] < r.failure["time"]
+    ok = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.05, max_energy_growth=1.0)
+    assert ok.status == "ok"

@@ -121,6 +121,14 @@ class RunLoop:
                 status = "failed"
                 break
             self.record()
+            growth = float(p.get("max_energy_growth") or 0.0)
+            ke = self.diag.get("kinetic_energy")
+            if growth > 0 and ke and len(ke) > 1 and ke[-1] > growth * max(max(ke[:-1]), 1e-300):
+                failure = {"step": int(self.counter.numpy()[0]), "time": tnow, "particle": -1,
+                           "field": "kinetic_energy", "value": float(ke[-1]), "reason": "energy growth",
+                           "last_good_time": last_t}
+                status = "failed"
+                break
             last, last_t = self.fields(), tnow
             self.after_chunk(tnow)
             if p["output"] and tnow >= next_out * (1 - 1e-12):

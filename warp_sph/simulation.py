@@ -37,6 +37,8 @@ COMMON_PARAMS = {
     "checkpoint_every": (0, "steps between checkpoints (0: only at the end)"),
     "restart": ("", "continue from this checkpoint (case, operators and parameters come from it)"),
     "progress": (False, "print progress to stderr (only on a terminal)"),
+    "max_energy_growth": (0.0, "fail when the kinetic energy exceeds this factor times its largest earlier value "
+                               "(0: off; for cases without energy input)"),
 }
 
 

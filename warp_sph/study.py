@@ -106,7 +106,8 @@ def _scheme_row(cfg: dict) -> dict:
                 dim=int(r.summary.get("dim", 1)),
                 wall_time_s=float(np.median(loop)), warmup_s=float(r.compile_time_s),
                 compile_time_s=float(r.compile_time_s), steps=r.steps,
-                particle_steps_per_s=float(np.median([x.particle_steps_per_s for x in runs])), pairs=-1,
+                particle_steps_per_s=float(np.median([x.particle_steps_per_s for x in runs])),
+                pairs=int(r.summary.get("pairs", -1)) * max(r.steps, 1) if r.summary.get("pairs", -1) >= 0 else -1,
                 status=r.status, failure=json.dumps(r.failure) if r.failure else "",
                 time_to_failure=float(r.failure["time"]) if r.failure else float("nan"), errors=dict(r.errors),
                 device=str(r.params.get("device") or ""))
