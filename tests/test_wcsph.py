@@ -176,3 +176,24 @@ def test_energy_growth_is_a_failure():
     assert r.failure["field"] == "kinetic_energy" and r.failure["last_good_time"] < r.failure["time"]
     ok = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.05, max_energy_growth=1.0)
     assert ok.status == "ok"
+
+
+def test_a_particle_leaving_the_domain_is_a_failure():
+    from warp_sph import simulation
+    from warp_sph.simulation import CaseSpec
+    from warp_sph_schemes.wcsph import WCSPHSetup, block
+
+    def setup(p):
+        x = block([0, 0], [1, 1], 0.1, 2)
+        v = np.zeros_like(x)
+        v[:, 0] = 5.0  # the block flies off; bounds without walls: the set's extent +- half its size
+        return WCSPHSetup(2, x, v, 1.0, 0.1, c0=50.0)
+
+    warp_sph.register_case(CaseSpec(name="test_flying_block", scheme="wcsph", summary="test",
+                                    params={"dx": (0.1, ""), "t_end": (1.0, "")}, setup=setup, errors=lambda r, p: {}))
+    try:
+        r = warp_sph.simulate("test_flying_block", diag_every=5)
+        assert r.status == "failed" and r.failure["reason"] == "particle left the domain"
+        assert r.failure["field"] == "position" and 0.08 < r.failure["time"] < 0.2  # 0.55 / 5 = 0.11
+    finally:
+        simulation._CASES.pop("test_flying_block", None)
