@@ -248,6 +248,15 @@ def step_kernels(dtype: str):
         q[i] = qn
 
     @wp.kernel(enable_backward=False, module="unique")
+    def save_state(m: wp.array(dtype=T), p: wp.array(dtype=T), w: wp.array(dtype=T), x: wp.array(dtype=vec),
+                   m0: wp.array(dtype=T), p0: wp.array(dtype=T), w0: wp.array(dtype=T), x0: wp.array(dtype=vec)):
+        i = wp.tid()
+        m0[i] = m[i]
+        p0[i] = p[i]
+        w0[i] = w[i]
+        x0[i] = x[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
     def ghosts(nf: int, mother: wp.array(dtype=wp.int32), kind: wp.array(dtype=wp.int32),
                mirror: wp.array(dtype=T), value: wp.array(dtype=T), x: wp.array(dtype=vec), Z: wp.array(dtype=T),
                h: wp.array(dtype=T), q: wp.array(dtype=T), w: wp.array(dtype=T), grav: T):
@@ -323,7 +332,7 @@ def step_kernels(dtype: str):
                 fail_time[i] = clock[0]
                 fail_value[i] = v
 
-    return advance, ghosts, ghost_slopes, ghost_geometry, health
+    return advance, ghosts, ghost_slopes, ghost_geometry, health, save_state
 
 
 FAILURE_FIELDS = {1: ("depth", "non-finite"), 2: ("discharge", "non-finite"), 3: ("depth", "negative depth"),
@@ -498,12 +507,12 @@ def run(case, params: dict, ops: dict) -> RunResult:
     extent = np.array([[x3[:, 0].min() - reach, x3[:, 0].max() + reach]])
     grid = NeighbourGrid(x, 1, support * float(ell.max()), support, box, (setup.periodic,), dtype, device,
                          extent=extent)
-    advance, ghosts, ghost_slopes, ghost_geometry, health = step_kernels(dtype)
+    advance, ghosts, ghost_slopes, ghost_geometry, health, save_state = step_kernels(dtype)
     partial_max, choose_dt = timestep.clock_kernels(dtype, "max")
     t_compile0 = time.perf_counter()
     kern = rates_kernel(spec.name, params["kernel"], dtype, setup.periodic, form, params["flux_function"], order,
                         lagrangian)
-    for k in (kern, partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health):
+    for k in (kern, partial_max, choose_dt, advance, ghosts, ghost_slopes, ghost_geometry, health, save_state):
         wp.load_module(k.module, device=device)
     rec = operator_info(ops["reconstruction"])
     rec_kernel = None
@@ -593,10 +602,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         if order == 1:
             stage(0.0, 1.0, True)
         else:
-            wp.copy(m0, m)
-            wp.copy(p0, p)
-            wp.copy(w0, w)
-            wp.copy(x0, x)
+            wp.launch(save_state, dim=n, inputs=[m, p, w, x, m0, p0, w0, x0], device=device)  # capturable copy
             stage(0.0, 1.0, True)
             stage(0.5, 0.5, False)
         wp.launch(health, dim=nf, inputs=[h, q, w, clock, counter, fail_step, fail_code, fail_time, fail_value],
@@ -643,11 +649,13 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    FAILURE_FIELDS, step, record, fields_now, snapshot_fields, diag,
                    dt_particle=lambda: np.argmax(rho.numpy()[:nf]),
                    after_restore=lambda t: geometry() if (lagrangian or corr is not None or gl_kernel is not None)
-                   else None)
+                   else None,
+                   capture=(not lagrangian) and (n < factory.SPLIT_MIN or factory.cpu_threads() == 1),
+                   device=device)
     res = loop.execute(nf, t_wall0, compile_time, device)
     status = res.status
     pairs = int(grid.pair_counts(x, ellw).numpy()[:nf].astype(np.int64).sum()) if status == "ok" else -1
-    res.summary = {"dim": 1, "pairs": pairs, "form": form, "flux_function": params["flux_function"], "order": order,
+    res.summary = {"graph_capture": loop.capture, "dim": 1, "pairs": pairs, "form": form, "flux_function": params["flux_function"], "order": order,
                    "integrator": "euler" if order == 1 else "ssp_rk2", "lagrangian": lagrangian,
                    "pair_gradient": f"{spec.name}.flux_pair ({spec.pair_gradient})",
                    "terms": [t for t, on in (("correction matrix", corr is not None), ("grad h", gl_kernel is not None),

@@ -303,6 +303,14 @@ def step_kernels(dtype: str, periodic: tuple):
         return xn
 
     @wp.kernel(enable_backward=False, module="unique")
+    def copy_state(x: wp.array(dtype=vec), v: wp.array(dtype=vec), r: wp.array(dtype=T), xo: wp.array(dtype=vec),
+                   vo: wp.array(dtype=vec), ro: wp.array(dtype=T)):
+        i = wp.tid()
+        xo[i] = x[i]
+        vo[i] = v[i]
+        ro[i] = r[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
     def shift_positions(x: wp.array(dtype=vec), d: wp.array(dtype=vec), lo: vec, L: vec):
         i = wp.tid()
         x[i] = wrap(x[i] + d[i], lo, L)
@@ -363,7 +371,7 @@ def step_kernels(dtype: str, periodic: tuple):
                 fail_time[i] = clock[0]
                 fail_value[i] = val
 
-    return eos, update, accumulate, health, shift_positions
+    return eos, update, accumulate, health, shift_positions, copy_state
 
 
 FAILURE_FIELDS = {1: ("position", "non-finite"), 2: ("velocity", "non-finite"),
@@ -527,7 +535,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     t_c0 = time.perf_counter()
     sd, sp = operator_info(ops["divergence"]), operator_info(ops["pressure_gradient"])
     inter = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms)
-    eos, update, accumulate, health, shift_positions = step_kernels(dtype, periodic)
+    eos, update, accumulate, health, shift_positions, copy_state = step_kernels(dtype, periodic)
     partial, choose = timestep.clock_kernels(dtype, "min")
     kernels = [inter, eos, update, accumulate, health, partial, choose]
     wallk = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if nw else None
@@ -591,10 +599,10 @@ def run(case, params: dict, ops: dict) -> RunResult:
             factory.launch_gather(corr, n, [ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device)
         if ghk is not None:
             factory.launch_gather(ghk, n, [ctx, x, vol, h, no_vec, B, h.reshape((n, 1)), grad_h2], device)
-            wp.copy(grad_h, grad_h2.reshape((n,)))
+            wp.launch(_copy_vec_kernel(dtype), dim=n, inputs=[grad_h2.reshape((n,)), grad_h], device=device)
         if grho is not None:
             factory.launch_gather(grho, n, [ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device)
-            wp.copy(grad_rho, grad_rho2.reshape((n,)))
+            wp.launch(_copy_vec_kernel(dtype), dim=n, inputs=[grad_rho2.reshape((n,)), grad_rho], device=device)
         factory.launch_gather(inter, n, [ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
                                         bound], device)
 
@@ -613,9 +621,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                                           ro or rho], device=device)
 
     def save():
-        wp.copy(x0, x)
-        wp.copy(v0, v)
-        wp.copy(r0, rho)
+        wp.launch(copy_state, dim=n, inputs=[x, v, rho, x0, v0, r0], device=device)  # capturable copy
 
     integ = params["integrator"]
 
@@ -641,18 +647,14 @@ def run(case, params: dict, ops: dict) -> RunResult:
             rates()
             pick_dt()
             save()
-            wp.copy(ax, x0)
-            wp.copy(av, v0)
-            wp.copy(ar, r0)
+            wp.launch(copy_state, dim=n, inputs=[x0, v0, r0, ax, av, ar], device=device)
             for c_stage, c_acc in ((0.5, 1.0 / 6.0), (0.5, 1.0 / 3.0), (1.0, 1.0 / 3.0), (None, 1.0 / 6.0)):
                 wp.launch(accumulate, dim=nf, inputs=[clock, T(c_acc), v, dvw, drho, ax, av, ar], device=device)
                 if c_stage is None:
                     break
                 upd(c_stage, c_stage, x0, v0, r0, v)
                 rates()
-            wp.copy(x, ax)
-            wp.copy(v, av)
-            wp.copy(rho, ar)
+            wp.launch(copy_state, dim=n, inputs=[ax, av, ar, x, v, rho], device=device)
             upd(0.0, 0.0, x, v, rho, v)  # wraps periodic positions
         if shiftk is not None:
             grid.build(x)
@@ -701,7 +703,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    {"x": x, "v": v, "rho": rho, "h": h, "dv": dvw, "drho": drho, "bound": bound},
                    (fail_step, fail_code, fail_time, fail_value), FAILURE_FIELDS, step, record, fields_now,
                    diag=diag, dt_particle=lambda: np.argmin(bound.numpy()[:nf]), after_restore=set_gravity,
-                   after_chunk=set_gravity)
+                   after_chunk=set_gravity, capture=n < factory.SPLIT_MIN or factory.cpu_threads() == 1,
+                   capture_key=lambda: tuple(phys.g), device=device)
     res = loop.execute(nf, t_wall0, compile_time, device)
     status = res.status
     passes = (["summation density"] if sumk else []) + (["h from volume"] if hk else []) + ["eos"] + \
@@ -709,7 +712,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
         (["shifting"] if shiftk else [])
     pairs = int(grid.pair_counts(x, h).numpy()[:nf].astype(np.int64).sum()) if status == "ok" else -1
-    res.summary = {"dim": dim, "terms": list(terms), "passes": passes, "integrator": integ, "pairs": pairs,
+    res.summary = {"graph_capture": loop.capture, "dim": dim, "terms": list(terms), "passes": passes, "integrator": integ, "pairs": pairs,
                    "wall_particles": nw, "correction_fallbacks": fallbacks, "h": hval, "c0": setup.c0,
                    "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
     if status == "ok":
@@ -754,6 +757,18 @@ def _h_kernel(dtype: str, dim: int):
         h[i] = wp.min(hf * wp.pow(m[i] / rho[i], T(1.0) / T(dim)), h_cap)
 
     return h_from_volume
+
+
+@functools.cache
+def _copy_vec_kernel(dtype: str):
+    vec = factory._types(dtype)[1]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def copy_vec(a: wp.array(dtype=vec), out: wp.array(dtype=vec)):
+        i = wp.tid()
+        out[i] = a[i]
+
+    return copy_vec
 
 
 @functools.cache

@@ -40,7 +40,8 @@ class RunLoop:
                  state: dict, health: tuple, failure_fields: dict, step: Callable, record: Callable,
                  fields: Callable, snapshot_fields: Callable | None = None, diag: dict | None = None,
                  dt_particle: Callable | None = None, after_restore: Callable | None = None,
-                 after_chunk: Callable | None = None):
+                 after_chunk: Callable | None = None, capture: bool = False, capture_key: Callable | None = None,
+                 device: str = "cpu"):
         self.case, self.scheme, self.ops, self.params = case, scheme, ops, params
         self.npt = np_dtype
         self.clock, self.counter, self.t_stop = clock, counter, t_stop
@@ -51,6 +52,30 @@ class RunLoop:
         self.dt_particle = dt_particle or (lambda: -1)
         self.after_restore = after_restore or (lambda t: None)
         self.after_chunk = after_chunk or (lambda t: None)
+        # replay whole chunks as a captured graph (CPU): the step must launch only kernels (no host work, no
+        # threads) and take its changing scalars from device arrays; t_stop is baked, so a new value recaptures
+        import os
+
+        self.capture = bool(capture) and str(device).startswith("cpu") and os.environ.get("WARP_SPH_GRAPH", "1") != "0"
+        self.device = device
+        self.capture_key = capture_key or (lambda: None)  # other baked values (e.g. a ramped gravity)
+        self._graph = None
+        self._graph_key = None
+
+    def _chunk(self, nstep: int, full: int) -> None:
+        if not self.capture or nstep != full:
+            for _ in range(nstep):
+                self.step()
+            return
+        import warp as wp
+
+        key = (nstep, self.t_stop[0], self.capture_key())
+        if self._graph is None or self._graph_key != key:
+            with wp.ScopedCapture(device=self.device) as cap:
+                for _ in range(nstep):
+                    self.step()
+            self._graph, self._graph_key = cap.graph, key
+        wp.capture_launch(self._graph)
 
     def _restore(self) -> bool:
         p = self.params
@@ -109,8 +134,7 @@ class RunLoop:
         t_loop = time.perf_counter()
         while True:
             nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
-            for _ in range(nstep):
-                self.step()
+            self._chunk(nstep, chunk)
             steps_done += nstep
             tnow, _, dtnow = (float(v) for v in self.clock.numpy())
             failure = self._failure(last_t)
