@@ -158,7 +158,12 @@ def test_wcsph_output_snapshots(tmp_path):
     back = run_io.read_result(str(path))
     assert [round(s[0], 12) for s in back.snapshots] == [0.0, 0.05, 0.1, 0.15, 0.2]
     assert back.snapshots[-1][2]["x"].shape == (back.particles, 2)
-    assert (tmp_path / "db.xdmf").exists()
+    meshio = pytest.importorskip("meshio")
+    with meshio.xdmf.TimeSeriesReader(str(tmp_path / "db.xdmf")) as rd:
+        rd.read_points_cells()
+        t, pdata, _ = rd.read_data(rd.num_steps - 1)
+    assert {"density", "pressure", "velocity"} <= set(pdata) and pdata["velocity"].shape == (back.particles, 3)
+    np.testing.assert_array_equal(pdata["velocity"][:, :2], back.snapshots[-1][2]["velocity"])
 
 
 def test_couette_start_up():

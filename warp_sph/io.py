@@ -110,6 +110,9 @@ def write_result(res, path: str, snapshots=None, xdmf: bool = True) -> str:
             gk.attrs["step"] = int(step)
             for name, arr in fields.items():
                 gk.create_dataset(name, data=np.asarray(arr))
+                a = np.asarray(arr)
+                if name != "x" and a.ndim == 2 and 1 <= a.shape[1] <= 3:  # vectors padded to 3 for viewers
+                    gk.create_dataset(f"{name}_xyz", data=np.pad(a.astype(np.float64), ((0, 0), (0, 3 - a.shape[1]))))
             if "x" in fields:
                 gk.create_dataset("position3", data=_position3(fields))
                 gk.create_dataset("vertices", data=np.arange(len(fields["x"]), dtype=np.int32)[:, None])
@@ -144,10 +147,15 @@ def write_xdmf(h5path: str, snapshots) -> str:
                      f'Dimensions="{n} 3" Format="HDF">{base}:{grp}/position3</DataItem></Geometry>')
         for name, arr in fields.items():
             a = np.asarray(arr)
-            if name == "x" or a.ndim != 1:
+            if name == "x":
                 continue
-            parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node"><DataItem DataType="Float" '
-                         f'Precision="8" Dimensions="{n}" Format="HDF">{base}:{grp}/{name}</DataItem></Attribute>')
+            if a.ndim == 1:
+                parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node"><DataItem DataType="Float" '
+                             f'Precision="8" Dimensions="{n}" Format="HDF">{base}:{grp}/{name}</DataItem></Attribute>')
+            elif a.ndim == 2 and 1 <= a.shape[1] <= 3:
+                parts.append(f'<Attribute Name="{name}" AttributeType="Vector" Center="Node"><DataItem DataType="Float" '
+                             f'Precision="8" Dimensions="{n} 3" Format="HDF">{base}:{grp}/{name}_xyz</DataItem>'
+                             f'</Attribute>')
         parts.append("</Grid>")
     parts += ["</Grid>", "</Domain>", "</Xdmf>"]
     tmp = xdmf + ".tmp"
@@ -182,7 +190,7 @@ def read_result(path: str):
                        if "failure" in f else None)
         res.summary = json.loads(f["summary"].attrs["json"])
         res.snapshots = [(float(g.attrs["time"]), int(g.attrs["step"]),
-                          {k: g[k][()] for k in g if k not in ("position3", "vertices")})
+                          {k: g[k][()] for k in g if k not in ("position3", "vertices") and not k.endswith("_xyz")})
                          for _, g in sorted(f["snapshots"].items())]
         res.manifest = json.loads(f.attrs["manifest"])
     return res
