@@ -150,3 +150,15 @@ def test_wcsph_study_uses_the_pressure_gradient_slot():
     smap = S.stability("taylor_green", ["classic"], sweep="c0", values=[10.0], params={"dx": 1 / 16, "t_end": 0.01},
                        progress=False)["map"]
     assert "refused" in smap["pressure_gradient=classic"]
+
+
+def test_default_process_pool():
+    # no executor given: a local pool of spawned processes (each starts its own Warp; kernels from the cache)
+    res = S.study(["gradient_lattice", "stoker"], ["conservative"], [0.1, 0.05], repeats=1, workers=2, progress=False)
+    assert [r["status"] for r in res.rows] == ["ok"] * 4
+    serial = S.study(["gradient_lattice", "stoker"], ["conservative"], [0.1, 0.05], repeats=1, executor="serial",
+                     progress=False)
+    for a, b in zip(res.rows, serial.rows):
+        assert a["key"] == b["key"]
+        errs = [k for k in a if k.startswith("error_")]
+        assert errs and all(a[k] == b[k] for k in errs)

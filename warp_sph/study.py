@@ -414,8 +414,11 @@ def study(cases, operators, resolutions, kernels=("wendland_c2",), dtypes=("floa
             finished(run_row(cfg), k, total)
     else:
         own = executor is None
+        import multiprocessing
+
+        # spawn, not fork: the children start their own Warp runtime (kernels come from the shared cache)
         ex = executor if not own else concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers or min(os.cpu_count() or 1, total))
+            max_workers=workers or min(os.cpu_count() or 1, total), mp_context=multiprocessing.get_context("spawn"))
         try:
             futs = [ex.submit(run_row, cfg) for cfg in todo]
             for k, fut in enumerate(concurrent.futures.as_completed(futs), 1):
