@@ -52,7 +52,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
     spec = operator_info(operator)
     T, vec, mat = factory._types(dtype)
     grad_l = spec.needs_grad_h
-    needs_B = spec.needs_correction
+    inputs = factory.particle_inputs_func(dtype, grad_l, spec.needs_correction)
     ctx_t, neighbour_test, pair_gradients = factory._loop_parts(kernel, 1, dtype, (periodic,), spec.pair_gradient,
                                                                 grad_l, True)
     flux_pair = spec.flux_pair
@@ -121,14 +121,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
             v0i = zero
             if wp.static(lagrangian):
                 v0i = ui
-            gli = vec()
-            glj = vec()
-            if wp.static(grad_l):
-                gli = grad_ell[i]
-            Bi = wp.identity(n=3, dtype=T)
-            Bj = wp.identity(n=3, dtype=T)
-            if wp.static(needs_B):
-                Bi = B[i]
+            gli, Bi = inputs(grad_ell, B, i)
             si = vec()
             if wp.static(muscl):
                 si = slope[i]
@@ -140,10 +133,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
                 lj = ell[j]
                 inside, xij, r2 = neighbour_test(ctx, i, j, xi, li, x[j], lj)
                 if inside:
-                    if wp.static(grad_l):
-                        glj = grad_ell[j]
-                    if wp.static(needs_B):
-                        Bj = B[j]
+                    glj, Bj = inputs(grad_ell, B, j)
                     gi, gj = pair_gradients(xij, wp.sqrt(r2), li, lj, gli, glj)
                     pv = flux_pair(gi, gj, Bi, Bj)[0]
                     a = wp.abs(pv)

@@ -71,7 +71,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     g_p = factory.pair_gradient_func(kernel, dim, dtype, sp.pair_gradient, sp.needs_grad_h, sp.needs_reverse)
     g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
     pair_div, pair_p = sd.pair, sp.pair
-    needs_B = sd.needs_correction or sp.needs_correction
+    inputs = factory.particle_inputs_func(dtype, gh, sd.needs_correction or sp.needs_correction)
     gravity = "gravity" in terms
     laminar = "laminar_viscosity" in terms
     artificial = "artificial_viscosity" in terms
@@ -117,14 +117,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
             rhoi = rho[i]
             pi = p[i]
             hi = h[i]
-            ghi = vec()
-            ghj = vec()
-            if wp.static(gh):
-                ghi = grad_h[i]
-            Bi = wp.identity(n=3, dtype=T)
-            Bj = wp.identity(n=3, dtype=T)
-            if wp.static(needs_B):
-                Bi = B[i]
+            ghi, Bi = inputs(grad_h, B, i)
             gri = vec()
             grj = vec()
             if wp.static(antuono):
@@ -138,10 +131,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                 inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
                 if inside:
                     r = wp.sqrt(r2)
-                    if wp.static(gh):
-                        ghj = grad_h[j]
-                    if wp.static(needs_B):
-                        Bj = B[j]
+                    ghj, Bj = inputs(grad_h, B, j)
                     rhoj = rho[j]
                     Vj = m[j] / rhoj
                     vj = v[j]

@@ -126,6 +126,25 @@ def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h
     return pair_gradients
 
 
+@functools.cache
+def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool):
+    """(grad_h, B, k) -> (grad h_k, B_k): what a pair term needs of particle k besides its field values; the
+    zero vector and the identity where the variant does not use them (nothing is read then)."""
+    T, vec, mat = _types(dtype)
+
+    @wp.func
+    def particle_inputs(grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), k: int):
+        gh = vec()
+        Bk = wp.identity(n=3, dtype=T)
+        if wp.static(with_grad_h):
+            gh = grad_h[k]
+        if wp.static(needs_B):
+            Bk = B[k]
+        return gh, Bk
+
+    return particle_inputs
+
+
 def _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, reverse):
     return (neighbour_context(dtype), neighbour_test_func(dtype, periodic),
             pair_gradient_func(kernel, dim, dtype, form, with_grad_h, reverse))
@@ -144,7 +163,7 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     ctx_t, neighbour_test, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, spec.pair_gradient,
                                                         grad_h_term, spec.needs_reverse)
     pair = spec.pair
-    needs_B = spec.needs_correction
+    inputs = particle_inputs_func(dtype, grad_h_term, spec.needs_correction)
     K = int(components)
     acc_t = wp.types.matrix((K, 3), T)
 
@@ -155,23 +174,13 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
         i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         xi = x[i]
         hi = h[i]
-        ghi = vec()
-        ghj = vec()
-        if wp.static(grad_h_term):
-            ghi = grad_h[i]
-        Bi = wp.identity(n=3, dtype=T)
-        Bj = wp.identity(n=3, dtype=T)
-        if wp.static(needs_B):
-            Bi = B[i]
+        ghi, Bi = inputs(grad_h, B, i)
         acc = acc_t()
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
             hj = h[j]
             inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
             if inside:
-                if wp.static(grad_h_term):
-                    ghj = grad_h[j]
-                if wp.static(needs_B):
-                    Bj = B[j]
+                ghj, Bj = inputs(grad_h, B, j)
                 gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
                 wj = w[j]
                 for c in range(wp.static(K)):
@@ -190,6 +199,7 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
     marks a fallback. Unused axes (d < 3) get M_aa = 1."""
     T, vec, mat = _types(dtype)
     ctx_t, neighbour_test, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, False)
+    inputs = particle_inputs_func(dtype, with_grad_h, False)  # B is this kernel's output: never read
 
     @wp.kernel(enable_backward=False, module="unique")
     def correction(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
@@ -198,17 +208,13 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
         i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
         xi = x[i]
         hi = h[i]
-        ghi = vec()
-        ghj = vec()
-        if wp.static(with_grad_h):
-            ghi = grad_h[i]
+        ghi, Bi = inputs(grad_h, B, i)
         M = mat()
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
             hj = h[j]
             inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
             if inside:
-                if wp.static(with_grad_h):
-                    ghj = grad_h[j]
+                ghj, Bj = inputs(grad_h, B, j)
                 gi, gj = pair_gradients(xij, wp.sqrt(r2), hi, hj, ghi, ghj)
                 M = M + w[j] * wp.outer(gi, -xij)
         if wp.static(dim < 3):
