@@ -144,20 +144,28 @@ def _load() -> None:
             _CASES.setdefault(spec.name, spec)
 
 
-def register_scheme(spec: SchemeSpec) -> SchemeSpec:
+def _add(table: dict, kind: str, spec):
     _load()
-    if spec.name in _SCHEMES and _SCHEMES[spec.name] is not spec:
-        raise InputError(f"a scheme named {spec.name!r} is already registered")
-    _SCHEMES[spec.name] = spec
+    if spec.name in table and table[spec.name] is not spec:
+        raise InputError(f"a {kind} named {spec.name!r} is already registered")
+    table[spec.name] = spec
     return spec
+
+
+def _get(table: dict, kind: str, name):
+    _load()
+    try:
+        return table[name]
+    except (KeyError, TypeError):
+        raise unknown_name(kind, name, table) from None
+
+
+def register_scheme(spec: SchemeSpec) -> SchemeSpec:
+    return _add(_SCHEMES, "scheme", spec)
 
 
 def register_case(spec: CaseSpec) -> CaseSpec:
-    _load()
-    if spec.name in _CASES and _CASES[spec.name] is not spec:
-        raise InputError(f"a case named {spec.name!r} is already registered")
-    _CASES[spec.name] = spec
-    return spec
+    return _add(_CASES, "case", spec)
 
 
 def scheme_names() -> list[str]:
@@ -171,19 +179,11 @@ def case_names() -> list[str]:
 
 
 def get_scheme(name: str) -> SchemeSpec:
-    _load()
-    try:
-        return _SCHEMES[name]
-    except (KeyError, TypeError):
-        raise unknown_name("scheme", name, _SCHEMES) from None
+    return _get(_SCHEMES, "scheme", name)
 
 
 def get_case(name: str) -> CaseSpec:
-    _load()
-    try:
-        return _CASES[name]
-    except (KeyError, TypeError):
-        raise unknown_name("case", name, _CASES) from None
+    return _get(_CASES, "case", name)
 
 
 def resolve_params(case: CaseSpec, scheme: SchemeSpec, given: dict) -> dict:
