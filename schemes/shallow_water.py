@@ -606,7 +606,6 @@ def run(case, params: dict, ops: dict) -> RunResult:
     def record():
         hh = h.numpy()[:nf].astype(np.float64)
         qq = q.numpy()[:nf].astype(np.float64)
-        ww = w.numpy()[:nf].astype(np.float64)
         ZZ = Z.numpy()[:nf].astype(np.float64)
         u = np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0)
         c = clock.numpy()
@@ -619,7 +618,6 @@ def run(case, params: dict, ops: dict) -> RunResult:
         wet = hh > h_dry
         dev = float(np.abs((hh + ZZ - H0)[wet]).max()) if (H0 is not None and wet.any()) else float("nan")
         diag["max_surface_deviation"].append(dev)
-        return hh, qq, ww
 
     out_fields = [f.strip() for f in str(params["output_fields"]).split(",") if f.strip()]
 

@@ -1,6 +1,6 @@
 """warp-sph: SPH gradient operators, schemes and operator-comparison studies on NVIDIA Warp."""
 
-from .errors import InputError, NumericalFailure
+from .errors import InputError
 from .evaluate import Evaluator, GradientInfo, gradient
 from .kernels import SmoothingKernel, evaluate_kernel, get_kernel, kernel_names, register_kernel
 from .particles import Particles, graded_lattice, jittered_lattice, lattice, truncated_block
@@ -12,7 +12,7 @@ from .verify import verify
 __version__ = "0.1.0"
 
 __all__ = [
-    "Evaluator", "GradientInfo", "InputError", "NumericalFailure", "OperatorSpec", "Particles",
+    "Evaluator", "GradientInfo", "InputError", "OperatorSpec", "Particles",
     "SmoothingKernel", "evaluate_kernel", "get_kernel", "gradient", "graded_lattice", "jittered_lattice",
     "kernel_names", "lattice", "operator_info", "operator_names", "register_kernel", "register_operator",
     "truncated_block", "unregister_operator", "verify", "__version__", "CaseSpec", "RunResult", "SchemeSpec",

@@ -10,10 +10,6 @@ class InputError(ValueError):
     """Raised for invalid user input, before any kernel is compiled or launched."""
 
 
-class NumericalFailure(RuntimeError):
-    """Raised (or recorded) when a computation produces non-finite or out-of-bounds values."""
-
-
 def unknown_name(kind: str, name: object, valid: Iterable[str]) -> InputError:
     """An error for an unknown registry name, listing the valid ones and the closest match."""
     valid = sorted(valid)

@@ -48,7 +48,6 @@ class OperatorSpec:
     #: sum_j w_j 2 G_ij dW_ij. Only conservative operators have one; schemes refuse the others.
     flux_pair: object = None
     reference: str = ""
-    notes: str = ""
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
