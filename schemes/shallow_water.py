@@ -206,6 +206,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
 @functools.cache
 def step_kernels(dtype: str):
     T, vec, mat = factory._types(dtype)
+    record_failure = timestep.failure_recorder(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def advance(clock: wp.array(dtype=T), a: T, b: T, m0: wp.array(dtype=T), p0: wp.array(dtype=T),
@@ -316,11 +317,7 @@ def step_kernels(dtype: str):
             elif w[i] <= T(0.0):
                 code = 4
                 v = w[i]
-            if code != 0:
-                fail_step[i] = counter[0]
-                fail_code[i] = code
-                fail_time[i] = clock[0]
-                fail_value[i] = v
+            record_failure(i, code, v, clock, counter, fail_step, fail_code, fail_time, fail_value)
 
     return advance, ghosts, ghost_slopes, ghost_geometry, health, save_state
 

@@ -280,6 +280,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
 def step_kernels(dtype: str, periodic: tuple):
     T, vec, _ = factory._types(dtype)
     P = _params_struct(dtype)
+    record_failure = timestep.failure_recorder(dtype)
     per = tuple(periodic) + (False,) * (3 - len(periodic))
 
     @wp.func
@@ -355,11 +356,7 @@ def step_kernels(dtype: str, periodic: tuple):
                     if xi[a] < dom_lo[a] or xi[a] > dom_hi[a]:
                         code = 4
                         val = xi[a]
-            if code != 0:
-                fail_step[i] = counter[0]
-                fail_code[i] = code
-                fail_time[i] = clock[0]
-                fail_value[i] = val
+            record_failure(i, code, val, clock, counter, fail_step, fail_code, fail_time, fail_value)
 
     return eos, update, accumulate, health, shift_positions, copy_state
 

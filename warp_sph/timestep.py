@@ -72,3 +72,22 @@ def clock_kernels(dtype: str, reduce: str):
 
 def blocks(n: int) -> int:
     return (n + BLOCK - 1) // BLOCK
+
+
+@functools.cache
+def failure_recorder(dtype: str):
+    """wp.func recording, once per particle, the first failing step: its code, time and value (the health
+    kernels of every scheme call it; the run loop reads the arrays back)."""
+    T = warp_dtype(dtype)
+
+    @wp.func
+    def record_failure(i: int, code: int, value: T, clock: wp.array(dtype=T), counter: wp.array(dtype=wp.int32),
+                       fail_step: wp.array(dtype=wp.int32), fail_code: wp.array(dtype=wp.int32),
+                       fail_time: wp.array(dtype=T), fail_value: wp.array(dtype=T)):
+        if code != 0:
+            fail_step[i] = counter[0]
+            fail_code[i] = code
+            fail_time[i] = clock[0]
+            fail_value[i] = value
+
+    return record_failure
