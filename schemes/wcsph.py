@@ -30,7 +30,7 @@ from warp_sph import factory, timestep
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
 from warp_sph.errors import InputError, check_support
 from warp_sph.kernels import get_kernel, kernel_functions
-from warp_sph.neighbours import NeighbourGrid
+from warp_sph.neighbours import CellOrder, NeighbourGrid
 from warp_sph.registry import operator_info
 from warp_sph.runloop import RunLoop
 from warp_sph.simulation import RunResult, SchemeSpec
@@ -80,6 +80,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     walls = "walls" in terms
     no_slip = "no_slip" in terms
     D = dim
+    index = factory.particle_index_func(dtype, True)  # the fluid block [0, nf) is kept sorted by cell
 
     @wp.func
     def laminar_viscosity(mj: T, rhoi: T, rhoj: T, nu: T, xij: vec, r2: T, hij: T, gw: vec, vij: vec):
@@ -110,7 +111,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                     grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), wall_v: wp.array(dtype=vec),
                     grad_rho: wp.array(dtype=vec), dv: wp.array(dtype=vec), drho: wp.array(dtype=T),
                     dt_bound: wp.array(dtype=T)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
+        i = index(ctx, wp.tid())
         if i < nf:
             xi = x[i]
             vi = v[i]
@@ -236,11 +237,12 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
     neighbour_test = factory.neighbour_test_func(dtype, periodic)
     kf = kernel_functions(kernel, dim, dtype)
     g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
+    index = factory.particle_index_func(dtype, True)
 
     @wp.kernel(enable_backward=False, module="unique")
     def shift(ctx: ctx_t, nf: int, clock: wp.array(dtype=T), U: T, dx: T, x: wp.array(dtype=vec),
               m: wp.array(dtype=T), rho: wp.array(dtype=T), h: wp.array(dtype=T), out: wp.array(dtype=vec)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
+        i = index(ctx, wp.tid())
         if i < nf:
             xi = x[i]
             hi = h[i]
@@ -528,10 +530,10 @@ def run(case, params: dict, ops: dict) -> RunResult:
     wallk = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if nw else None
     needs_B = (sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms or sd.needs_grad_h
                or sp.needs_grad_h)  # renormalised density gradient and grad h need B
-    corr = factory.correction_kernel(kname, dim, periodic, dtype) if needs_B else None
-    grho = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) if "diffusion_antuono" in terms \
-        else None
-    ghk = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1) \
+    corr = factory.correction_kernel(kname, dim, periodic, dtype, ordered=True) if needs_B else None
+    grho = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1, ordered=True) \
+        if "diffusion_antuono" in terms else None
+    ghk = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1, ordered=True) \
         if (sd.needs_grad_h or sp.needs_grad_h) else None
     shiftk = shifting_kernel(kname, dim, dtype, periodic, setup.free_surface) if setup.shifting else None
     sumk = summation_kernel(kname, dim, dtype, periodic) if setup.density == "summation" else None
@@ -565,6 +567,19 @@ def run(case, params: dict, ops: dict) -> RunResult:
     shift_dx = wp.zeros(n, dtype=vec, device=device)
     ax, av, ar = (wp.zeros(n, dtype=vec, device=device), wp.zeros(n, dtype=vec, device=device),
                   wp.zeros(n, dtype=T, device=device))
+    # the arrays a step carries over (the rest is scratch, rewritten before it is read) are kept sorted by cell:
+    # fluid first, then the walls, each in cell order
+    cells = CellOrder(grid, {"x": (x, "vec"), "v": (v, "vec"), "rho": (rho, "scalar"), "m": (m, "scalar"),
+                             "h": (h, "scalar"), "p": (p, "scalar"), "wall_v": (wall_v, "vec"), "dv": (dvw, "vec"),
+                             "drho": (drho, "scalar"), "bound": (bound, "scalar")}, split=nf)
+    chunk = max(1, int(params["diag_every"]))
+    reorder_chunks = max(1, int(params["reorder_every"]) // chunk) if int(params["reorder_every"]) > 0 else 0
+
+    def before_chunk(counter: int):
+        # on absolute chunk numbers, so that a restart sorts where the uninterrupted run did
+        if reorder_chunks and (counter // chunk) % reorder_chunks == 0:
+            cells.apply(x)
+
     cfl = float(params["cfl"])
     t_end = float(params["t_end"])
     ramp = setup.gravity_ramp
@@ -574,7 +589,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         """Neighbours, density (summation), h, EOS, walls, corrections, then the fused interaction."""
         grid.build(x)
         if sumk is not None:
-            factory.launch_gather(sumk, n, [ctx, nf, x, m, h, rho], device)
+            factory.launch_gather(sumk, nf, [ctx, nf, x, m, h, rho], device)
         if hk is not None:
             wp.launch(hk, dim=nf, inputs=[m, rho, T(hf), T(h_cap), h], device=device)
         wp.launch(eos, dim=nf, inputs=[phys, rho, p], device=device)
@@ -590,7 +605,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         if grho is not None:
             factory.launch_gather(grho, n, [ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device)
             wp.launch(_copy_vec_kernel(dtype), dim=n, inputs=[grad_rho2.reshape((n,)), grad_rho], device=device)
-        factory.launch_gather(inter, n, [ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
+        factory.launch_gather(inter, nf, [ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
                                         bound], device)
 
     vol = wp.zeros(n, dtype=T, device=device)
@@ -645,7 +660,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
             upd(0.0, 0.0, x, v, rho, v)  # wraps periodic positions
         if shiftk is not None:
             grid.build(x)
-            factory.launch_gather(shiftk, n, [ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx], device)
+            factory.launch_gather(shiftk, nf, [ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx], device)
             wp.launch(shift_positions, dim=nf, inputs=[x, shift_dx, lo, L], device=device)
         wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), dom_lo, dom_hi, x, v, rho, clock, counter, fail_step,
                                           fail_code, fail_time, fail_value], device=device)
@@ -660,16 +675,16 @@ def run(case, params: dict, ops: dict) -> RunResult:
     fallbacks = int(flag.numpy()[:n].sum()) if corr is not None else 0
     diag = {k: [] for k in ("t", "dt", "mass", "kinetic_energy", "max_velocity", "density_min", "density_max",
                             "momentum_x", "momentum_y", "momentum_z", "front_x")}
-    mass_w = m.numpy()[:nf].astype(np.float64)
 
     def record():
+        mass_w = m.numpy()[:nf].astype(np.float64)
         xx = x.numpy()[:nf, :dim].astype(np.float64)
         vv = v.numpy()[:nf, :dim].astype(np.float64)
         rr = rho.numpy()[:nf].astype(np.float64)
         c = clock.numpy()
         diag["t"].append(float(c[0]))
         diag["dt"].append(float(c[2]))
-        diag["mass"].append(float(mass_w.sum()))
+        diag["mass"].append(math.fsum(mass_w))  # correctly rounded: independent of the slot order
         diag["kinetic_energy"].append(float(0.5 * np.sum(mass_w * np.sum(vv**2, axis=1))))
         diag["max_velocity"].append(float(np.sqrt(np.sum(vv**2, axis=1)).max()))
         diag["density_min"].append(float(rr.min()))
@@ -680,16 +695,18 @@ def run(case, params: dict, ops: dict) -> RunResult:
         diag["front_x"].append(float(xx[:, 0].max()))
 
     def fields_now():
-        xx = x.numpy()[:nf, :dim].astype(np.float64)
-        vv = v.numpy()[:nf, :dim].astype(np.float64)
-        return {"x": xx, "velocity": vv, "density": rho.numpy()[:nf].astype(np.float64),
-                "pressure": p.numpy()[:nf].astype(np.float64), "mass": mass_w.copy(),
-                "smoothing_length": np.full(nf, hval)}
+        """The fluid fields in the set-up's particle order."""
+        order = cells.order_numpy()
+        f = {"x": x.numpy()[:nf, :dim], "velocity": v.numpy()[:nf, :dim], "density": rho.numpy()[:nf],
+             "pressure": p.numpy()[:nf], "mass": m.numpy()[:nf], "smoothing_length": h.numpy()[:nf]}
+        return {k: cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
 
     loop = RunLoop(case.name, "wcsph", ops, params, npt, clock, counter, t_stop,
-                   {"x": x, "v": v, "rho": rho, "h": h, "dv": dvw, "drho": drho, "bound": bound},
+                   {"x": x, "v": v, "rho": rho, "h": h, "m": m, "dv": dvw, "drho": drho, "bound": bound,
+                    "order": cells.order},
                    (fail_step, fail_code, fail_time, fail_value), FAILURE_FIELDS, step, record, fields_now,
                    diag=diag, dt_particle=lambda: np.argmin(bound.numpy()[:nf]), after_restore=set_gravity,
+                   before_chunk=before_chunk, particle_id=lambda k: int(cells.order.numpy()[k]),
                    after_chunk=set_gravity, capture=n < factory.SPLIT_MIN or factory.cpu_threads() == 1,
                    capture_key=lambda: tuple(phys.g), device=device)
     res = loop.execute(nf, t_wall0, compile_time, device)
@@ -699,7 +716,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         (["grad h"] if ghk else []) + (["density gradient"] if grho else []) + ["interaction"] + \
         (["shifting"] if shiftk else [])
     pairs = int(grid.pair_counts(x, h).numpy()[:nf].astype(np.int64).sum()) if status == "ok" else -1
-    res.summary = {"graph_capture": loop.capture, "dim": dim, "terms": list(terms), "passes": passes, "integrator": integ, "pairs": pairs,
+    res.summary = {"graph_capture": loop.capture, "cell_sorts": cells.sorts, "dim": dim, "terms": list(terms), "passes": passes, "integrator": integ, "pairs": pairs,
                    "wall_particles": nw, "correction_fallbacks": fallbacks, "h": hval, "c0": setup.c0,
                    "allow_pairing": bool(params["allow_pairing"]), "periodic": list(periodic)}
     if status == "ok":
@@ -715,11 +732,12 @@ def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
     ctx_t = factory.neighbour_context(dtype)
     neighbour_test = factory.neighbour_test_func(dtype, periodic)
     kf = kernel_functions(kernel, dim, dtype)
+    index = factory.particle_index_func(dtype, True)
 
     @wp.kernel(enable_backward=False, module="unique")
     def summation(ctx: ctx_t, nf: int, x: wp.array(dtype=vec), m: wp.array(dtype=T), h: wp.array(dtype=T),
                   rho: wp.array(dtype=T)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
+        i = index(ctx, wp.tid())
         if i < nf:
             xi = x[i]
             hi = h[i]
@@ -792,6 +810,8 @@ SCHEME = SchemeSpec(
         "dt_min": (1e-12, "a smaller time step before t_end is a failure"),
         "max_steps": (0, "stop after this many steps (0: run to t_end)"),
         "diag_every": (20, "steps between diagnostics and health checks"),
+        "reorder_every": (100, "steps between physical sorts of the particle arrays by grid cell (rounded to whole "
+                               "diag_every chunks; 0: never)"),
         "allow_pairing": (False, "run an operator pairing the scheme would refuse (recorded in the result)"),
     },
 )

@@ -208,7 +208,8 @@ def test_grad_h_source_is_reported():
 
 def test_estimated_grad_h_matches_the_analytic_one():
     p = warp_sph.graded_lattice(32, 2, ratio=1.5, exact_grad_h=True)
-    est = warp_sph.Evaluator(p.replace(grad_h=None)).grad_h().numpy()[:, :2]
+    ev = warp_sph.Evaluator(p.replace(grad_h=None))
+    est = ev.to_user(ev.grad_h().numpy())[:, :2]
     assert np.max(np.abs(est - p.grad_h)) < 0.02 * np.abs(p.grad_h).max()
 
 

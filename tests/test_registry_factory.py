@@ -71,7 +71,7 @@ def test_outside_operator_works_like_a_builtin():
         assert np.linalg.norm((w[:, None] * D).sum(0)) <= 1e-12 * (w * np.linalg.norm(D, axis=1)).sum()
         # equals the mean of the two registered renormalised adjoint terms built by hand
         ev = warp_sph.Evaluator(p)
-        B = ev.correction()[0].numpy()[:, :2, :2]
+        B = ev.to_user(ev.correction()[0].numpy())[:, :2, :2]  # device arrays are in slot order
         i, j = ev.pairs()
         from reference import _pair_gradients
 

@@ -17,7 +17,7 @@ from . import factory
 from .config import init, numpy_dtype, resolve_device, resolve_dtype
 from .errors import InputError, check_support
 from .kernels import get_kernel
-from .neighbours import NeighbourGrid
+from .neighbours import CellOrder, NeighbourGrid
 from .particles import Particles
 from .registry import operator_info
 
@@ -38,10 +38,17 @@ class Evaluator:
     """A particle set resident on one device, ready for repeated operator evaluation.
 
     det_min and cond_max guard the correction matrix: B_i falls back to the identity where
-    |det M1_i| <= det_min or its Frobenius condition number is >= cond_max (counted per form)."""
+    |det M1_i| <= det_min or its Frobenius condition number is >= cond_max (counted per form).
+
+    reorder (default True): the set is stored sorted by grid cell (:class:`~warp_sph.neighbours.CellOrder`) and
+    the kernels run over it in slot order, which is what makes a GPU gather coalesce. numpy in / numpy out
+    (``gradient``, ``pairs``, ``fallback_mask``) stays in the caller's particle order; Warp arrays handed to
+    ``launch`` and the device arrays (``x``, ``grad_h()``) are in slot order: convert with ``to_internal`` /
+    ``to_user``. reorder=False keeps the caller's order and iterates through the grid's point ids."""
 
     def __init__(self, particles: Particles, kernel: str = "wendland_c2", dtype="float64", device=None,
-                 det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised"):
+                 det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised",
+                 reorder: bool = True):
         if not isinstance(particles, Particles):
             raise InputError("particles must be a warp_sph.Particles (build one with warp_sph.Particles(...) "
                              "or a generator such as warp_sph.lattice)")
@@ -75,10 +82,31 @@ class Evaluator:
         self.radius = support * float(particles.h.max())
         self.grid = NeighbourGrid(self.x, self.dim, self.radius, support, particles.box, self.periodic, self.dtype,
                                   self.device)
+        self.reorder = bool(reorder)
+        self._order = None
+        if self.reorder:
+            arrays = {"x": (self.x, "vec"), "w": (self.w, "scalar"), "h": (self.h, "scalar")}
+            if self._grad_h_given:
+                arrays["grad_h"] = (self._grad_h, "vec")
+            cells = CellOrder(self.grid, arrays)
+            cells.apply(self.x)
+            self._order = cells.order_numpy()
         self.grid.build(self.x)
         self._B: dict = {}
         self._flags: dict = {}
         self.fallbacks: dict = {}
+
+    def to_internal(self, a: np.ndarray) -> np.ndarray:
+        """Rows in the caller's particle order -> rows in slot order (the order of the device arrays)."""
+        return a if self._order is None else np.asarray(a)[self._order]
+
+    def to_user(self, a: np.ndarray) -> np.ndarray:
+        """Rows in slot order -> rows in the caller's particle order."""
+        if self._order is None:
+            return a
+        out = np.empty_like(a)
+        out[self._order] = a
+        return out
 
     def _pad(self, a: np.ndarray) -> np.ndarray:
         out = np.zeros((a.shape[0], 3), dtype=self.np_dtype)
@@ -94,7 +122,8 @@ class Evaluator:
             B = wp.zeros(self.n, dtype=self._mat, device=self.device)
             flag = wp.zeros(self.n, dtype=wp.int32, device=self.device)
             gh = self.grad_h() if with_grad_h else self._no_vec
-            k = factory.correction_kernel(self.kernel, self.dim, self.periodic, self.dtype, form, with_grad_h)
+            k = factory.correction_kernel(self.kernel, self.dim, self.periodic, self.dtype, form, with_grad_h,
+                                          self.reorder)
             factory.launch_gather(k, self.n, [self.grid.context, self.x, self.w, self.h, gh, self._T(self.det_min),
                                              self._T(self.cond_max), B, flag], self.device)
             self._B[key] = B
@@ -103,12 +132,13 @@ class Evaluator:
         return self._B[key], self.fallbacks[key]
 
     def fallback_mask(self, form: str = "mean_h", with_grad_h: bool = False) -> np.ndarray:
-        """Boolean (N,): True where B_i fell back to the identity."""
+        """Boolean (N,), in the caller's order: True where B_i fell back to the identity."""
         self.correction(form, with_grad_h)
-        return self._flags[(form, with_grad_h)].numpy().astype(bool)
+        return self.to_user(self._flags[(form, with_grad_h)].numpy().astype(bool))
 
     def grad_h(self):
-        """grad h per particle: the given one, else the `grad_h_operator` gradient of h (memoised)."""
+        """grad h per particle (a Warp array in slot order): the given one, else the `grad_h_operator` gradient
+        of h (memoised)."""
         if self._grad_h is None:
             out = wp.zeros((self.n, 1), dtype=self._vec, device=self.device)
             self.launch(self.grad_h_operator, self.h.reshape((self.n, 1)), out)
@@ -122,11 +152,11 @@ class Evaluator:
 
     def kernel_for(self, operator: str, components: int = 1, with_grad_h: bool = True):
         return factory.gradient_kernel(operator, self.kernel, self.dim, self.periodic, self.dtype, components,
-                                       with_grad_h)
+                                       with_grad_h, ordered=self.reorder)
 
     def launch(self, operator: str, f, out, with_grad_h: bool = True) -> None:
-        """out (N, k) vec3 <- operator applied to f (N, k), all Warp arrays on this device; no host sync
-        once the ingredients (B, grad h) exist."""
+        """out (N, k) vec3 <- operator applied to f (N, k), all Warp arrays on this device in slot order
+        (``to_internal``); no host sync once the ingredients (B, grad h) exist."""
         spec = operator_info(operator)
         k = f.shape[1]
         use_gh = spec.needs_grad_h and with_grad_h
@@ -145,11 +175,11 @@ class Evaluator:
             bad = int(np.argwhere(~np.isfinite(v.reshape(self.n, -1)))[0][0])
             raise InputError(f"values contain non-finite entries (first at particle {bad})")
         scalar = v.ndim == 1
-        v2 = np.ascontiguousarray(v.reshape(self.n, -1), dtype=self.np_dtype)
+        v2 = np.ascontiguousarray(self.to_internal(v.reshape(self.n, -1)), dtype=self.np_dtype)
         f = wp.array(v2, dtype=self._T, device=self.device)
         out = wp.zeros(v2.shape, dtype=self._vec, device=self.device)
         self.launch(spec.name, f, out, with_grad_h)
-        g = out.numpy()[:, :, : self.dim].astype(np.float64)
+        g = self.to_user(out.numpy()[:, :, : self.dim].astype(np.float64))
         return g[:, 0, :] if scalar else g
 
     def info(self, operator: str, with_grad_h: bool = True) -> GradientInfo:
@@ -160,8 +190,13 @@ class Evaluator:
                             self.grad_h_source() if use_gh else "not used")
 
     def pairs(self):
-        """All interacting ordered pairs (i, j), sorted, as numpy arrays."""
-        return self.grid.pairs(self.x, self.h)
+        """All interacting ordered pairs (i, j) in the caller's numbering, sorted, as numpy arrays."""
+        i, j = self.grid.pairs(self.x, self.h)
+        if self._order is None:
+            return i, j
+        i, j = self._order[i], self._order[j]
+        order = np.lexsort((j, i))
+        return i[order], j[order]
 
 
 def gradient(particles: Particles, values, operator: str = "classic", kernel: str = "wendland_c2",

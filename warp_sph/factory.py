@@ -9,7 +9,9 @@ image of each periodic axis are compiled in only where used. Backward passes are
 ``differentiable=True``.
 
 Every neighbour loop is gather-style (particle i sums over its candidates, writes only its own
-outputs, no atomics) and runs in cell order through ``wp.hash_grid_point_id``.
+outputs, no atomics) and runs in cell order: through ``wp.hash_grid_point_id`` over a set in any order, or
+straight through the thread index (``ordered=True``) over a set that :class:`~warp_sph.neighbours.CellOrder`
+keeps physically sorted by cell, so that consecutive threads read neighbouring memory.
 """
 
 import functools
@@ -41,6 +43,21 @@ def neighbour_context(dtype: str):
         offset: int  # first thread index of this launch (CPU launches split over threads)
 
     return NeighbourContext
+
+
+@functools.cache
+def particle_index_func(dtype: str, ordered: bool):
+    """(ctx, thread) -> particle: the thread's particle in cell order. ordered: the arrays are sorted by cell
+    (CellOrder), thread t owns slot t + offset; else the grid's cell-sorted point ids give the order."""
+    ctx_t = neighbour_context(dtype)
+
+    @wp.func
+    def particle_index(ctx: ctx_t, t: int):
+        if wp.static(ordered):
+            return t + ctx.offset
+        return wp.hash_grid_point_id(ctx.grid, t + ctx.offset)
+
+    return particle_index
 
 
 @functools.cache
@@ -152,7 +169,7 @@ def _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, reverse):
 
 @functools.cache
 def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, components: int = 1,
-                    with_grad_h: bool = True, differentiable: bool = False):
+                    with_grad_h: bool = True, differentiable: bool = False, ordered: bool = False):
     """The gather kernel of one operator: out[i, c] = sum_j w_j pair(f[i,c], f[j,c], g_ij, g_ji, B_i, B_j).
 
     Arrays: x (vec3), w, h, grad_h (vec3; read only if the ∇h term is compiled), B (mat33; read only if
@@ -166,12 +183,13 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     inputs = particle_inputs_func(dtype, grad_h_term, spec.needs_correction)
     K = int(components)
     acc_t = wp.types.matrix((K, 3), T)
+    index = particle_index_func(dtype, ordered)
 
     @wp.kernel(enable_backward=differentiable, module="unique")
     def gradient(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
                  grad_h: wp.array(dtype=vec), B: wp.array(dtype=mat), f: wp.array2d(dtype=T),
                  out: wp.array2d(dtype=vec)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
+        i = index(ctx, wp.tid())
         xi = x[i]
         hi = h[i]
         ghi, Bi = inputs(grad_h, B, i)
@@ -193,19 +211,20 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
 
 @functools.cache
 def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: str = "mean_h",
-                      with_grad_h: bool = False):
+                      with_grad_h: bool = False, ordered: bool = False):
     """B_i = [sum_j w_j g_ij (x) (x_j - x_i)]^-1 (gradient as the first factor), with the identity as the
     fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max; flag[i] = 1
     marks a fallback. Unused axes (d < 3) get M_aa = 1."""
     T, vec, mat = _types(dtype)
     ctx_t, neighbour_test, pair_gradients = _loop_parts(kernel, dim, dtype, periodic, form, with_grad_h, False)
     inputs = particle_inputs_func(dtype, with_grad_h, False)  # B is this kernel's output: never read
+    index = particle_index_func(dtype, ordered)
 
     @wp.kernel(enable_backward=False, module="unique")
     def correction(ctx: ctx_t, x: wp.array(dtype=vec), w: wp.array(dtype=T), h: wp.array(dtype=T),
                    grad_h: wp.array(dtype=vec), det_min: T, cond_max: T, B: wp.array(dtype=mat),
                    flag: wp.array(dtype=wp.int32)):
-        i = wp.hash_grid_point_id(ctx.grid, wp.tid() + ctx.offset)
+        i = index(ctx, wp.tid())
         xi = x[i]
         hi = h[i]
         ghi, Bi = inputs(grad_h, B, i)
@@ -276,6 +295,50 @@ def scale_points_kernel(dtype: str):
         xs[i] = wp.cw_mul(x[i], inv_cell)
 
     return scale_points
+
+
+@functools.cache
+def cell_key_kernel(dtype: str):
+    """key[i] = group << 30 | the linear index of i's grid cell (as the HashGrid numbers cells: x fastest, then y,
+    then z, wrapped modulo the grid dimensions), group = 0 for i < split and 1 after; value[i] = i."""
+    T, vec, _ = _types(dtype)
+
+    @wp.func
+    def wrap(c: int, n: int):
+        k = c % n
+        if k < 0:
+            k += n
+        return k
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def cell_key(x: wp.array(dtype=vec), inv_cell: vec, dims: wp.vec3i, split: int, keys: wp.array(dtype=wp.int32),
+                 values: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        s = wp.cw_mul(x[i], inv_cell)
+        cx = wrap(int(wp.floor(s[0])), dims[0])
+        cy = wrap(int(wp.floor(s[1])), dims[1])
+        cz = wrap(int(wp.floor(s[2])), dims[2])
+        key = (cz * dims[1] + cy) * dims[0] + cx
+        if i >= split:
+            key += 1 << 30
+        keys[i] = key
+        values[i] = i
+
+    return cell_key
+
+
+@functools.cache
+def permute_kernel(dtype: str, kind: str):
+    """dst[k] = src[perm[k]] for one element kind: "scalar" (dtype), "vec" (vec3), "mat" (mat33), "int" (int32)."""
+    T, vec, mat = _types(dtype)
+    E = {"scalar": T, "vec": vec, "mat": mat, "int": wp.int32}[kind]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def permute(src: wp.array(dtype=E), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=E)):
+        k = wp.tid()
+        dst[k] = src[perm[k]]
+
+    return permute
 
 
 def generated_source(kernel, device: str = "cpu") -> str:

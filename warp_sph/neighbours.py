@@ -103,3 +103,69 @@ class NeighbourGrid:
         order = np.lexsort((j, i))
         return i[order], j[order]
 
+
+
+class CellOrder:
+    """Keeps a particle set physically sorted by grid cell: slot k holds particle ``order[k]``.
+
+    ``apply()`` sorts the slots by (group, cell) — group 0 the particles below ``split`` (the fluid), 1 the rest
+    (walls, which then stay behind the fluid) — with Warp's stable radix sort and permutes every registered
+    array in place (through one scratch array per element kind), so that graphs and closures holding the arrays
+    stay valid. All device work, no host synchronisation; the scratch is allocated once. Kernels launched over
+    a sorted set take thread t as slot t (``ordered=True`` in the factory): consecutive threads then read
+    neighbouring particles, which is what makes a gather coalesce on a GPU. Between sorts particles drift
+    from their cells; the order only affects speed and the summation order, never which pairs interact.
+    """
+
+    def __init__(self, grid: NeighbourGrid, arrays: dict, split: int | None = None):
+        self.grid = grid
+        self.n = grid.n
+        self.split = self.n if split is None else int(split)
+        self.device = grid.device
+        self.arrays = {}
+        for name, (a, kind) in arrays.items():
+            if a.shape[0] != self.n:
+                raise ValueError(f"CellOrder: array {name!r} has {a.shape[0]} rows, the set {self.n}")
+            self.arrays[name] = (a, kind)
+        self.order = wp.array(np.arange(self.n, dtype=np.int32), dtype=wp.int32, device=self.device)
+        self.arrays["order"] = (self.order, "int")
+        self._keys = wp.zeros(2 * self.n, dtype=wp.int32, device=self.device)
+        self._perm = wp.zeros(2 * self.n, dtype=wp.int32, device=self.device)
+        T, vec, mat = factory._types(grid.dtype)
+        elem = {"scalar": T, "vec": vec, "mat": mat, "int": wp.int32}
+        self._scratch = {kind: wp.empty(self.n, dtype=elem[kind], device=self.device)
+                         for kind in {k for _, k in self.arrays.values()}}
+        ncell = int(np.prod(grid.dims))
+        self._end_bit = 31 if self.split < self.n else max(1, int(ncell - 1).bit_length())
+        self.sorts = 0
+
+    def apply(self, x) -> None:
+        """Sort by the cells of the positions x (a registered array or one in the same slot order)."""
+        ctx = self.grid.context
+        dims = wp.vec3i(*self.grid.dims)
+        wp.launch(factory.cell_key_kernel(self.grid.dtype), dim=self.n,
+                  inputs=[x, ctx.inv_cell, dims, self.split, self._keys, self._perm], device=self.device)
+        wp.utils.radix_sort_pairs(self._keys, self._perm, self.n, end_bit=self._end_bit)
+        perm = self._perm[: self.n]
+        for a, kind in self.arrays.values():
+            s = self._scratch[kind]
+            wp.launch(factory.permute_kernel(self.grid.dtype, kind), dim=self.n, inputs=[a, perm, s],
+                      device=self.device)
+            wp.copy(a, s)
+        self.sorts += 1
+
+    def order_numpy(self) -> np.ndarray:
+        return self.order.numpy().astype(np.int64)
+
+    def to_user(self, a: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
+        """Rows in slot order -> rows in the user's particle order (the first len(a) slots)."""
+        order = self.order_numpy() if order is None else order
+        m = a.shape[0]
+        out = np.empty_like(a)
+        out[order[:m]] = a
+        return out
+
+    def to_internal(self, a: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
+        """Rows in the user's particle order -> rows in slot order."""
+        order = self.order_numpy() if order is None else order
+        return a[order[: a.shape[0]]]

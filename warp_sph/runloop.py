@@ -34,14 +34,15 @@ class RunLoop:
     """step(): advance one step on the device; record(): append diagnostics; fields(): the fields now (full);
     snapshot_fields(): what an output snapshot keeps; state: the device arrays a checkpoint holds; health:
     (fail_step, fail_code, fail_time, fail_value) device arrays; failure_fields: code -> (field, reason);
-    dt_particle(): the particle limiting dt (for a dt collapse); after_restore / after_chunk: hooks."""
+    dt_particle(): the slot limiting dt (for a dt collapse); after_restore / after_chunk / before_chunk(counter):
+    hooks; particle_id(slot): the set-up's number of the particle stored in a slot (schemes that sort)."""
 
     def __init__(self, case: str, scheme: str, ops: dict, params: dict, np_dtype, clock, counter, t_stop: list,
                  state: dict, health: tuple, failure_fields: dict, step: Callable, record: Callable,
                  fields: Callable, snapshot_fields: Callable | None = None, diag: dict | None = None,
                  dt_particle: Callable | None = None, after_restore: Callable | None = None,
                  after_chunk: Callable | None = None, capture: bool = False, capture_key: Callable | None = None,
-                 device: str = "cpu"):
+                 device: str = "cpu", before_chunk: Callable | None = None, particle_id: Callable | None = None):
         self.case, self.scheme, self.ops, self.params = case, scheme, ops, params
         self.npt = np_dtype
         self.clock, self.counter, self.t_stop = clock, counter, t_stop
@@ -52,6 +53,8 @@ class RunLoop:
         self.dt_particle = dt_particle or (lambda: -1)
         self.after_restore = after_restore or (lambda t: None)
         self.after_chunk = after_chunk or (lambda t: None)
+        self.before_chunk = before_chunk or (lambda counter: None)  # device work only (e.g. a sort by cell)
+        self.particle_id = particle_id or (lambda k: k)  # storage slot -> the set-up's particle number
         # replay whole chunks as a captured graph (CPU): the step must launch only kernels (no host work, no
         # threads) and take its changing scalars from device arrays; t_stop is baked, so a new value recaptures
         import os
@@ -83,10 +86,12 @@ class RunLoop:
             return False
         ck = run_io.read_checkpoint(p["restart"])
         for k, a in self.state.items():
+            if k not in ck["state"]:
+                continue  # written before this array was kept (e.g. the slot order): the set-up's value stands
             if ck["state"][k].shape[0] != a.shape[0]:
                 raise InputError(f"checkpoint {p['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
                                  f"set-up {a.shape[0]}: the case parameters changed")
-            a.assign(ck["state"][k].astype(self.npt))
+            a.assign(np.asarray(ck["state"][k]).astype(a.numpy().dtype))
         self.clock.assign(np.asarray(ck["clock"]).astype(self.npt))
         self.counter.assign(np.array([ck["counter"]], dtype=np.int32))
         for k in self.diag:
@@ -106,7 +111,8 @@ class RunLoop:
             return None
         k = int(np.argmin(np.where(seen > 0, seen, np.iinfo(np.int32).max)))
         fld, why = self.failure_fields[int(fail_code.numpy()[k])]
-        return {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": k, "field": fld,
+        return {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": self.particle_id(k),
+                "field": fld,
                 "value": float(fail_value.numpy()[k]), "reason": why, "last_good_time": last_t}
 
     def run(self) -> LoopResult:
@@ -132,14 +138,18 @@ class RunLoop:
         last, last_t = self.fields(), t_start
         steps_done = 0
         t_loop = time.perf_counter()
+        counter = int(self.counter.numpy()[0])
         while True:
             nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
+            self.before_chunk(counter)
             self._chunk(nstep, chunk)
             steps_done += nstep
             tnow, _, dtnow = (float(v) for v in self.clock.numpy())
+            counter = int(self.counter.numpy()[0])
             failure = self._failure(last_t)
             if failure is None and tnow < t_end_dev and dtnow < float(p["dt_min"]):
-                failure = {"step": int(self.counter.numpy()[0]), "time": tnow, "particle": int(self.dt_particle()),
+                failure = {"step": int(self.counter.numpy()[0]), "time": tnow,
+                           "particle": self.particle_id(int(self.dt_particle())),
                            "field": "dt", "value": dtnow, "reason": "time step collapsed", "last_good_time": last_t}
             if failure is not None:
                 status = "failed"

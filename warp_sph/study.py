@@ -62,7 +62,7 @@ def _operator_row(cfg: dict) -> dict:
     t0 = time.perf_counter()
     ev = Evaluator(p, cfg["kernel"], cfg["dtype"], cfg["device"])
     f, exact = _smooth(p)
-    fw = wp.array(f.astype(ev.np_dtype).reshape(-1, 1), device=ev.device)
+    fw = wp.array(ev.to_internal(f.astype(ev.np_dtype).reshape(-1, 1)), device=ev.device)
     out = wp.zeros((ev.n, 1), dtype=ev._vec, device=ev.device)
     ev.launch(op, fw, out)  # warm-up: compiles, builds B and grad h where needed
     wp.synchronize_device(ev.device)
@@ -74,7 +74,7 @@ def _operator_row(cfg: dict) -> dict:
         ev.launch(op, fw, out)
         wp.synchronize_device(ev.device)
         times.append(time.perf_counter() - t1)
-    D = out.numpy()[:, 0, :dim].astype(np.float64)
+    D = ev.to_user(out.numpy()[:, 0, :dim].astype(np.float64))
     err = np.linalg.norm(D - exact, axis=1)
     scale = np.linalg.norm(exact, axis=1)
     w = p.volumes
