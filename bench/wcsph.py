@@ -41,7 +41,7 @@ def main():
                 warp_sph.simulate("dam_break", dx=dx, t_end=2e-4, dtype=dtype, device=device)  # compile / warm up
                 t0 = time.perf_counter()
                 r = warp_sph.simulate("dam_break", dx=dx, t_end=args.t_end, dtype=dtype, device=device,
-                                      integrator=args.integrator, diag_every=100)
+                                      integrator=args.integrator)
                 wall = time.perf_counter() - t0
                 total = r.particles + r.summary["wall_particles"]
                 row = dict(device=device, dtype=dtype, dx=dx, fluid=r.particles, with_walls=total, steps=r.steps,

@@ -69,7 +69,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     ctx_t, neighbour_test, g_div = factory._loop_parts(kernel, dim, dtype, periodic, sd.pair_gradient,
                                                        sd.needs_grad_h, sd.needs_reverse)
     g_p = factory.pair_gradient_func(kernel, dim, dtype, sp.pair_gradient, sp.needs_grad_h, sp.needs_reverse)
-    g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
+    kf = kernel_functions(kernel, dim, dtype)
     pair_div, pair_p = sd.pair, sp.pair
     inputs = factory.particle_inputs_func(dtype, gh, sd.needs_correction or sp.needs_correction)
     gravity = "gravity" in terms
@@ -82,28 +82,29 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     D = dim
     index = factory.particle_index_func(dtype, True)  # the fluid block [0, nf) is kept sorted by cell
 
+    # the physics terms take fac = (1/r) dW/dr(r, h_ij), so that gradW_ij = fac x_ij and x_ij.gradW_ij / r^2 = fac
     @wp.func
-    def laminar_viscosity(mj: T, rhoi: T, rhoj: T, nu: T, xij: vec, r2: T, hij: T, gw: vec, vij: vec):
+    def laminar_viscosity(mj: T, rhoi: T, rhoj: T, nu: T, r2: T, hij: T, fac: T, vij: vec):
         # Morris et al. (1997) with mu = rho nu: m_j (mu_i + mu_j)/(rho_i rho_j) x.gradW/(r^2 + 0.01 h^2) u_ij
-        return (mj * nu * (rhoi + rhoj) / (rhoi * rhoj) * wp.dot(xij, gw) / (r2 + T(0.01) * hij * hij)) * vij
+        return (mj * nu * (rhoi + rhoj) * fac * r2 / (rhoi * rhoj * (r2 + T(0.01) * hij * hij))) * vij
 
     @wp.func
-    def artificial_viscosity(mj: T, rhoi: T, rhoj: T, alpha: T, c0: T, xij: vec, r2: T, hij: T, gw: vec, vij: vec):
-        # Monaghan (1992): -m_j Pi_ij gradW_ij, Pi_ij = -alpha c0 mu_ij / rho_ij for approaching pairs
+    def artificial_viscosity(mj: T, rhoi: T, rhoj: T, alpha: T, c0: T, xij: vec, r2: T, hij: T, fac: T, vij: vec):
+        # Monaghan (1992): -m_j Pi_ij gradW_ij, Pi_ij = -alpha c0 mu_ij / rho_ij for approaching pairs,
+        # mu_ij = h u_ij.x_ij / (r^2 + 0.01 h^2), rho_ij = (rho_i + rho_j)/2
         vx = wp.dot(vij, xij)
         out = vec()
         if vx < T(0.0):
-            mu = hij * vx / (r2 + T(0.01) * hij * hij)
-            out = (mj * alpha * c0 * mu / (T(0.5) * (rhoi + rhoj))) * gw
+            out = (T(2.0) * mj * alpha * c0 * hij * vx * fac / ((r2 + T(0.01) * hij * hij) * (rhoi + rhoj))) * xij
         return out
 
     @wp.func
-    def density_diffusion(rhoi: T, rhoj: T, gri: vec, grj: vec, xij: vec, r2: T, gw: vec):
+    def density_diffusion(rhoi: T, rhoj: T, gri: vec, grj: vec, xij: vec, fac: T):
         # psi_ij . gradW_ij with psi = [2 (rho_j - rho_i) - (grad rho_i + grad rho_j).(x_j - x_i)] (x_j - x_i)/r^2
         s = T(2.0) * (rhoj - rhoi)
         if wp.static(antuono):
             s = s + wp.dot(gri + grj, xij)
-        return -s * wp.dot(xij, gw) / r2
+        return -s * fac
 
     @wp.kernel(enable_backward=False, module="unique")
     def interaction(ctx: ctx_t, nf: int, phys: P, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
@@ -142,7 +143,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                         div = div + Vj * pair_div(vi[c], vj[c], gdi, gdj, Bi, Bj)[c]
                     gp = gp + Vj * pair_p(pi, p[j], gpi, gpj, Bi, Bj)
                     hij = T(0.5) * (hi + hj)
-                    gw, gw_ = g_w(xij, r, hi, hj, ghi, ghj)
+                    fac = kf.dWdr_r(r, hij)
                     if wp.static(laminar):
                         vv = vj
                         use = True
@@ -153,15 +154,15 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                                 else:
                                     use = False
                         if use:
-                            acc = acc + laminar_viscosity(m[j], rhoi, rhoj, phys.nu, xij, r2, hij, gw, vi - vv)
+                            acc = acc + laminar_viscosity(m[j], rhoi, rhoj, phys.nu, r2, hij, fac, vi - vv)
                     if wp.static(artificial):
-                        acc = acc + artificial_viscosity(m[j], rhoi, rhoj, phys.alpha, phys.c0, xij, r2, hij, gw,
+                        acc = acc + artificial_viscosity(m[j], rhoi, rhoj, phys.alpha, phys.c0, xij, r2, hij, fac,
                                                          vi - vj)
                     if wp.static(molteni or antuono):
                         if j < nf:
                             if wp.static(antuono):
                                 grj = grad_rho[j]
-                            drho_diff = drho_diff + Vj * density_diffusion(rhoi, rhoj, gri, grj, xij, r2, gw)
+                            drho_diff = drho_diff + Vj * density_diffusion(rhoi, rhoj, gri, grj, xij, fac)
             a = acc - gp / rhoi
             if wp.static(gravity):
                 a = a + phys.g
@@ -707,7 +708,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    (fail_step, fail_code, fail_time, fail_value), FAILURE_FIELDS, step, record, fields_now,
                    diag=diag, dt_particle=lambda: np.argmin(bound.numpy()[:nf]), after_restore=set_gravity,
                    before_chunk=before_chunk, particle_id=lambda k: int(cells.order.numpy()[k]),
-                   after_chunk=set_gravity, capture=n < factory.SPLIT_MIN or factory.cpu_threads() == 1,
+                   after_chunk=set_gravity, capture=True,
                    capture_key=lambda: tuple(phys.g), device=device)
     res = loop.execute(nf, t_wall0, compile_time, device)
     status = res.status

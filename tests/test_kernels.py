@@ -71,6 +71,22 @@ def test_matches_independent_formulas_and_support(name, dim):
     assert np.all(W[~outside] > 0)
 
 
+@pytest.mark.parametrize("name", KERNELS)
+@pytest.mark.parametrize("dim", DIMS)
+def test_gradient_factor_over_r(name, dim):
+    # (1/r) dW/dr, what every pair gradient uses (closed form F(q) = f'(q)/q where the kernel has one)
+    h = 0.9
+    R = warp_sph.get_kernel(name).support
+    r = np.linspace(0.0, (R + 0.3) * h, 173)
+    _, dWdr, _, over = warp_sph.evaluate_kernel(name, dim, r, h, over_r=True)
+    inner = r > 0
+    np.testing.assert_allclose(over[inner] * r[inner], dWdr[inner], rtol=1e-13, atol=1e-15 * np.abs(dWdr).max())
+    assert np.all(over[r >= R * h] == 0)
+    if dim in warp_sph.get_kernel(name).dfq:  # finite limit f''(0) sigma / h^(d+2) at r = 0
+        lim = ref.dWdr(name, dim, np.array([1e-7 * h]), h)[0] / (1e-7 * h)
+        assert abs(over[0] - lim) <= 1e-5 * abs(lim)
+
+
 def test_float32_kernels_close_to_float64():
     r = np.linspace(0, 2.5, 50)
     a = warp_sph.evaluate_kernel("wendland_c2", 2, r, 1.1, dtype="float32")[0]

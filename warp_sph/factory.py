@@ -15,6 +15,7 @@ keeps physically sorted by cell, so that consecutive threads read neighbouring m
 """
 
 import functools
+import threading
 
 import warp as wp
 
@@ -107,17 +108,13 @@ def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h
                    (computed only if `reverse`)."""
     T, vec, _ = _types(dtype)
     kf = kernel_functions(kernel, dim, dtype)
-    tiny = T(1.0e-12)
     half = T(0.5)
 
     if form == "mean_h":
 
         @wp.func
         def pair_gradients(xij: vec, r: T, hi: T, hj: T, ghi: vec, ghj: vec):
-            hij = half * (hi + hj)
-            g = vec()
-            if r > tiny * hij:
-                g = (kf.dWdr(r, hij) / r) * xij
+            g = kf.dWdr_r(r, half * (hi + hj)) * xij
             return g, -g
 
         return pair_gradients
@@ -125,9 +122,7 @@ def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h
     @wp.func
     def strong_gradient(xij: vec, r: T, h: T, gh: vec):
         # xi^s for the pair seen from the particle that owns (h, grad h); xij points away from it
-        g = vec()
-        if r > tiny * h:
-            g = (kf.dWdr(r, h) / r) * xij
+        g = kf.dWdr_r(r, h) * xij
         if wp.static(with_grad_h):
             g = g + kf.dWdh(r, h) * gh
         return g
@@ -367,6 +362,7 @@ def generated_source(kernel, device: str = "cpu") -> str:
 
 _POOL = None
 _LOADED: set = set()
+_REC = threading.local()  # the StepPlan this thread is recording, if any
 
 
 def cpu_threads() -> int:
@@ -380,30 +376,47 @@ def cpu_threads() -> int:
 
 
 #: below this many threads a launch is not worth splitting (thread hand-off costs ~50 us)
-SPLIT_MIN = 2048
+SPLIT_MIN = 1024
+
+
+def _pool(nthreads: int):
+    global _POOL
+    if _POOL is None or _POOL._max_workers != nthreads - 1:
+        import concurrent.futures
+
+        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, nthreads - 1), thread_name_prefix="warp_sph")
+    return _POOL
+
+
+def run_split(cmds: list) -> None:
+    """Run pre-packed launches (``wp.Launch``) of disjoint index ranges at once: the calling thread runs the
+    first, pool threads the others (the GIL is released while a CPU kernel runs)."""
+    if len(cmds) == 1:
+        cmds[0].launch()
+        return
+    pool = _pool(len(cmds))
+    futures = [pool.submit(c.launch) for c in cmds[1:]]
+    cmds[0].launch()
+    for fu in futures:
+        fu.result()
 
 
 def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
     """Launch a gather kernel whose first input is a NeighbourContext. On the CPU, where Warp runs a launch on
-    one thread, the index range is split into contiguous pieces launched from Python threads (the GIL is
-    released while a CPU kernel runs). Safe because gather kernels write only their own particles' outputs;
-    results are bit-identical to one launch. On CUDA: one launch."""
-    global _POOL
+    one thread, the index range is split into contiguous pieces run on several threads. Safe because gather
+    kernels write only their own particles' outputs; results are bit-identical to one launch. While a
+    :class:`StepPlan` records, the pieces are packed once and replayed by the plan. On CUDA: one launch."""
     nthreads = cpu_threads() if str(device).startswith("cpu") else 1
     if nthreads <= 1 or dim < SPLIT_MIN:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=device)
+        wp.launch(kernel, dim=dim, inputs=inputs, device=device)  # captured, if a plan or graph records
         return
-    import concurrent.futures
-
     key = (id(kernel), str(device))
     if key not in _LOADED:  # compile / load once, in this thread, before the worker threads use it
         wp.load_module(kernel.module, device=device)
         _LOADED.add(key)
-    if _POOL is None or _POOL._max_workers != nthreads:
-        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=nthreads, thread_name_prefix="warp_sph")
     ctx = inputs[0]
     bounds = [dim * k // nthreads for k in range(nthreads + 1)]
-    futures = []
+    cmds = []
     for k in range(nthreads):
         lo, hi = bounds[k], bounds[k + 1]
         if hi <= lo:
@@ -412,6 +425,51 @@ def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
         c.grid, c.inv_cell, c.query_radius, c.box_len, c.support = (ctx.grid, ctx.inv_cell, ctx.query_radius,
                                                                     ctx.box_len, ctx.support)
         c.offset = ctx.offset + lo
-        futures.append(_POOL.submit(wp.launch, kernel, dim=hi - lo, inputs=[c] + list(inputs[1:]), device=device))
-    for f in futures:
-        f.result()
+        cmds.append(wp.launch(kernel, dim=hi - lo, inputs=[c] + list(inputs[1:]), device=device, record_cmd=True))
+    plan = getattr(_REC, "plan", None)
+    if plan is not None:
+        plan.add_gather(cmds)
+    else:
+        run_split(cmds)
+
+
+class StepPlan:
+    """Device work recorded once and replayed: on the CPU, each run of ordinary launches becomes a captured
+    graph and each split gather its pre-packed per-thread launches, so that threads and graph replay combine
+    (Warp's CPU graphs run on one thread). On CUDA the whole recording is one CUDA graph.
+
+    The recorded function must launch only kernels (no host reads) and take whatever changes between replays
+    from device arrays; values baked into the launches are the recorder's to key on."""
+
+    def __init__(self, device: str):
+        self.device = str(device)
+        self.cpu = self.device.startswith("cpu")
+        self.items: list = []
+
+    def record(self, fn) -> "StepPlan":
+        if not self.cpu:
+            with wp.ScopedCapture(device=self.device) as cap:
+                fn()
+            self.items = [("graph", cap.graph)]
+            return self
+        _REC.plan = self
+        wp.capture_begin(device=self.device)
+        try:
+            fn()
+        finally:
+            graph = wp.capture_end(device=self.device)
+            _REC.plan = None
+        self.items.append(("graph", graph))
+        return self
+
+    def add_gather(self, cmds: list) -> None:
+        self.items.append(("graph", wp.capture_end(device=self.device)))
+        self.items.append(("split", cmds))
+        wp.capture_begin(device=self.device)
+
+    def replay(self) -> None:
+        for kind, item in self.items:
+            if kind == "graph":
+                wp.capture_launch(item)
+            else:
+                run_split(item)

@@ -31,6 +31,9 @@ class SmoothingKernel:
     df: dict  # dim -> wp.func f'(q)
     inflection: dict  # dim -> q* where f'' = 0 (Swegle criterion, shifting normalisation)
     summary: str = ""
+    #: dim -> wp.func F(q) = f'(q)/q, finite at q = 0, where the kernel has a closed form (Wendland: a
+    #: polynomial), so that gradW = sigma h^-(d+2) F(q) x_ij costs no division by r; else f'(q)/q is used
+    dfq: dict = field(default_factory=dict)
     reference: str = ""
     dims: tuple = field(default=(1, 2, 3))
 
@@ -92,6 +95,22 @@ def _wc2_df(q: Any):
 
 
 @wp.func
+def _wc2_dfq(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return type(q)(-5.0) * t * t * t
+
+
+@wp.func
+def _cubic_dfq(q: Any):
+    if q < type(q)(1.0):
+        return type(q)(-3.0) + type(q)(2.25) * q
+    if q < type(q)(2.0):
+        t = type(q)(2.0) - q
+        return type(q)(-0.75) * t * t / q
+    return type(q)(0.0)
+
+
+@wp.func
 def _wc4_f(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
@@ -103,6 +122,13 @@ def _wc4_df(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
     return (type(q)(-14.0) / type(q)(3.0)) * q * (type(q)(1.0) + type(q)(2.5) * q) * t2 * t2 * t
+
+
+@wp.func
+def _wc4_dfq(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return (type(q)(-14.0) / type(q)(3.0)) * (type(q)(1.0) + type(q)(2.5) * q) * t2 * t2 * t
 
 
 @wp.func
@@ -118,6 +144,12 @@ def _wc2_1d_df(q: Any):
 
 
 @wp.func
+def _wc2_1d_dfq(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    return type(q)(-3.0) * t * t
+
+
+@wp.func
 def _wc4_1d_f(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
@@ -129,6 +161,13 @@ def _wc4_1d_df(q: Any):
     t = _pos(type(q)(1.0) - type(q)(0.5) * q)
     t2 = t * t
     return type(q)(-3.5) * q * (type(q)(2.0) * q + type(q)(1.0)) * t2 * t2
+
+
+@wp.func
+def _wc4_1d_dfq(q: Any):
+    t = _pos(type(q)(1.0) - type(q)(0.5) * q)
+    t2 = t * t
+    return type(q)(-3.5) * (type(q)(2.0) * q + type(q)(1.0)) * t2 * t2
 
 
 _PI = np.pi
@@ -149,7 +188,7 @@ register_kernel(
         "cubic", 2.0,
         sigma={1: 2.0 / 3.0, 2: 10.0 / (7.0 * _PI), 3: 1.0 / _PI},
         f={d: _cubic_f for d in (1, 2, 3)}, df={d: _cubic_df for d in (1, 2, 3)},
-        inflection={d: 2.0 / 3.0 for d in (1, 2, 3)},
+        inflection={d: 2.0 / 3.0 for d in (1, 2, 3)}, dfq={d: _cubic_dfq for d in (1, 2, 3)},
         summary="cubic B-spline M4, support 2h",
         reference="Monaghan & Lattanzio (1985)",
     )
@@ -169,7 +208,7 @@ register_kernel(
         "wendland_c2", 2.0,
         sigma={1: 5.0 / 8.0, 2: 7.0 / (4.0 * _PI), 3: 21.0 / (16.0 * _PI)},
         f={1: _wc2_1d_f, 2: _wc2_f, 3: _wc2_f}, df={1: _wc2_1d_df, 2: _wc2_df, 3: _wc2_df},
-        inflection={1: 2.0 / 3.0, 2: 0.5, 3: 0.5},
+        inflection={1: 2.0 / 3.0, 2: 0.5, 3: 0.5}, dfq={1: _wc2_1d_dfq, 2: _wc2_dfq, 3: _wc2_dfq},
         summary="Wendland C2 (psi_3,1; psi_1,1 in 1-D), support 2h, no pairing instability",
         reference="Wendland (1995); Dehnen & Aly (2012)",
     )
@@ -179,7 +218,7 @@ register_kernel(
         "wendland_c4", 2.0,
         sigma={1: 3.0 / 4.0, 2: 9.0 / (4.0 * _PI), 3: 495.0 / (256.0 * _PI)},
         f={1: _wc4_1d_f, 2: _wc4_f, 3: _wc4_f}, df={1: _wc4_1d_df, 2: _wc4_df, 3: _wc4_df},
-        inflection={1: 0.5520, 2: 0.4711, 3: 0.4711},
+        inflection={1: 0.5520, 2: 0.4711, 3: 0.4711}, dfq={1: _wc4_1d_dfq, 2: _wc4_dfq, 3: _wc4_dfq},
         summary="Wendland C4 (psi_3,2; psi_1,2 in 1-D), support 2h",
         reference="Wendland (1995); Dehnen & Aly (2012)",
     )
@@ -208,12 +247,15 @@ def check_dim(dim) -> int:
 
 @dataclass(frozen=True)
 class KernelFunctions:
-    """W(r,h), dW/dr(r,h), dW/dh(r,h) and the support radius R, as wp.funcs of one dtype."""
+    """W(r,h), dW/dr(r,h), dW/dh(r,h), (1/r) dW/dr(r,h) and the support radius R, as wp.funcs of one dtype.
+
+    One division per call (1/h); dWdr_r needs none by r where the kernel gives F(q) = f'(q)/q in closed form."""
 
     W: Any
     dWdr: Any
     dWdh: Any
     support: float
+    dWdr_r: Any = None
 
 
 @functools.cache
@@ -226,11 +268,13 @@ def kernel_functions(name: str, dim: int, dtype: str) -> KernelFunctions:
     df = K.df[dim]
     sigma = T(K.sigma[dim])
     d = T(dim)
+    closed = dim in K.dfq
+    dfq = K.dfq.get(dim, df)
+    tiny = T(1.0e-12)
 
     @wp.func
-    def inv_hd(h: T):
-        # h^-d with d fixed at build time (no pow)
-        inv = T(1.0) / h
+    def pow_d(inv: T):
+        # inv^d with d fixed at build time (no pow)
         r = inv
         if wp.static(dim >= 2):
             r = r * inv
@@ -240,18 +284,34 @@ def kernel_functions(name: str, dim: int, dtype: str) -> KernelFunctions:
 
     @wp.func
     def W(r: T, h: T):
-        return sigma * inv_hd(h) * f(r / h)
+        inv = T(1.0) / h
+        return sigma * pow_d(inv) * f(r * inv)
 
     @wp.func
     def dWdr(r: T, h: T):
-        return sigma * inv_hd(h) / h * df(r / h)
+        inv = T(1.0) / h
+        return sigma * pow_d(inv) * inv * df(r * inv)
 
     @wp.func
     def dWdh(r: T, h: T):
-        q = r / h
-        return -sigma * inv_hd(h) / h * (d * f(q) + q * df(q))
+        inv = T(1.0) / h
+        q = r * inv
+        return -sigma * pow_d(inv) * inv * (d * f(q) + q * df(q))
 
-    return KernelFunctions(W, dWdr, dWdh, K.support)
+    @wp.func
+    def dWdr_r(r: T, h: T):
+        # (1/r) dW/dr = sigma h^-(d+2) F(q); 0 at r = 0 where F has no closed form
+        inv = T(1.0) / h
+        q = r * inv
+        F = T(0.0)
+        if wp.static(closed):
+            F = dfq(q)
+        else:
+            if q > tiny:
+                F = df(q) / q
+        return sigma * pow_d(inv) * inv * inv * F
+
+    return KernelFunctions(W, dWdr, dWdh, K.support, dWdr_r)
 
 
 @functools.cache
@@ -265,14 +325,16 @@ def _eval_kernel(name: str, dim: int, dtype: str):
         out[i, 0] = kf.W(r[i], h[i])
         out[i, 1] = kf.dWdr(r[i], h[i])
         out[i, 2] = kf.dWdh(r[i], h[i])
+        out[i, 3] = kf.dWdr_r(r[i], h[i])
 
     return evaluate
 
 
-def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device=None):
+def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device=None, over_r: bool = False):
     """Evaluate W, dW/dr and dW/dh at distances r (array) and smoothing lengths h (scalar or array).
 
-    Returns three numpy arrays shaped like r."""
+    Returns three numpy arrays shaped like r (four with over_r: then also (1/r) dW/dr, the form the pair
+    gradients use)."""
     init()
     get_kernel(name)
     dim = check_dim(dim)
@@ -286,7 +348,7 @@ def evaluate_kernel(name: str, dim: int, r, h, dtype: str = "float64", device=No
         raise InputError("smoothing lengths h must be > 0")
     rw = wp.array(r.ravel().astype(npt), dtype=warp_dtype(dtype), device=device)
     hw = wp.array(hb.ravel().astype(npt), dtype=warp_dtype(dtype), device=device)
-    out = wp.zeros((r.size, 3), dtype=warp_dtype(dtype), device=device)
+    out = wp.zeros((r.size, 4), dtype=warp_dtype(dtype), device=device)
     wp.launch(_eval_kernel(name, dim, dtype), dim=r.size, inputs=[rw, hw, out], device=device)
     o = out.numpy()
-    return tuple(o[:, k].reshape(r.shape) for k in range(3))
+    return tuple(o[:, k].reshape(r.shape) for k in range(4 if over_r else 3))

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import io as run_io
 from .errors import InputError
+from .factory import StepPlan
 
 
 @dataclass
@@ -55,11 +56,12 @@ class RunLoop:
         self.after_chunk = after_chunk or (lambda t: None)
         self.before_chunk = before_chunk or (lambda counter: None)  # device work only (e.g. a sort by cell)
         self.particle_id = particle_id or (lambda k: k)  # storage slot -> the set-up's particle number
-        # replay whole chunks as a captured graph (CPU): the step must launch only kernels (no host work, no
-        # threads) and take its changing scalars from device arrays; t_stop is baked, so a new value recaptures
+        # replay whole chunks as a recorded StepPlan (CPU graphs + threaded gathers; one CUDA graph): the step
+        # must launch only kernels (no host work) and take its changing scalars from device arrays; t_stop is
+        # baked, so a new value re-records. WARP_SPH_GRAPH=0 turns it off (eager launches, e.g. to profile).
         import os
 
-        self.capture = bool(capture) and str(device).startswith("cpu") and os.environ.get("WARP_SPH_GRAPH", "1") != "0"
+        self.capture = bool(capture) and os.environ.get("WARP_SPH_GRAPH", "1") != "0"
         self.device = device
         self.capture_key = capture_key or (lambda: None)  # other baked values (e.g. a ramped gravity)
         self._graph = None
@@ -70,15 +72,23 @@ class RunLoop:
             for _ in range(nstep):
                 self.step()
             return
-        import warp as wp
-
         key = (nstep, self.t_stop[0], self.capture_key())
         if self._graph is None or self._graph_key != key:
-            with wp.ScopedCapture(device=self.device) as cap:
+            def steps():
                 for _ in range(nstep):
                     self.step()
-            self._graph, self._graph_key = cap.graph, key
-        wp.capture_launch(self._graph)
+
+            try:
+                self._graph, self._graph_key = StepPlan(self.device).record(steps), key
+            except Exception as exc:  # a device whose capture fails runs eagerly (nothing ran while recording)
+                import logging
+
+                logging.getLogger("warp_sph").warning("graph capture failed on %s (%s): eager launches instead",
+                                                      self.device, exc)
+                self.capture = False
+                steps()
+                return
+        self._graph.replay()
 
     def _restore(self) -> bool:
         p = self.params

@@ -1,0 +1,86 @@
+"""The speed paths change how work is laid out, never what is computed: physical sorting by cell, gather
+launches split over threads, recorded step plans (CPU graphs + threaded gathers). Each is checked against the
+plain path: bit-identical where only the schedule changes, to round-off where the summation order changes."""
+
+import numpy as np
+import pytest
+from warp_sph.verify import make_set
+
+import warp_sph
+from warp_sph import factory
+from warp_sph.neighbours import CellOrder, NeighbourGrid
+
+
+@pytest.fixture
+def small_split(monkeypatch):
+    monkeypatch.setattr(factory, "SPLIT_MIN", 64)  # exercise the threaded path on test-sized sets
+
+
+def test_cell_order_sorts_by_group_then_cell_and_keeps_rows_together():
+    import warp as wp
+
+    p = make_set("jittered", 24, 2)
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(p.n)
+    x = np.zeros((p.n, 3))
+    x[:, :2] = p.positions[perm]
+    xw = wp.array(x, dtype=wp.vec3d, device="cpu")
+    tag = wp.array(np.arange(p.n, dtype=np.float64), dtype=wp.float64, device="cpu")
+    grid = NeighbourGrid(xw, 2, 0.1, 2.0, p.box, p.periodic, "float64", "cpu")
+    split = p.n // 3
+    cells = CellOrder(grid, {"x": (xw, "vec"), "tag": (tag, "scalar")}, split=split)
+    cells.apply(xw)
+    order = cells.order_numpy()
+    assert sorted(order[:split]) == list(range(split))  # the first group stays in front
+    assert np.array_equal(tag.numpy(), order.astype(np.float64))  # every array moved with the same permutation
+    assert np.array_equal(xw.numpy(), x[order])
+    c = np.floor(xw.numpy()[:, :2] / grid.cell[:2]).astype(int) % np.array(grid.dims[:2])
+    key = c[:, 1] * grid.dims[0] + c[:, 0]
+    assert np.all(np.diff(key[:split]) >= 0) and np.all(np.diff(key[split:]) >= 0)
+    assert np.array_equal(cells.to_user(xw.numpy(), order), x)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sorted_evaluator_equals_unsorted_one(dim):
+    # a shuffled set: sorting changes the summation order only (float64: round-off), and pairs not at all
+    p = make_set("jittered", 20 if dim == 2 else 8, dim)
+    perm = np.random.default_rng(1).permutation(p.n)
+    q = warp_sph.Particles(p.positions[perm], p.volumes[perm], p.h[perm], box=p.box, periodic=p.periodic)
+    f = np.sin(3 * q.positions[:, 0]) + q.positions[:, -1] ** 2
+    a = warp_sph.Evaluator(q, reorder=True)
+    b = warp_sph.Evaluator(q, reorder=False)
+    assert a.reorder and not b.reorder
+    for op in ("classic", "renormalised", "lacome"):
+        ga, gb = a.gradient(f, op), b.gradient(f, op)
+        assert np.max(np.abs(ga - gb)) <= 1e-12 * np.abs(gb).max(), op
+    for u, v in zip(a.pairs(), b.pairs()):
+        assert np.array_equal(u, v)
+    assert np.array_equal(a.fallback_mask(), b.fallback_mask())
+
+
+@pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.1}),
+                                     ("taylor_green", {"dx": 1 / 16, "t_end": 0.05, "integrator": "rk4"})])
+def test_step_plan_with_threaded_gathers_is_bit_identical(monkeypatch, small_split, case, kw):
+    monkeypatch.setenv("WARP_SPH_THREADS", "1")
+    monkeypatch.setenv("WARP_SPH_GRAPH", "0")
+    eager = warp_sph.simulate(case, **kw)
+    monkeypatch.setenv("WARP_SPH_THREADS", "3")
+    monkeypatch.setenv("WARP_SPH_GRAPH", "1")
+    plan = warp_sph.simulate(case, **kw)
+    assert plan.summary["graph_capture"] and not eager.summary["graph_capture"]
+    assert plan.steps == eager.steps and plan.time == eager.time
+    for k in eager.fields:
+        assert np.array_equal(plan.fields[k], eager.fields[k]), k
+
+
+def test_sorting_wcsph_keeps_the_setup_order_and_the_physics():
+    # 60 steps of the Taylor-Green vortex, sorted every chunk or never: fields come back in the set-up's
+    # particle order and agree to round-off growth
+    kw = dict(dx=1 / 16, max_steps=60, t_end=1.0, diag_every=20)
+    never = warp_sph.simulate("taylor_green", reorder_every=0, **kw)
+    often = warp_sph.simulate("taylor_green", reorder_every=20, **kw)
+    assert never.summary["cell_sorts"] == 0 and often.summary["cell_sorts"] == 3
+    # row by row: the unsorted run keeps the set-up order, so equality per row is the order check
+    for k in ("x", "velocity", "density"):
+        scale = np.abs(never.fields[k]).max()
+        assert np.max(np.abs(often.fields[k] - never.fields[k])) <= 1e-9 * scale, k
