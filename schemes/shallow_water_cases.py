@@ -64,7 +64,7 @@ def stoker_middle_state(hl: float, hr: float, g: float = G):
     """h_m solving 2(sqrt(g hl) - sqrt(g hm)) = (hm - hr) sqrt(g/2 (1/hm + 1/hr)) (bisection)."""
     f = lambda hm: 2 * (np.sqrt(g * hl) - np.sqrt(g * hm)) - (hm - hr) * np.sqrt(0.5 * g * (1 / hm + 1 / hr))  # noqa
     a, b = hr, hl
-    for _ in range(200):
+    for _ in range(64):  # the bracket shrinks 2^-64: below float64 resolution
         c = 0.5 * (a + b)
         if f(a) * f(c) <= 0:
             b = c
@@ -154,7 +154,7 @@ def _bernoulli_depth(q, E, Z, branch, g=G):
         a, b = np.full_like(Z, hc), np.maximum(E - Z, hc)
     else:
         a, b = np.full_like(Z, 1e-6), np.full_like(Z, hc)
-    for _ in range(200):
+    for _ in range(64):  # the bracket shrinks 2^-64: below float64 resolution
         c = 0.5 * (a + b)
         left = f(a) * f(c) <= 0
         b = np.where(left, c, b)
@@ -179,16 +179,22 @@ def bump_reference(kind: str, x, g=G):
         return h, None
     hout = 0.33
     E2 = q * q / (2 * g * hout**2) + hout
-    # the jump: same momentum function q^2/h + g h^2/2 on both branches
-    xs_grid = np.linspace(10.0, 25.0, 150001)
-    Zs = goutal_bump(xs_grid)
-    h1 = _bernoulli_depth(q, E1, Zs, "super")
-    h2 = _bernoulli_depth(q, E2, Zs, "sub")
+    # the jump: same momentum function q^2/h + g h^2/2 on both branches; a coarse scan, then a fine one around
+    # the best coarse point (resolution 15 / 1500 / 500 = 2e-5 m)
     M = lambda hh: q * q / hh + 0.5 * g * hh * hh  # noqa: E731
     hc_tol = hc * (1 + 1e-6)
-    valid = (h2 > hc_tol) & (h1 < hc / (1 + 1e-6))  # both branches exist (away from the critical crest)
-    k = int(np.argmin(np.where(valid, np.abs(M(h1) - M(h2)), np.inf)))
-    xs = float(xs_grid[k])
+
+    def best(xs_grid):
+        Zs = goutal_bump(xs_grid)
+        h1 = _bernoulli_depth(q, E1, Zs, "super")
+        h2 = _bernoulli_depth(q, E2, Zs, "sub")
+        valid = (h2 > hc_tol) & (h1 < hc / (1 + 1e-6))  # both branches exist (away from the critical crest)
+        k = int(np.argmin(np.where(valid, np.abs(M(h1) - M(h2)), np.inf)))
+        return k, xs_grid, h1, h2
+
+    k, grid, _, _ = best(np.linspace(10.0, 25.0, 1501))
+    k, grid, h1, h2 = best(np.linspace(grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)], 1001))
+    xs = float(grid[k])
     h = np.where(x <= xs, h, _bernoulli_depth(q, E2, Z, "sub"))
     return h, (xs, float(h1[k]), float(h2[k]))
 
