@@ -527,7 +527,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     inter = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms)
     eos, update, accumulate, health, shift_positions, copy_state = step_kernels(dtype, periodic)
     partial, choose = timestep.clock_kernels(dtype, "min")
-    kernels = [inter, eos, update, accumulate, health, partial, choose]
+    kernels = [inter, eos, update, accumulate, health, partial, choose, _diag_kernel(dtype)]
     wallk = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if nw else None
     needs_B = (sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms or sd.needs_grad_h
                or sp.needs_grad_h)  # renormalised density gradient and grad h need B
@@ -677,30 +677,35 @@ def run(case, params: dict, ops: dict) -> RunResult:
     diag = {k: [] for k in ("t", "dt", "mass", "kinetic_energy", "max_velocity", "density_min", "density_max",
                             "momentum_x", "momentum_y", "momentum_z", "front_x")}
 
+    diag_k = _diag_kernel(dtype)
+    diag_parts = wp.zeros((timestep.blocks(nf), 9), dtype=wp.float64, device=device)
+
     def record():
-        mass_w = m.numpy()[:nf].astype(np.float64)
-        xx = x.numpy()[:nf, :dim].astype(np.float64)
-        vv = v.numpy()[:nf, :dim].astype(np.float64)
-        rr = rho.numpy()[:nf].astype(np.float64)
+        # reduced on the device in float64 per block of particles; the host reads 9 numbers per block
+        wp.launch(diag_k, dim=diag_parts.shape[0], inputs=[nf, x, v, rho, m, diag_parts], device=device)
+        P = diag_parts.numpy()
         c = clock.numpy()
         diag["t"].append(float(c[0]))
         diag["dt"].append(float(c[2]))
-        diag["mass"].append(math.fsum(mass_w))  # correctly rounded: independent of the slot order
-        diag["kinetic_energy"].append(float(0.5 * np.sum(mass_w * np.sum(vv**2, axis=1))))
-        diag["max_velocity"].append(float(np.sqrt(np.sum(vv**2, axis=1)).max()))
-        diag["density_min"].append(float(rr.min()))
-        diag["density_max"].append(float(rr.max()))
-        mom = (mass_w[:, None] * vv).sum(axis=0)
+        diag["mass"].append(math.fsum(P[:, 0]))
+        diag["kinetic_energy"].append(0.5 * math.fsum(P[:, 1]))
+        diag["max_velocity"].append(float(np.sqrt(P[:, 2].max())))
+        diag["density_min"].append(float(P[:, 3].min()))
+        diag["density_max"].append(float(P[:, 4].max()))
         for a, k in enumerate(("momentum_x", "momentum_y", "momentum_z")):
-            diag[k].append(float(mom[a]) if a < dim else 0.0)
-        diag["front_x"].append(float(xx[:, 0].max()))
+            diag[k].append(math.fsum(P[:, 5 + a]) if a < dim else 0.0)
+        diag["front_x"].append(float(P[:, 8].max()))
 
     def fields_now():
         """The fluid fields in the set-up's particle order."""
         order = cells.order_numpy()
         f = {"x": x.numpy()[:nf, :dim], "velocity": v.numpy()[:nf, :dim], "density": rho.numpy()[:nf],
-             "pressure": p.numpy()[:nf], "mass": m.numpy()[:nf], "smoothing_length": h.numpy()[:nf]}
-        return {k: cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
+             "mass": m.numpy()[:nf], "smoothing_length": h.numpy()[:nf]}
+        out = {k: cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
+        # the equation of state of the fields' own density (the device's p is that of the last rate evaluation)
+        out["pressure"] = setup.rho0 * setup.c0**2 / setup.gamma * ((out["density"] / setup.rho0) ** setup.gamma
+                                                                    - 1.0) + setup.p_bg
+        return out
 
     loop = RunLoop(case.name, "wcsph", ops, params, npt, clock, counter, t_stop,
                    {"x": x, "v": v, "rho": rho, "h": h, "m": m, "dv": dvw, "drho": drho, "bound": bound,
@@ -751,6 +756,59 @@ def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
             rho[i] = s
 
     return summation
+
+
+@functools.cache
+def _diag_kernel(dtype: str):
+    """Per block of fluid particles, in float64: mass, sum m|u|^2, max |u|^2, min and max rho, momentum (3),
+    max x (the front)."""
+    T, vec, _ = factory._types(dtype)
+    F = wp.float64
+    BLOCK = timestep.BLOCK
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def diag_partial(nf: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T),
+                     m: wp.array(dtype=T), out: wp.array2d(dtype=wp.float64)):
+        b = wp.tid()
+        start = b * BLOCK
+        end = wp.min(start + BLOCK, nf)
+        mass = F(0.0)
+        ke = F(0.0)
+        vmax = F(0.0)
+        rmin = F(1.0e300)
+        rmax = F(-1.0e300)
+        px = F(0.0)
+        py = F(0.0)
+        pz = F(0.0)
+        front = F(-1.0e300)
+        for k in range(start, end):
+            mk = F(m[k])
+            vk = v[k]
+            vx = F(vk[0])
+            vy = F(vk[1])
+            vz = F(vk[2])
+            v2 = vx * vx + vy * vy + vz * vz
+            rk = F(rho[k])
+            mass += mk
+            ke += mk * v2
+            vmax = wp.max(vmax, v2)
+            rmin = wp.min(rmin, rk)
+            rmax = wp.max(rmax, rk)
+            px += mk * vx
+            py += mk * vy
+            pz += mk * vz
+            front = wp.max(front, F(x[k][0]))
+        out[b, 0] = mass
+        out[b, 1] = ke
+        out[b, 2] = vmax
+        out[b, 3] = rmin
+        out[b, 4] = rmax
+        out[b, 5] = px
+        out[b, 6] = py
+        out[b, 7] = pz
+        out[b, 8] = front
+
+    return diag_partial
 
 
 @functools.cache

@@ -18,7 +18,7 @@ def test_hydrostatic_tank_stays_at_rest():
     assert r.status == "ok" and r.summary["wall_particles"] > 0
     assert r.errors["pressure_l2"] < 0.03
     assert r.errors["max_velocity"] < 5e-3 * np.sqrt(0.9)
-    assert np.ptp(r.diagnostics["mass"]) == 0.0
+    assert np.ptp(r.diagnostics["mass"]) <= 1e-14 * r.diagnostics["mass"][0]  # no particle lost (sums in any order)
 
 
 @pytest.mark.parametrize("ops,tol", [(None, 0.2), ({"divergence": "renormalised",
@@ -58,7 +58,7 @@ def test_momentum_conserved_in_a_periodic_box(integrator):
     scale = np.sum(r.fields["mass"]) * 1.0  # total mass x U
     for k in ("momentum_x", "momentum_y"):
         assert np.max(np.abs(d[k] - d[k][0])) <= 1e-12 * scale, k
-    assert np.ptp(d["mass"]) == 0.0
+    assert np.ptp(d["mass"]) <= 1e-14 * d["mass"][0]
 
 
 def test_pairings_are_checked():

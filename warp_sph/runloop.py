@@ -66,6 +66,8 @@ class RunLoop:
         self.capture_key = capture_key or (lambda: None)  # other baked values (e.g. a ramped gravity)
         self._graph = None
         self._graph_key = None
+        self._first = None
+        self._good = None  # device copies of the state after the last good chunk
 
     def _chunk(self, nstep: int, full: int) -> None:
         if not self.capture or nstep != full:
@@ -89,6 +91,27 @@ class RunLoop:
                 steps()
                 return
         self._graph.replay()
+
+    def _keep_good(self) -> None:
+        """Copy the state on the device (no host transfer): what a failure falls back to."""
+        import warp as wp
+
+        if self._good is None:
+            self._good = {k: wp.empty_like(a) for k, a in self.state.items()}
+            self._good_clock = wp.empty_like(self.clock)
+            self._good_counter = wp.empty_like(self.counter)
+        for k, a in self.state.items():
+            wp.copy(self._good[k], a)
+        wp.copy(self._good_clock, self.clock)
+        wp.copy(self._good_counter, self.counter)
+
+    def _back_to_good(self) -> None:
+        import warp as wp
+
+        for k, a in self.state.items():
+            wp.copy(a, self._good[k])
+        wp.copy(self.clock, self._good_clock)
+        wp.copy(self.counter, self._good_counter)
 
     def _restore(self) -> bool:
         p = self.params
@@ -116,9 +139,18 @@ class RunLoop:
 
     def _failure(self, last_t: float) -> dict | None:
         fail_step, fail_code, fail_time, fail_value = self.health
+        import warp as wp
+
+        from .timestep import blocks, first_failure_kernel
+
+        n = fail_step.shape[0]
+        if self._first is None:
+            self._first = wp.zeros(blocks(n), dtype=wp.int32, device=self.device)
+        wp.launch(first_failure_kernel(), dim=self._first.shape[0], inputs=[fail_step, n, self._first],
+                  device=self.device)
+        if int(self._first.numpy().min()) == np.iinfo(np.int32).max:
+            return None  # the whole record is read only when a particle failed
         seen = fail_step.numpy()
-        if not seen.any():
-            return None
         k = int(np.argmin(np.where(seen > 0, seen, np.iinfo(np.int32).max)))
         fld, why = self.failure_fields[int(fail_code.numpy()[k])]
         return {"step": int(seen[k]), "time": float(fail_time.numpy()[k]), "particle": self.particle_id(k),
@@ -129,6 +161,11 @@ class RunLoop:
         p = self.params
         t_end = float(p["t_end"])
         t_end_dev = float(self.npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
+        import warp as wp
+
+        from .timestep import first_failure_kernel
+
+        wp.load_module(first_failure_kernel().module, device=self.device)  # compiled before the loop's clock
         restarted = self._restore()
         if not restarted:
             self.record()
@@ -145,7 +182,8 @@ class RunLoop:
         show = bool(p["progress"]) and sys.stderr.isatty()
         last_show = time.perf_counter()
         status, failure = "ok", None
-        last, last_t = self.fields(), t_start
+        self._keep_good()
+        last_t = t_start
         steps_done = 0
         t_loop = time.perf_counter()
         counter = int(self.counter.numpy()[0])
@@ -173,7 +211,8 @@ class RunLoop:
                            "last_good_time": last_t}
                 status = "failed"
                 break
-            last, last_t = self.fields(), tnow
+            self._keep_good()
+            last_t = tnow
             self.after_chunk(tnow)
             if p["output"] and tnow >= next_out * (1 - 1e-12):
                 snapshots.append((tnow, int(self.counter.numpy()[0]), self.snapshot_fields()))
@@ -193,6 +232,10 @@ class RunLoop:
         loop_time = time.perf_counter() - t_loop
         steps = int(self.counter.numpy()[0]) if failure is None else failure["step"]
         t_final = failure["time"] if failure else float(self.clock.numpy()[0])
+        if failure is not None:  # the fields returned are those of the last good chunk
+            self._back_to_good()
+            self.after_restore(last_t)
+        last = self.fields()
         return LoopResult(status, failure, last, t_final, steps, loop_time, snapshots)
 
     def finish(self, res) -> None:

@@ -91,3 +91,23 @@ def failure_recorder(dtype: str):
             fail_value[i] = value
 
     return record_failure
+
+
+@functools.cache
+def first_failure_kernel():
+    """out[b] = the smallest nonzero fail_step of block b (INT32_MAX if none): the run loop reads nb ints per
+    chunk instead of the whole per-particle record."""
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def first_failure(fail_step: wp.array(dtype=wp.int32), n: int, out: wp.array(dtype=wp.int32)):
+        b = wp.tid()
+        start = b * BLOCK
+        end = wp.min(start + BLOCK, n)
+        m = int(2147483647)
+        for k in range(start, end):
+            s = fail_step[k]
+            if s > 0:
+                m = wp.min(m, s)
+        out[b] = m
+
+    return first_failure
