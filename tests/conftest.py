@@ -27,7 +27,7 @@ def compiled_kernels():
     for op in warp_sph.operator_names():
         for dim, pats in PERIODIC_PATTERNS.items():
             for per in pats:
-                wp.load_module(factory.gradient_kernel(op, "wendland_c2", dim, per, "float64").module,
+                wp.load_module(factory.gradient_kernel(op, "wendland_c2", dim, per, "float64", ordered=True).module,
                                device=DEVICE)
                 count += 1
     dt = time.perf_counter() - t0
