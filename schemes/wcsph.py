@@ -15,6 +15,10 @@ extrapolated from the fluid, no-slip or free-slip); periodic axes by the minimum
 symplectic position Verlet (default, one evaluation per step), predictor-corrector (midpoint) or RK4, with
 dt = cfl * min_i min(h_i/(c0 + |u_i|), sqrt(h_i/|a_i|), 0.5 h_i^2/nu) chosen on the device.
 
+Density is stored as its deviation rho' = rho - rho0 (in float32 the continuity increments dt drho/dt of a
+stiff case fall below the resolution of rho itself, ~6e-5 at rho0 = 1000; rho' keeps them), and the EOS is
+evaluated as B expm1(gamma log1p(rho'/rho0)) so that small pressures keep their digits too.
+
 A case declares its physics; the kernels are built with only those terms (wp.static) and only the passes it
 needs are launched (no wall pass without walls, no density-gradient pass without Antuono diffusion).
 """
@@ -60,6 +64,42 @@ def _params_struct(dtype: str):
 
 
 @functools.cache
+def density_funcs(dtype: str):
+    """(eos, density_from_pressure): p(rho') = B expm1(gamma log1p(rho'/rho0)) + p_bg and its inverse, with
+    log1p / expm1 accurate for small arguments (Goldberg's and Kahan's forms; Warp has neither builtin)."""
+    T = factory._types(dtype)[0]
+    P = _params_struct(dtype)
+
+    @wp.func
+    def log1p(x: T):
+        u = T(1.0) + x
+        if u == T(1.0):
+            return x
+        return wp.log(u) * x / (u - T(1.0))
+
+    @wp.func
+    def expm1(y: T):
+        u = wp.exp(y)
+        if u == T(1.0):
+            return y
+        um = u - T(1.0)
+        if um == T(-1.0):
+            return T(-1.0)
+        return um * y / wp.log(u)
+
+    @wp.func
+    def pressure(phys: P, rho_dev: T):
+        return phys.B * expm1(phys.gamma * log1p(rho_dev / phys.rho0)) + phys.p_bg
+
+    @wp.func
+    def density_deviation(phys: P, p: T):
+        x = wp.max((p - phys.p_bg) / phys.B, T(-1.0 + 1.0e-6))
+        return phys.rho0 * expm1(log1p(x) / phys.gamma)
+
+    return pressure, density_deviation
+
+
+@functools.cache
 def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: str, periodic: tuple, terms: tuple):
     """The fused neighbour loop of the fluid particles: d rho/dt, du/dt and the per-particle dt bound."""
     T, vec, mat = factory._types(dtype)
@@ -99,9 +139,10 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         return out
 
     @wp.func
-    def density_diffusion(rhoi: T, rhoj: T, gri: vec, grj: vec, xij: vec, fac: T):
-        # psi_ij . gradW_ij with psi = [2 (rho_j - rho_i) - (grad rho_i + grad rho_j).(x_j - x_i)] (x_j - x_i)/r^2
-        s = T(2.0) * (rhoj - rhoi)
+    def density_diffusion(dji: T, gri: vec, grj: vec, xij: vec, fac: T):
+        # psi_ij . gradW_ij with psi = [2 (rho_j - rho_i) - (grad rho_i + grad rho_j).(x_j - x_i)] (x_j - x_i)/r^2;
+        # dji = rho'_j - rho'_i, exact in the deviations
+        s = T(2.0) * dji
         if wp.static(antuono):
             s = s + wp.dot(gri + grj, xij)
         return -s * fac
@@ -116,7 +157,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         if i < nf:
             xi = x[i]
             vi = v[i]
-            rhoi = rho[i]
+            rhoi = phys.rho0 + rho[i]  # rho holds rho - rho0
             pi = p[i]
             hi = h[i]
             ghi, Bi = inputs(grad_h, B, i)
@@ -134,7 +175,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                 if inside:
                     r = wp.sqrt(r2)
                     ghj, Bj = inputs(grad_h, B, j)
-                    rhoj = rho[j]
+                    rhoj = phys.rho0 + rho[j]
                     Vj = m[j] / rhoj
                     vj = v[j]
                     gdi, gdj = g_div(xij, r, hi, hj, ghi, ghj)
@@ -162,7 +203,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                         if j < nf:
                             if wp.static(antuono):
                                 grj = grad_rho[j]
-                            drho_diff = drho_diff + Vj * density_diffusion(rhoi, rhoj, gri, grj, xij, fac)
+                            drho_diff = drho_diff + Vj * density_diffusion(rho[j] - rho[i], gri, grj, xij, fac)
             a = acc - gp / rhoi
             if wp.static(gravity):
                 a = a + phys.g
@@ -190,6 +231,7 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
     ctx_t = factory.neighbour_context(dtype)
     neighbour_test = factory.neighbour_test_func(dtype, periodic)
     kf = kernel_functions(kernel, dim, dtype)
+    density_deviation = density_funcs(dtype)[1]
 
     @wp.kernel(enable_backward=False, module="unique")
     def wall_state(ctx: ctx_t, nf: int, phys: P, x: wp.array(dtype=vec), v: wp.array(dtype=vec),
@@ -209,7 +251,7 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
                     Wij = kf.W(wp.sqrt(r2), T(0.5) * (hi + h[j]))
                     sw = sw + Wij
                     spw = spw + p[j] * Wij
-                    srr = srr + (rho[j] * Wij) * xij
+                    srr = srr + ((phys.rho0 + rho[j]) * Wij) * xij
                     sv = sv + Wij * v[j]
         pw = phys.p_bg
         vt = v[i]
@@ -222,7 +264,7 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
         if phys.wall_clamp != 0:
             pw = wp.max(pw, phys.p_bg)
         p[i] = pw
-        rho[i] = phys.rho0 * wp.pow(wp.max((pw - phys.p_bg) / phys.B + T(1.0), T(1.0e-6)), T(1.0) / phys.gamma)
+        rho[i] = density_deviation(phys, pw)
         wall_v[i] = T(2.0) * v[i] - vt
 
     return wall_state
@@ -241,7 +283,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
     index = factory.particle_index_func(dtype, True)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def shift(ctx: ctx_t, nf: int, clock: wp.array(dtype=T), U: T, dx: T, x: wp.array(dtype=vec),
+    def shift(ctx: ctx_t, nf: int, clock: wp.array(dtype=T), U: T, dx: T, rho0: T, x: wp.array(dtype=vec),
               m: wp.array(dtype=T), rho: wp.array(dtype=T), h: wp.array(dtype=T), out: wp.array(dtype=vec)):
         i = index(ctx, wp.tid())
         if i < nf:
@@ -257,7 +299,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
                 if inside:
                     r = wp.sqrt(r2)
                     gw, gw_ = g_w(xij, r, hi, hj, vec(), vec())
-                    Vj = m[j] / rho[j]
+                    Vj = m[j] / (rho0 + rho[j])
                     q = kf.W(r, T(0.5) * (hi + hj)) / Wdx
                     s = s + (Vj * (T(1.0) + T(0.2) * q * q * q * q)) * gw
                     if wp.static(free_surface):
@@ -284,6 +326,7 @@ def step_kernels(dtype: str, periodic: tuple):
     T, vec, _ = factory._types(dtype)
     P = _params_struct(dtype)
     record_failure = timestep.failure_recorder(dtype)
+    pressure = density_funcs(dtype)[0]
     per = tuple(periodic) + (False,) * (3 - len(periodic))
 
     @wp.func
@@ -312,7 +355,7 @@ def step_kernels(dtype: str, periodic: tuple):
     @wp.kernel(enable_backward=False, module="unique")
     def eos(phys: P, rho: wp.array(dtype=T), p: wp.array(dtype=T)):
         i = wp.tid()
-        p[i] = phys.B * (wp.pow(rho[i] / phys.rho0, phys.gamma) - T(1.0)) + phys.p_bg
+        p[i] = pressure(phys, rho[i])  # rho holds rho - rho0
 
     @wp.kernel(enable_backward=False, module="unique")
     def update(clock: wp.array(dtype=T), cx: T, cv: T, x0: wp.array(dtype=vec), v0: wp.array(dtype=vec),
@@ -344,14 +387,14 @@ def step_kernels(dtype: str, periodic: tuple):
         i = wp.tid()
         if fail_step[i] == 0:
             code = int(0)
-            val = rho[i]
+            val = rho0 + rho[i]
             if not (wp.isfinite(x[i][0]) and wp.isfinite(x[i][1]) and wp.isfinite(x[i][2])):
                 code = 1
                 val = x[i][0]
             elif not (wp.isfinite(v[i][0]) and wp.isfinite(v[i][1]) and wp.isfinite(v[i][2])):
                 code = 2
                 val = v[i][0]
-            elif not (rho[i] > T(0.5) * rho0 and rho[i] < T(2.0) * rho0):
+            elif not (rho[i] > T(-0.5) * rho0 and rho[i] < rho0):  # rho in (0.5, 2) rho0
                 code = 3
             else:
                 xi = x[i]
@@ -483,7 +526,9 @@ def run(case, params: dict, ops: dict) -> RunResult:
     vs = np.concatenate([setup.fluid_v, setup.wall_v]) if nw else setup.fluid_v
     x = wp.array(pad(xs).astype(npt), dtype=vec, device=device)
     v = wp.array(pad(vs).astype(npt), dtype=vec, device=device)
-    rho = wp.array(np.concatenate([setup.fluid_rho, np.full(nw, setup.rho0)]).astype(npt), dtype=T, device=device)
+    # density deviation rho - rho0 (formed in float64, then stored in the run's dtype)
+    rho = wp.array((np.concatenate([setup.fluid_rho, np.full(nw, setup.rho0)]) - setup.rho0).astype(npt), dtype=T,
+                   device=device)
     masses = np.full(n, setup.rho0 * dx**dim)
     if setup.fluid_m is not None:
         masses[:nf] = setup.fluid_m
@@ -532,6 +577,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
     needs_B = (sd.needs_correction or sp.needs_correction or "diffusion_antuono" in terms or sd.needs_grad_h
                or sp.needs_grad_h)  # renormalised density gradient and grad h need B
     corr = factory.correction_kernel(kname, dim, periodic, dtype, ordered=True) if needs_B else None
+    n_corr = n if (sd.needs_correction or sp.needs_correction or sd.needs_grad_h or sp.needs_grad_h) else nf
     grho = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1, ordered=True) \
         if "diffusion_antuono" in terms else None
     ghk = factory.gradient_kernel("renormalised", kname, dim, periodic, dtype, 1, ordered=True) \
@@ -590,22 +636,23 @@ def run(case, params: dict, ops: dict) -> RunResult:
         """Neighbours, density (summation), h, EOS, walls, corrections, then the fused interaction."""
         grid.build(x)
         if sumk is not None:
-            factory.launch_gather(sumk, nf, [ctx, nf, x, m, h, rho], device)
+            factory.launch_gather(sumk, nf, [ctx, nf, T(setup.rho0), x, m, h, rho], device)
         if hk is not None:
-            wp.launch(hk, dim=nf, inputs=[m, rho, T(hf), T(h_cap), h], device=device)
+            wp.launch(hk, dim=nf, inputs=[m, rho, T(setup.rho0), T(hf), T(h_cap), h], device=device)
         wp.launch(eos, dim=nf, inputs=[phys, rho, p], device=device)
         if wallk is not None:
             factory.launch_gather(wallk, nw, [ctx, nf, phys, x, v, rho, p, h, wall_v], device)
         if corr is not None or ghk is not None or grho is not None:
-            wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, vol], device=device)
-        if corr is not None:
-            factory.launch_gather(corr, n, [ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device)
+            wp.launch(_volume_kernel(dtype), dim=n, inputs=[m, rho, T(setup.rho0), vol], device=device)
+        if corr is not None:  # over the walls too only where a pair term reads B_j of a wall neighbour
+            factory.launch_gather(corr, n_corr, [ctx, x, vol, h, no_vec, det_min, cond_max, B, flag], device)
         if ghk is not None:
             factory.launch_gather(ghk, n, [ctx, x, vol, h, no_vec, B, h.reshape((n, 1)), grad_h2], device)
             wp.launch(_copy_vec_kernel(dtype), dim=n, inputs=[grad_h2.reshape((n,)), grad_h], device=device)
         if grho is not None:
-            factory.launch_gather(grho, n, [ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device)
-            wp.launch(_copy_vec_kernel(dtype), dim=n, inputs=[grad_rho2.reshape((n,)), grad_rho], device=device)
+            # Antuono's term reads grad rho of fluid neighbours only
+            factory.launch_gather(grho, nf, [ctx, x, vol, h, no_vec, B, rho.reshape((n, 1)), grad_rho2], device)
+            wp.launch(_copy_vec_kernel(dtype), dim=nf, inputs=[grad_rho2.reshape((n,)), grad_rho], device=device)
         factory.launch_gather(inter, nf, [ctx, nf, phys, x, v, rho, m, p, h, grad_h, B, wall_v, grad_rho, dvw, drho,
                                         bound], device)
 
@@ -661,7 +708,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
             upd(0.0, 0.0, x, v, rho, v)  # wraps periodic positions
         if shiftk is not None:
             grid.build(x)
-            factory.launch_gather(shiftk, nf, [ctx, nf, clock, T(setup.U_ref), T(dx), x, m, rho, h, shift_dx], device)
+            factory.launch_gather(shiftk, nf, [ctx, nf, clock, T(setup.U_ref), T(dx), T(setup.rho0), x, m, rho, h,
+                                               shift_dx], device)
             wp.launch(shift_positions, dim=nf, inputs=[x, shift_dx, lo, L], device=device)
         wp.launch(health, dim=nf, inputs=[nf, T(setup.rho0), dom_lo, dom_hi, x, v, rho, clock, counter, fail_step,
                                           fail_code, fail_time, fail_value], device=device)
@@ -690,8 +738,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
         diag["mass"].append(math.fsum(P[:, 0]))
         diag["kinetic_energy"].append(0.5 * math.fsum(P[:, 1]))
         diag["max_velocity"].append(float(np.sqrt(P[:, 2].max())))
-        diag["density_min"].append(float(P[:, 3].min()))
-        diag["density_max"].append(float(P[:, 4].max()))
+        diag["density_min"].append(setup.rho0 + float(P[:, 3].min()))
+        diag["density_max"].append(setup.rho0 + float(P[:, 4].max()))
         for a, k in enumerate(("momentum_x", "momentum_y", "momentum_z")):
             diag[k].append(math.fsum(P[:, 5 + a]) if a < dim else 0.0)
         diag["front_x"].append(float(P[:, 8].max()))
@@ -699,16 +747,18 @@ def run(case, params: dict, ops: dict) -> RunResult:
     def fields_now():
         """The fluid fields in the set-up's particle order."""
         order = cells.order_numpy()
-        f = {"x": x.numpy()[:nf, :dim], "velocity": v.numpy()[:nf, :dim], "density": rho.numpy()[:nf],
+        f = {"x": x.numpy()[:nf, :dim], "velocity": v.numpy()[:nf, :dim], "density_deviation": rho.numpy()[:nf],
              "mass": m.numpy()[:nf], "smoothing_length": h.numpy()[:nf]}
         out = {k: cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
+        dev = out.pop("density_deviation")
+        out["density"] = setup.rho0 + dev
         # the equation of state of the fields' own density (the device's p is that of the last rate evaluation)
-        out["pressure"] = setup.rho0 * setup.c0**2 / setup.gamma * ((out["density"] / setup.rho0) ** setup.gamma
-                                                                    - 1.0) + setup.p_bg
+        out["pressure"] = setup.rho0 * setup.c0**2 / setup.gamma * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) \
+            + setup.p_bg
         return out
 
     loop = RunLoop(case.name, "wcsph", ops, params, npt, clock, counter, t_stop,
-                   {"x": x, "v": v, "rho": rho, "h": h, "m": m, "dv": dvw, "drho": drho, "bound": bound,
+                   {"x": x, "v": v, "rho_dev": rho, "h": h, "m": m, "dv": dvw, "drho": drho, "bound": bound,
                     "order": cells.order},
                    (fail_step, fail_code, fail_time, fail_value), FAILURE_FIELDS, step, record, fields_now,
                    diag=diag, dt_particle=lambda: np.argmin(bound.numpy()[:nf]), after_restore=set_gravity,
@@ -741,7 +791,7 @@ def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
     index = factory.particle_index_func(dtype, True)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def summation(ctx: ctx_t, nf: int, x: wp.array(dtype=vec), m: wp.array(dtype=T), h: wp.array(dtype=T),
+    def summation(ctx: ctx_t, nf: int, rho0: T, x: wp.array(dtype=vec), m: wp.array(dtype=T), h: wp.array(dtype=T),
                   rho: wp.array(dtype=T)):
         i = index(ctx, wp.tid())
         if i < nf:
@@ -753,7 +803,7 @@ def summation_kernel(kernel: str, dim: int, dtype: str, periodic: tuple):
                 inside, xij, r2 = neighbour_test(ctx, i, j, xi, hi, x[j], hj)
                 if inside:
                     s = s + m[j] * kf.W(wp.sqrt(r2), T(0.5) * (hi + hj))
-            rho[i] = s
+            rho[i] = s - rho0  # stored as the deviation
 
     return summation
 
@@ -816,9 +866,9 @@ def _h_kernel(dtype: str, dim: int):
     T = factory._types(dtype)[0]
 
     @wp.kernel(enable_backward=False, module="unique")
-    def h_from_volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), hf: T, h_cap: T, h: wp.array(dtype=T)):
+    def h_from_volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), rho0: T, hf: T, h_cap: T, h: wp.array(dtype=T)):
         i = wp.tid()
-        h[i] = wp.min(hf * wp.pow(m[i] / rho[i], T(1.0) / T(dim)), h_cap)
+        h[i] = wp.min(hf * wp.pow(m[i] / (rho0 + rho[i]), T(1.0) / T(dim)), h_cap)
 
     return h_from_volume
 
@@ -840,9 +890,9 @@ def _volume_kernel(dtype: str):
     T = factory._types(dtype)[0]
 
     @wp.kernel(enable_backward=False, module="unique")
-    def volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), out: wp.array(dtype=T)):
+    def volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), rho0: T, out: wp.array(dtype=T)):
         i = wp.tid()
-        out[i] = m[i] / rho[i]
+        out[i] = m[i] / (rho0 + rho[i])
 
     return volume
 

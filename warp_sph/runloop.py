@@ -120,7 +120,10 @@ class RunLoop:
         ck = run_io.read_checkpoint(p["restart"])
         for k, a in self.state.items():
             if k not in ck["state"]:
-                continue  # written before this array was kept (e.g. the slot order): the set-up's value stands
+                if k == "order":
+                    continue  # written before the slot order was kept: the set-up's order stands
+                raise InputError(f"checkpoint {p['restart']!r} has no {k!r} array: it was written by another "
+                                 f"version of this scheme; rerun from the start")
             if ck["state"][k].shape[0] != a.shape[0]:
                 raise InputError(f"checkpoint {p['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
                                  f"set-up {a.shape[0]}: the case parameters changed")
