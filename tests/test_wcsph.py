@@ -208,10 +208,10 @@ def test_float32_keeps_the_pressure_of_a_stiff_case():
     # c0 = 100 sqrt(gH): the continuity increments dt drho/dt fall below float32's resolution of rho ~ 1000, so the
     # density is stored as rho - rho0 and the EOS evaluated through log1p/expm1. Measured at this set-up
     # (dx = 0.1, t = 0.5): float32 vs float64 pressure_l2 differ by 7e-5 (1.4e-3 when rho itself was stored) and
-    # the final pressure fields by 7e-8 rho g H (4.2e-7 before)
+    # the final pressure fields by 7.9e-7 rho0 g H (4.6e-6 before); rho0 g H = 1000 x 1 x 0.9 here
     kw = dict(dx=0.1, t_end=0.5, t_damp=0.2, c0=100.0)
     a = warp_sph.simulate("hydrostatic", dtype="float32", **kw)
     b = warp_sph.simulate("hydrostatic", dtype="float64", **kw)
     assert a.status == b.status == "ok"
     assert abs(a.errors["pressure_l2"] - b.errors["pressure_l2"]) < 2e-4
-    assert np.abs(a.fields["pressure"] - b.fields["pressure"]).max() < 2e-7 * 1000.0 * 9.81 * 1.0
+    assert np.abs(a.fields["pressure"] - b.fields["pressure"]).max() < 2e-6 * 1000.0 * 1.0 * 0.9
