@@ -106,17 +106,3 @@ def test_info_and_bad_files(tmp_path, capsys):
     with pytest.raises(InputError, match="is a run of case 'stoker', not 'ritter'"):
         warp_sph.simulate("ritter", restart=ck)
     assert os.path.exists(ck)
-
-
-@pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}), ("dam_break", {"dx": 0.1, "t_end": 0.2}),
-                                     ("taylor_green", {"dx": 1 / 16, "t_end": 0.05, "integrator": "rk4"})])
-def test_graph_replay_is_bit_identical_to_eager_launches(monkeypatch, case, kw):
-    # chunks of steps captured once and replayed as a CPU graph give the same bits as launching every kernel
-    monkeypatch.setenv("WARP_SPH_GRAPH", "0")
-    eager = warp_sph.simulate(case, **kw)
-    monkeypatch.setenv("WARP_SPH_GRAPH", "1")
-    graph = warp_sph.simulate(case, **kw)
-    assert graph.summary["graph_capture"] and not eager.summary["graph_capture"]
-    assert graph.steps == eager.steps and graph.time == eager.time
-    for k in eager.fields:
-        assert np.array_equal(graph.fields[k], eager.fields[k]), k

@@ -58,13 +58,16 @@ def test_sorted_evaluator_equals_unsorted_one(dim):
     assert np.array_equal(a.fallback_mask(), b.fallback_mask())
 
 
-@pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.1}),
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}), ("dam_break", {"dx": 0.1, "t_end": 0.1}),
                                      ("taylor_green", {"dx": 1 / 16, "t_end": 0.05, "integrator": "rk4"})])
-def test_step_plan_with_threaded_gathers_is_bit_identical(monkeypatch, small_split, case, kw):
+def test_step_plan_is_bit_identical_to_eager_launches(monkeypatch, small_split, case, kw, threads):
+    # chunks of steps recorded once and replayed (CPU graphs, threaded gathers in between) give the same bits as
+    # launching every kernel from Python on one thread
     monkeypatch.setenv("WARP_SPH_THREADS", "1")
     monkeypatch.setenv("WARP_SPH_GRAPH", "0")
     eager = warp_sph.simulate(case, **kw)
-    monkeypatch.setenv("WARP_SPH_THREADS", "3")
+    monkeypatch.setenv("WARP_SPH_THREADS", str(threads))
     monkeypatch.setenv("WARP_SPH_GRAPH", "1")
     plan = warp_sph.simulate(case, **kw)
     assert plan.summary["graph_capture"] and not eager.summary["graph_capture"]
