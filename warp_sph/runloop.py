@@ -8,6 +8,7 @@ output time or t_end (``t_stop``), and a per-particle health kernel records the 
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -190,8 +191,11 @@ class RunLoop:
         steps_done = 0
         t_loop = time.perf_counter()
         counter = int(self.counter.numpy()[0])
+        tnow, dtnow = t_start, float(self.clock.numpy()[2])
         while True:
             nstep = chunk if not max_steps else min(chunk, max_steps - steps_done)
+            if dtnow > 0:  # near t_stop, no chunk of steps that would only idle at dt = 0 (dt grows <= 1.1x a step)
+                nstep = max(1, min(nstep, int(math.ceil((self.t_stop[0] - tnow) / dtnow)) + 1))
             self.before_chunk(counter)
             self._chunk(nstep, chunk)
             steps_done += nstep
