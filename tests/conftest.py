@@ -24,6 +24,8 @@ def compiled_kernels():
 
     t0 = time.perf_counter()
     count = 0
+    if DEVICE != "cpu":  # on a GPU each test compiles what it uses: a short run tests what it reaches
+        return 0.0
     for op in warp_sph.operator_names():
         for dim, pats in PERIODIC_PATTERNS.items():
             for per in pats:
