@@ -215,3 +215,31 @@ def test_float32_keeps_the_pressure_of_a_stiff_case():
     assert a.status == b.status == "ok"
     assert abs(a.errors["pressure_l2"] - b.errors["pressure_l2"]) < 2e-4
     assert np.abs(a.fields["pressure"] - b.fields["pressure"]).max() < 2e-6 * 1000.0 * 1.0 * 0.9
+
+
+def test_failure_names_the_particle_in_set_up_numbering():
+    # a block with one fast particle flies apart until one leaves the domain; sorted every chunk or never, the
+    # report names the same particle (the set-up's numbering), step and field, and the last good fields agree
+    from warp_sph import simulation
+    from warp_sph.simulation import CaseSpec
+    from warp_sph_schemes.wcsph import WCSPHSetup, block
+
+    def setup(p):
+        x = block([0, 0], [1, 1], 0.1, 2)
+        v = np.zeros_like(x)
+        v[37] = [40.0, 0.0]
+        return WCSPHSetup(2, x, v, 1.0, 0.1, c0=50.0)
+
+    warp_sph.register_case(CaseSpec(name="test_one_runaway", scheme="wcsph", summary="test",
+                                    params={"dx": (0.1, ""), "t_end": (1.0, "")}, setup=setup, errors=lambda r, p: {}))
+    try:
+        never = warp_sph.simulate("test_one_runaway", diag_every=4, reorder_every=0)
+        often = warp_sph.simulate("test_one_runaway", diag_every=4, reorder_every=4)
+        assert never.summary["cell_sorts"] == 0 and often.summary["cell_sorts"] > 10
+        for r in (never, often):
+            assert r.status == "failed" and r.failure["reason"] == "particle left the domain"
+        for key in ("particle", "step", "field"):
+            assert often.failure[key] == never.failure[key], key
+        assert np.max(np.abs(often.fields["x"] - never.fields["x"])) < 1e-9
+    finally:
+        simulation._CASES.pop("test_one_runaway", None)
