@@ -243,3 +243,38 @@ def test_failure_names_the_particle_in_set_up_numbering():
         assert np.max(np.abs(often.fields["x"] - never.fields["x"])) < 1e-9
     finally:
         simulation._CASES.pop("test_one_runaway", None)
+
+
+def test_eos_keeps_small_pressures_in_float32():
+    # p = B expm1(gamma log1p(rho'/rho0)) + p_bg and its inverse, in float32 against numpy float64: relative error
+    # a few ulps down to rho'/rho0 = 1e-9, where B ((rho/rho0)^gamma - 1) on the full density has lost every digit
+    import warp as wp
+
+    from warp_sph_schemes.wcsph import _params_struct, density_funcs
+
+    dev = warp_sph.config.resolve_device(None)
+    pressure, deviation = density_funcs("float32")
+    P = _params_struct("float32")
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def eval_eos(phys: P, rd: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
+                 back: wp.array(dtype=wp.float32)):
+        i = wp.tid()
+        p[i] = pressure(phys, rd[i])
+        back[i] = deviation(phys, p[i])
+
+    rho0, c0, gamma = 1000.0, 30.0, 7.0
+    phys = P()
+    phys.rho0, phys.gamma, phys.p_bg, phys.B = rho0, gamma, 0.0, rho0 * c0**2 / gamma
+    x = np.concatenate([-np.logspace(-9, -1, 40), np.logspace(-9, -1, 40)])
+    rd = (rho0 * x).astype(np.float32)
+    a = wp.array(rd, dtype=wp.float32, device=dev)
+    p = wp.zeros(len(rd), dtype=wp.float32, device=dev)
+    back = wp.zeros(len(rd), dtype=wp.float32, device=dev)
+    wp.launch(eval_eos, dim=len(rd), inputs=[phys, a, p, back], device=dev)
+    want = rho0 * c0**2 / gamma * np.expm1(gamma * np.log1p(rd.astype(np.float64) / rho0))
+    assert np.max(np.abs(p.numpy() / want - 1.0)) < 2e-6
+    assert np.max(np.abs(back.numpy() / rd.astype(np.float64) - 1.0)) < 4e-6
+    naive = (np.float32(rho0) + rd) / np.float32(rho0)
+    naive_p = np.float32(rho0 * c0**2 / gamma) * (naive.astype(np.float32) ** np.float32(gamma) - np.float32(1.0))
+    assert np.max(np.abs(naive_p / want - 1.0)) > 0.5  # what storing rho itself gives at these deviations
