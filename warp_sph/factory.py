@@ -375,7 +375,7 @@ def cpu_threads() -> int:
         return 1
 
 
-#: below this many threads a launch is not worth splitting (thread hand-off costs ~50 us)
+#: below this many particles a launch is not worth splitting (a hand-off to a pool thread costs ~20-50 us)
 SPLIT_MIN = 1024
 
 
