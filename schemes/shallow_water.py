@@ -635,7 +635,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                    dt_particle=lambda: np.argmax(rho.numpy()[:nf]),
                    after_restore=lambda t: geometry() if (lagrangian or corr is not None or gl_kernel is not None)
                    else None,
-                   capture=not lagrangian,
+                   capture=True,
                    device=device)
     res = loop.execute(nf, t_wall0, compile_time, device)
     status = res.status

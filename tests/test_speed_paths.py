@@ -59,7 +59,9 @@ def test_sorted_evaluator_equals_unsorted_one(dim):
 
 
 @pytest.mark.parametrize("threads", [1, 3])
-@pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}), ("dam_break", {"dx": 0.1, "t_end": 0.1}),
+@pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}),
+                                     ("stoker", {"dx": 0.06, "order": 2, "lagrangian": True}),
+                                     ("dam_break", {"dx": 0.1, "t_end": 0.1}),
                                      ("taylor_green", {"dx": 1 / 16, "t_end": 0.05, "integrator": "rk4"})])
 def test_step_plan_is_bit_identical_to_eager_launches(monkeypatch, small_split, case, kw, threads):
     # chunks of steps recorded once and replayed (CPU graphs, threaded gathers in between) give the same bits as
