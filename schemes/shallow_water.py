@@ -560,7 +560,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
                                                       int(corr is not None)], device=device)
 
     def rates_of_current_state():
-        if ng:
+        if ng and not lagrangian:  # Lagrangian runs refreshed the ghosts in geometry() after the last advance
             wp.launch(ghosts, dim=ng, inputs=[nf, mother_w, kind_w, mirror_w, value_w, x, Z, h, q, w, T(g)],
                       device=device)
         if order == 2:
