@@ -31,7 +31,7 @@ import warp as wp
 
 from warp_sph import factory, timestep
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype, warp_dtype
-from warp_sph.errors import InputError, check_support
+from warp_sph.errors import InputError, check_choice, check_support
 from warp_sph.kernels import get_kernel
 from warp_sph.neighbours import NeighbourGrid
 from warp_sph.registry import operator_info
@@ -421,12 +421,9 @@ def _check_operators(ops: dict, params: dict) -> None:
     if params["form"] == "hydrostatic" and params["lagrangian"]:
         raise InputError("form='hydrostatic' is written for fixed (Eulerian) particles; use form='wb_x' with "
                          "lagrangian=True")
-    if params["form"] not in ("auto", "wb_x", "hydrostatic"):
-        raise InputError(f"form must be 'auto', 'wb_x' or 'hydrostatic', got {params['form']!r}")
-    if params["flux_function"] not in ("rusanov", "hll"):
-        raise InputError(f"flux_function must be 'rusanov' or 'hll', got {params['flux_function']!r}")
-    if params["order"] not in (1, 2):
-        raise InputError(f"order must be 1 or 2, got {params['order']!r}")
+    check_choice("form", params["form"], ("auto", "wb_x", "hydrostatic"))
+    check_choice("flux_function", params["flux_function"], ("rusanov", "hll"))
+    check_choice("order", params["order"], (1, 2))
 
 
 def run(case, params: dict, ops: dict) -> RunResult:

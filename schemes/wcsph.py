@@ -32,7 +32,7 @@ import warp as wp
 
 from warp_sph import factory, timestep
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import InputError, check_support
+from warp_sph.errors import InputError, check_choice, check_support
 from warp_sph.kernels import get_kernel, kernel_functions
 from warp_sph.neighbours import CellOrder, NeighbourGrid
 from warp_sph.registry import operator_info
@@ -432,15 +432,13 @@ class WCSPHSetup:
         self.gravity = None if gravity is None else np.asarray(gravity, dtype=np.float64)
         self.nu, self.alpha, self.c0, self.gamma, self.p_bg = float(nu), float(alpha), float(c0), float(gamma), \
             float(p_bg)
-        if diffusion not in ("none", "molteni", "antuono"):
-            raise InputError(f"diffusion must be 'none', 'molteni' or 'antuono', got {diffusion!r}")
+        check_choice("diffusion", diffusion, ("none", "molteni", "antuono"))
         self.diffusion, self.delta, self.no_slip, self.wall_clamp = diffusion, float(delta), bool(no_slip), \
             bool(wall_clamp)
         self.gravity_ramp = float(gravity_ramp)
         self.reference = reference or {}
         self.shifting, self.free_surface, self.U_ref = bool(shifting), bool(free_surface), float(U_ref)
-        if density not in ("continuity", "summation"):
-            raise InputError(f"density must be 'continuity' or 'summation', got {density!r}")
+        check_choice("density", density, ("continuity", "summation"))
         self.density = density
         self.fluid_m = None if fluid_m is None else np.asarray(fluid_m, dtype=np.float64)
         self.variable_h = bool(variable_h)
@@ -502,8 +500,7 @@ def _check_operators(ops: dict, params: dict) -> None:
             f"pressure-gradient operator {grad.name!r} is not conservative: momentum would not be conserved; use "
             f"'conservative' (the adjoint of 'classic'), 'renormalised_conservative' or 'lacome', or pass "
             f"allow_pairing=True to run it anyway (recorded in the result)")
-    if params["integrator"] not in ("verlet", "predictor_corrector", "rk4"):
-        raise InputError(f"integrator must be 'verlet', 'predictor_corrector' or 'rk4', got {params['integrator']!r}")
+    check_choice("integrator", params["integrator"], ("verlet", "predictor_corrector", "rk4"))
 
 
 def run(case, params: dict, ops: dict) -> RunResult:

@@ -20,6 +20,14 @@ def unknown_name(kind: str, name: object, valid: Iterable[str]) -> InputError:
     return InputError(msg)
 
 
+def check_choice(name: str, value, allowed: tuple) -> None:
+    """Refuse a value outside a fixed set of options: "<name> must be 'a', 'b' or 'c', got <value>"."""
+    if value not in allowed:
+        options = ", ".join(repr(a) for a in allowed[:-1]) + f" or {allowed[-1]!r}" if len(allowed) > 1 \
+            else repr(allowed[0])
+        raise InputError(f"{name} must be {options}, got {value!r}")
+
+
 def check_support(h, spacing, support: float, what: str = "particle") -> None:
     """Refuse a resolution too coarse for the kernel: the support R h must reach past the particle spacing."""
     import numpy as np
