@@ -95,9 +95,10 @@ def unregister_operator(name: str) -> None:
     _SOURCES.pop(name, None)
 
 
-def iter_plugins(group: str, kind: str, expected: type):
+def iter_plugins(group: str, kind: str, expected: type, named: bool = False):
     """Load every entry point of `group`: yields (entry point, objects), objects being the `expected`
-    instances it provides (one, a list, or a factory returning either). A broken plugin names itself."""
+    instances it provides (one, a list, or a factory returning either). A broken plugin names itself.
+    named: each object's .name must be the entry point's name."""
     for ep in importlib.metadata.entry_points(group=group):
         try:
             obj = ep.load()
@@ -108,6 +109,9 @@ def iter_plugins(group: str, kind: str, expected: type):
         objs = list(obj) if isinstance(obj, (list, tuple)) else [obj]
         if not objs or not all(isinstance(o, expected) for o in objs):
             raise InputError(f"{kind} plugin {ep.name!r} ({ep.value}) does not provide {expected.__name__} objects")
+        for o in objs if named else ():
+            if o.name != ep.name:
+                raise InputError(f"{kind} plugin {ep.value} registers {o.name!r} under entry point {ep.name!r}")
         yield ep, objs
 
 
@@ -116,10 +120,8 @@ def _load_entry_points() -> None:
     if _loaded:
         return
     _loaded = True
-    for ep, specs in iter_plugins(ENTRY_POINT_GROUP, "operator", OperatorSpec):
+    for ep, specs in iter_plugins(ENTRY_POINT_GROUP, "operator", OperatorSpec, named=True):
         for spec in specs:
-            if spec.name != ep.name:
-                raise InputError(f"operator plugin {ep.value} registers {spec.name!r} under entry point {ep.name!r}")
             if spec.name not in _REGISTRY:
                 _REGISTRY[spec.name] = spec
                 _SOURCES[spec.name] = f"entry point {ep.value}"

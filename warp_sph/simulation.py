@@ -134,10 +134,8 @@ def _load() -> None:
     if _loaded:
         return
     _loaded = True
-    for ep, specs in iter_plugins(SCHEME_GROUP, "scheme", SchemeSpec):
+    for ep, specs in iter_plugins(SCHEME_GROUP, "scheme", SchemeSpec, named=True):
         for spec in specs:
-            if spec.name != ep.name:
-                raise InputError(f"scheme plugin {ep.value} registers {spec.name!r} under entry point {ep.name!r}")
             _SCHEMES.setdefault(spec.name, spec)
     for ep, specs in iter_plugins(CASE_GROUP, "case", CaseSpec):
         for spec in specs:
