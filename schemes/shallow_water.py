@@ -81,6 +81,20 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
         return u
 
     @wp.func
+    def particle_state(h: T, q: T, Z: T, h_dry: T):
+        # surface H = h + Z, depth fraction X = h / H (0 where dry), velocity u, and the particles' own velocity
+        # v0 (u when they move with the flow, 0 on fixed particles)
+        H = h + Z
+        X = zero
+        if H > zero:
+            X = h / H
+        u = velocity(h, q, h_dry)
+        v0 = zero
+        if wp.static(lagrangian):
+            v0 = u
+        return H, X, u, v0
+
+    @wp.func
     def normal_flux(hL: T, qL: T, uL: T, hR: T, qR: T, uR: T, n: T, g: T):
         # 1-D normal numerical flux along n = +-1 of U = (h, q), F = (q, qu + g h^2/2); returns (Gh, Gq, lambda)
         cL = wp.sqrt(g * hL)
@@ -113,14 +127,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
             hi = h[i]
             qi = q[i]
             Zi = Z[i]
-            Hi = hi + Zi
-            Xi = zero
-            if Hi > zero:
-                Xi = hi / Hi
-            ui = velocity(hi, qi, h_dry)
-            v0i = zero
-            if wp.static(lagrangian):
-                v0i = ui
+            Hi, Xi, ui, v0i = particle_state(hi, qi, Zi, h_dry)
             gli, Bi = inputs(grad_ell, B, i)
             si = vec()
             if wp.static(muscl):
@@ -141,14 +148,7 @@ def rates_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: s
                     hj = h[j]
                     qj = q[j]
                     Zj = Z[j]
-                    Hj = hj + Zj
-                    Xj = zero
-                    if Hj > zero:
-                        Xj = hj / Hj
-                    uj = velocity(hj, qj, h_dry)
-                    v0j = zero
-                    if wp.static(lagrangian):
-                        v0j = uj
+                    Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, h_dry)
                     # states at the pair interface (MUSCL: H and q reconstructed at the midpoint)
                     HL = Hi
                     HR = Hj
