@@ -15,10 +15,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import warp as wp
 
 from . import io as run_io
 from .errors import InputError
 from .factory import StepPlan
+from .timestep import blocks, first_failure_kernel
 
 
 @dataclass
@@ -65,8 +67,8 @@ class RunLoop:
         self.capture = bool(capture) and os.environ.get("WARP_SPH_GRAPH", "1") != "0"
         self.device = device
         self.capture_key = capture_key or (lambda: None)  # other baked values (e.g. a ramped gravity)
-        self._graph = None
-        self._graph_key = None
+        self._plan = None
+        self._plan_key = None
         self._first = None
         self._good = None  # device copies of the state after the last good chunk
 
@@ -76,13 +78,13 @@ class RunLoop:
                 self.step()
             return
         key = (nstep, self.t_stop[0], self.capture_key())
-        if self._graph is None or self._graph_key != key:
+        if self._plan is None or self._plan_key != key:
             def steps():
                 for _ in range(nstep):
                     self.step()
 
             try:
-                self._graph, self._graph_key = StepPlan(self.device).record(steps), key
+                self._plan, self._plan_key = StepPlan(self.device).record(steps), key
             except Exception as exc:  # a device whose capture fails runs eagerly (nothing ran while recording)
                 import logging
 
@@ -91,12 +93,10 @@ class RunLoop:
                 self.capture = False
                 steps()
                 return
-        self._graph.replay()
+        self._plan.replay()
 
     def _keep_good(self) -> None:
         """Copy the state on the device (no host transfer): what a failure falls back to."""
-        import warp as wp
-
         if self._good is None:
             self._good = {k: wp.empty_like(a) for k, a in self.state.items()}
             self._good_clock = wp.empty_like(self.clock)
@@ -107,8 +107,6 @@ class RunLoop:
         wp.copy(self._good_counter, self.counter)
 
     def _back_to_good(self) -> None:
-        import warp as wp
-
         for k, a in self.state.items():
             wp.copy(a, self._good[k])
         wp.copy(self.clock, self._good_clock)
@@ -143,10 +141,6 @@ class RunLoop:
 
     def _failure(self, last_t: float) -> dict | None:
         fail_step, fail_code, fail_time, fail_value = self.health
-        import warp as wp
-
-        from .timestep import blocks, first_failure_kernel
-
         n = fail_step.shape[0]
         if self._first is None:
             self._first = wp.zeros(blocks(n), dtype=wp.int32, device=self.device)
@@ -165,10 +159,6 @@ class RunLoop:
         p = self.params
         t_end = float(p["t_end"])
         t_end_dev = float(self.npt(t_end))  # t_end as the device stores it (float32 runs stop on the rounded value)
-        import warp as wp
-
-        from .timestep import first_failure_kernel
-
         wp.load_module(first_failure_kernel().module, device=self.device)  # compiled before the loop's clock
         restarted = self._restore()
         if not restarted:
@@ -265,8 +255,6 @@ class RunLoop:
 
         out = self.run()
         self._snapshots = out.snapshots
-        import warp as wp
-
         wp.synchronize_device(device)
         res = RunResult(case=self.case, scheme=self.scheme, operators=dict(self.ops), params=dict(self.params),
                         status=out.status, failure=out.failure, steps=out.steps, time=out.time, particles=particles,
