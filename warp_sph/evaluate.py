@@ -84,13 +84,14 @@ class Evaluator:
                                   self.device)
         self.reorder = bool(reorder)
         self._order = None
+        self._cells = None
         if self.reorder:
             arrays = {"x": (self.x, "vec"), "w": (self.w, "scalar"), "h": (self.h, "scalar")}
             if self._grad_h_given:
                 arrays["grad_h"] = (self._grad_h, "vec")
-            cells = CellOrder(self.grid, arrays)
-            cells.apply(self.x)
-            self._order = cells.order_numpy()
+            self._cells = CellOrder(self.grid, arrays)
+            self._cells.apply(self.x)
+            self._order = self._cells.order_numpy()  # sorted once: kept on the host
         self.grid.build(self.x)
         self._B: dict = {}
         self._flags: dict = {}
@@ -98,15 +99,11 @@ class Evaluator:
 
     def to_internal(self, a: np.ndarray) -> np.ndarray:
         """Rows in the caller's particle order -> rows in slot order (the order of the device arrays)."""
-        return a if self._order is None else np.asarray(a)[self._order]
+        return a if self._cells is None else self._cells.to_internal(np.asarray(a), self._order)
 
     def to_user(self, a: np.ndarray) -> np.ndarray:
         """Rows in slot order -> rows in the caller's particle order."""
-        if self._order is None:
-            return a
-        out = np.empty_like(a)
-        out[self._order] = a
-        return out
+        return a if self._cells is None else self._cells.to_user(np.asarray(a), self._order)
 
     def _pad(self, a: np.ndarray) -> np.ndarray:
         out = np.zeros((a.shape[0], 3), dtype=self.np_dtype)
