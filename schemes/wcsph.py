@@ -561,7 +561,8 @@ def run(case, params: dict, ops: dict) -> RunResult:
     phys.g = vec(*g)
     phys.nu, phys.alpha, phys.delta, phys.c0 = T(setup.nu), T(setup.alpha), T(setup.delta), T(setup.c0)
     phys.rho0, phys.gamma, phys.p_bg = T(setup.rho0), T(setup.gamma), T(setup.p_bg)
-    phys.B = T(setup.rho0 * setup.c0**2 / setup.gamma)
+    B_tait = setup.rho0 * setup.c0**2 / setup.gamma  # p = B ((rho/rho0)^gamma - 1) + p_bg
+    phys.B = T(B_tait)
     phys.wall_clamp = int(setup.wall_clamp)
 
     t_c0 = time.perf_counter()
@@ -750,8 +751,7 @@ def run(case, params: dict, ops: dict) -> RunResult:
         dev = out.pop("density_deviation")
         out["density"] = setup.rho0 + dev
         # the equation of state of the fields' own density (the device's p is that of the last rate evaluation)
-        out["pressure"] = setup.rho0 * setup.c0**2 / setup.gamma * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) \
-            + setup.p_bg
+        out["pressure"] = B_tait * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) + setup.p_bg
         return out
 
     loop = RunLoop(case.name, "wcsph", ops, params, npt, clock, counter, t_stop,
