@@ -189,15 +189,11 @@ def interaction_pass(rows, device, n, dtype):
 
     dx = math.sqrt(2.0 / n)
     os.environ["WARP_SPH_GRAPH"] = "0"
-    factory.launch_gather = timed
-    import warp_sph_schemes.wcsph as W
-
-    W.factory.launch_gather = timed
+    factory.launch_gather = timed  # the schemes call it through this module
     try:
         r = warp_sph.simulate("dam_break", dx=dx, dtype=dtype, device=device, max_steps=40, t_end=10.0)
     finally:
         factory.launch_gather = orig
-        W.factory.launch_gather = orig
         os.environ.pop("WARP_SPH_GRAPH", None)
     import numpy as np
 
