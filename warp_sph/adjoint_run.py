@@ -116,22 +116,25 @@ def _call_loss(loss, model, fields: dict, step: int, nf: int):
     for k, c in cot.items():
         if k not in model.loss_fields:
             raise InputError(f"the loss returned a derivative for {k!r}; a loss of this scheme reads "
-                             f"{', '.join(model.loss_fields)} (a positional field such as x is not differentiated)")
+                             f"{', '.join(model.loss_fields)}" + ("" if "x" in model.loss_fields else
+                                                                 " (the particles are fixed: x is not differentiated)"))
         c = np.asarray(c, dtype=np.float64)
-        if c.shape != (nf,) or not np.all(np.isfinite(c)):
-            raise InputError(f"the loss's dL/d{k} at step {step} must be a finite array shaped ({nf},); "
+        shape = getattr(model, "field_shapes", {}).get(k, (nf,))
+        if c.shape != shape or not np.all(np.isfinite(c)):
+            raise InputError(f"the loss's dL/d{k} at step {step} must be a finite array shaped {shape}; "
                              f"got shape {c.shape}")
         clean[k] = c
     return value, clean
 
 
-def gradient_of_run(case: str, loss: Callable, wrt=("depth",), steps: int = 20, checkpoint_every: int | None = None,
+def gradient_of_run(case: str, loss: Callable, wrt=None, steps: int = 20, checkpoint_every: int | None = None,
                     dt: float | None = None, loss_at=None, initial: dict | None = None, scheme: str | None = None,
                     operators=None, **params) -> RunGradient:
     """The loss of a run of `steps` steps of a case and its gradient with respect to the inputs named in `wrt`
     (see the module docstring). ``initial``: numpy overrides of the case's inputs (e.g. {"bed": Z, "depth": h}),
     one value per fluid particle in the case's order; scalar parameters (g) as keyword parameters, as for
-    :func:`~warp_sph.simulation.simulate`. ``wrt=()`` runs the forward sweep only (the loss value and fields)."""
+    :func:`~warp_sph.simulation.simulate`. ``wrt=None`` (default): every input the scheme's run has (one backward
+    sweep gives them all); ``wrt=()`` runs the forward sweep only (the loss value and fields)."""
     if not callable(loss):
         raise InputError("loss must be a function loss(fields, step) -> (value, {field: dL/dfield})")
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
@@ -145,34 +148,40 @@ def gradient_of_run(case: str, loss: Callable, wrt=("depth",), steps: int = 20, 
     if dt is not None and not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
         raise InputError(f"dt must be None (chosen by the forward run, replayed in the backward one) or a finite "
                          f"number > 0; got {dt!r}")
-    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
     loss_steps = _steps_of(loss_at, steps)
     t_setup = time.perf_counter()
     solver = build_solver(case, scheme, operators, **params)
     make = getattr(solver, "adjoint_model", None)
     if make is None:
         raise InputError(f"scheme {solver.scheme_name!r} has no differentiable run (its solver offers no "
-                         f"adjoint_model()); differentiable runs exist for: shallow_water")
+                         f"adjoint_model()); differentiable runs exist for: shallow_water, wcsph")
     model = make()
+    wrt = tuple(model.inputs) if wrt is None else (wrt,) if isinstance(wrt, str) else tuple(wrt)
     unknown = [w for w in wrt if w not in model.inputs]
     if unknown:
         raise InputError(f"cannot differentiate with respect to {unknown}: a run of {solver.scheme_name!r} has "
                          + "; ".join(f"{n!r} ({d})" for n, d in model.inputs.items()))
     values = model.defaults()
+    keyword = getattr(model, "keyword_scalars", ())
     for name, v in (initial or {}).items():
-        if name not in values or name == "g":
-            raise InputError(f"initial[{name!r}]: give one of {[n for n in values if n != 'g']} (numpy, one value "
-                             f"per fluid particle); scalar parameters such as g are keyword parameters (g=...)")
+        if name not in values or name in keyword:
+            raise InputError(f"initial[{name!r}]: give one of {[n for n in values if n not in keyword]} (numpy, one "
+                             f"value per fluid particle, or a number for a scalar)"
+                             + (f"; {', '.join(keyword)} are keyword parameters ({keyword[0]}=...)" if keyword else ""))
         values[name] = model.check_initial(name, v)
     solver.load(model.kernels)
     wp.synchronize_device(model.device)
     t0 = time.perf_counter()
     nf = model.nf
-    x = solver.fields()["x"]
+    x_fixed = None
 
     def fields_of(st):
+        nonlocal x_fixed
         f = model.fields(st)
-        f["x"] = x
+        if "x" not in f:  # fixed particles: their positions, read once
+            if x_fixed is None:
+                x_fixed = solver.fields()["x"]
+            f["x"] = x_fixed
         return f
 
     init_tape = wp.Tape()
@@ -193,7 +202,8 @@ def gradient_of_run(case: str, loss: Callable, wrt=("depth",), steps: int = 20, 
         if m % k == 0 and m < steps:
             checkpoints[m] = model.clone(st, False)
     final = fields_of(st)
-    final["bed"] = np.asarray(values["bed"], dtype=np.float64).copy()
+    for name in getattr(model, "final_inputs", ()):  # inputs the final state is reported with (the bed)
+        final[name] = np.asarray(values[name], dtype=np.float64).copy()
     wp.synchronize_device(model.device)
     t1 = time.perf_counter()
     state_bytes = sum(a.capacity for a in st.arrays)

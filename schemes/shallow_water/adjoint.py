@@ -267,6 +267,10 @@ class ShallowWaterAdjoint:
               "g": "gravity (scalar)"}
     #: the fields a loss reads (and returns cotangents for)
     loss_fields = ("depth", "discharge")
+    #: scalar inputs given as keyword parameters of the run (g=...), not through initial={...}
+    keyword_scalars = ("g",)
+    #: inputs reported with the final state (RunGradient.fields)
+    final_inputs = ("bed",)
 
     def __init__(self, solver):
         if solver.lagrangian:

@@ -44,13 +44,16 @@ def interaction_args(dtype: str):
         dv: wp.array(dtype=vec)
         drho: wp.array(dtype=T)
         dt_bound: wp.array(dtype=T)
+        # [nu, alpha, c0, delta]: read by the differentiable variant only, in place of phys's (Warp returns no
+        # adjoint for a struct's scalar); the forward kernels read phys and leave it unset
+        par: wp.array(dtype=T)
 
     return InteractionArgs
 
 
 @functools.cache
 def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: str, periodic: tuple, terms: tuple,
-                       visc_op: str = "morris"):
+                       visc_op: str = "morris", differentiable: bool = False):
     """The fused neighbour loop of the fluid particles (ordered by cell):
 
         d rho_i/dt = -rho_i <div u>_i + delta h c0 sum_j V_j psi_ij . gradW_ij
@@ -58,7 +61,10 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
 
     with <div u> from the `divergence` operator and <grad p> from the `pressure_gradient` operator (their pair
     terms with weights V_j = m_j / rho_j), <nu lap u> from the `viscosity` Laplacian's pair weight (normalised
-    ones by the fluid rows' moments lap_n; a wall neighbour takes the row's own), and the per-particle bound min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu))."""
+    ones by the fluid rows' moments lap_n; a wall neighbour takes the row's own), and the per-particle bound min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu)).
+
+    differentiable: the backward-enabled variant (schemes/wcsph/adjoint.py), the same arithmetic with nu, alpha, c0
+    and delta read from ``args.par`` (one array, so that they get adjoints) instead of ``args.phys``."""
     T, vec, mat = warp_types(dtype)
     sd, sp = operator_info(div_op), operator_info(grad_op)
     gh = sd.needs_grad_h or sp.needs_grad_h
@@ -80,6 +86,16 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     normalised = laminar and laplacian.laplacian_info(visc_op).normalised
     D = dim
     Args = interaction_args(dtype)
+
+    @wp.func
+    def coefficients(a: Args):
+        return a.phys.nu, a.phys.alpha, a.phys.c0, a.phys.delta
+
+    @wp.func
+    def coefficients_ad(a: Args):
+        return a.par[0], a.par[1], a.par[2], a.par[3]
+
+    coeffs = coefficients_ad if differentiable else coefficients
 
     @wp.struct
     class Acc:
@@ -123,6 +139,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         s.gp = s.gp + Vj * pair_p(s.p, a.p[j], cp)
         hij = T(0.5) * (q.h_i + q.h_j)
         fac = kf.dWdr_r(q.r, hij)
+        nu, alpha, c0, delta = coeffs(a)
         if wp.static(laminar):
             vv = vj
             use = True
@@ -138,10 +155,9 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                     nj = a.lap_n[j]
             if use:
                 lam = visc_weight(q.x_ij, q.r2, q.r, q.h_i, q.h_j, s.n, nj)
-                s.acc = s.acc + laminar_viscosity(a.m[j], s.rho, rhoj, a.phys.nu, lam, s.v - vv)
+                s.acc = s.acc + laminar_viscosity(a.m[j], s.rho, rhoj, nu, lam, s.v - vv)
         if wp.static(artificial):
-            s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, a.phys.alpha, a.phys.c0, q.x_ij, q.r2, hij,
-                                                 fac, s.v - vj)
+            s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, s.v - vj)
         if wp.static(diffusion):
             if j < a.nf:
                 grj = vec()
@@ -153,23 +169,25 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     @wp.func
     def finish(a: Args, i: int, s: Acc):
         hi = a.h[i]
+        nu, alpha, c0, delta = coeffs(a)
         acc = s.acc - s.gp / s.rho
         if wp.static(gravity):
             acc = acc + a.phys.g
         a.dv[i] = acc
         rate = -s.rho * s.div
         if wp.static(diffusion):
-            rate = rate + a.phys.delta * hi * a.phys.c0 * s.drho_diff
+            rate = rate + delta * hi * c0 * s.drho_diff
         a.drho[i] = rate
-        bound = hi / (a.phys.c0 + wp.length(s.v))
+        bound = hi / (c0 + wp.length(s.v))
         amag = wp.length(acc)
         if amag > T(0.0):
             bound = wp.min(bound, wp.sqrt(hi / amag))
         if wp.static(laminar):
-            bound = wp.min(bound, T(0.5) * hi * hi / a.phys.nu)
+            bound = wp.min(bound, T(0.5) * hi * hi / nu)
         a.dt_bound[i] = bound
 
-    return gather_kernel("wcsph_interaction", dtype, periodic, True, Args, init, pair, finish)
+    return gather_kernel("wcsph_interaction", dtype, periodic, True, Args, init, pair, finish,
+                         differentiable=differentiable)
 
 
 # --------------------------------------------------------------------------------------------------- walls
@@ -315,7 +333,8 @@ def shifting_args(dtype: str):
 
 
 @functools.cache
-def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_surface: bool):
+def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_surface: bool,
+                    differentiable: bool = False):
     """delta+ SPH particle shifting (Sun et al. 2017): dx_i = -4 dt U h sum_j [1 + R (W_ij/W(dx))^4] gradW_ij V_j,
     R = 0.2 (CFL Ma (2h)^2 with CFL Ma = dt U / h). With a free surface the normal part is removed where the
     position divergence sum_j V_j (x_j - x_i).gradW_ij falls below d - 0.5 (normal: -sum_j V_j gradW_ij)."""
@@ -365,7 +384,8 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
             d = d * (lim / ld)
         a.out[i] = d
 
-    return gather_kernel("wcsph_shifting", dtype, periodic, True, Args, init, pair, finish)
+    return gather_kernel("wcsph_shifting", dtype, periodic, True, Args, init, pair, finish,
+                         differentiable=differentiable)
 
 
 # ----------------------------------------------------------------------------------------- summation density

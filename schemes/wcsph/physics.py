@@ -89,12 +89,9 @@ def log1p_func(dtype: str):
 
 
 @functools.cache
-def density_funcs(dtype: str):
-    """(pressure, density_deviation): p(rho') = B expm1(gamma log1p(rho'/rho0)) + p_bg and its inverse, with
-    log1p / expm1 accurate for small arguments (Goldberg's and Kahan's forms; Warp has neither builtin)."""
+def expm1_func(dtype: str):
+    """exp(y) - 1 accurate for small y (Kahan's form; Warp has no builtin)."""
     T = warp_types(dtype)[0]
-    P = physics_struct(dtype)
-    log1p = log1p_func(dtype)
 
     @wp.func
     def expm1(y: T):
@@ -105,6 +102,18 @@ def density_funcs(dtype: str):
         if um == T(-1.0):
             return T(-1.0)
         return um * y / wp.log(u)
+
+    return expm1
+
+
+@functools.cache
+def density_funcs(dtype: str):
+    """(pressure, density_deviation): p(rho') = B expm1(gamma log1p(rho'/rho0)) + p_bg and its inverse, with
+    log1p / expm1 accurate for small arguments (Goldberg's and Kahan's forms; Warp has neither builtin)."""
+    T = warp_types(dtype)[0]
+    P = physics_struct(dtype)
+    log1p = log1p_func(dtype)
+    expm1 = expm1_func(dtype)
 
     @wp.func
     def pressure(phys: P, rho_dev: T):

@@ -424,6 +424,12 @@ class WCSPHSolver(TankSolver):
     def choose_dt(self) -> None:
         self.clock.choose(self.bound)
 
+    def adjoint_model(self):
+        """The step model of a differentiable run on this set-up (warp_sph.adjoint_run.gradient_of_run)."""
+        from .adjoint import WCSPHAdjoint  # built only when a differentiable run asks
+
+        return WCSPHAdjoint(self)
+
     def end_of_step(self) -> None:
         d, nf = self.device, self.nf
         if self.shiftk is not None:
