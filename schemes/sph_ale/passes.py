@@ -88,8 +88,9 @@ DISSIPATIONS = ("full", "limited", "mass")
 
 
 @functools.cache
-def flux_args(dtype: str):
+def flux_args(dtype: str, tensor: bool = False):
     T, vec, mat = warp_types(dtype)
+    M = laplacian.tensor_moment(dtype) if tensor else T
 
     @wp.struct
     class FluxArgs:
@@ -102,7 +103,7 @@ def flux_args(dtype: str):
         grad_h: wp.array(dtype=vec)
         B: wp.array(dtype=mat)
         q: wp.array(dtype=vec)  # row-sum correction (operators that read it)
-        lap_n: wp.array(dtype=T)
+        lap_n: wp.array(dtype=M)
         wall_v: wp.array(dtype=vec)  # no-slip viscous velocity of the walls
         slope: wp.array2d(dtype=vec)  # MUSCL gradients of (p, u_x, u_y, u_z) (order 2)
         h: wp.array(dtype=T)
@@ -142,7 +143,7 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
     muscl = order == 2
     D = dim
     half, two = T(0.5), T(2.0)
-    Args = flux_args(dtype)
+    Args = flux_args(dtype, laplacian.laplacian_info(visc_op).tensor)
 
     @wp.struct
     class Acc:
@@ -157,7 +158,7 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
         gu0: vec
         gu1: vec
         gu2: vec
-        n: T
+        n: laplacian.moment_type(visc_op, dtype)
         mass: T
         mom: vec
         vol: T

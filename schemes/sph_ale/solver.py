@@ -19,7 +19,7 @@ from warp_sph.factory import correction_kernel, gradient_args, gradient_kernel
 from warp_sph.gather import pair_counts
 from warp_sph.integrators import StateVar, StateVector
 from warp_sph.kernels import get_kernel
-from warp_sph.laplacian import laplacian_info, moment_args, moment_kernel
+from warp_sph.laplacian import laplacian_info, moment_args, moment_array, moment_kernel
 from warp_sph.neighbours import CellOrder
 from warp_sph.registry import operator_info
 from warp_sph.rowsum import RowSumSolver
@@ -180,7 +180,8 @@ class SPHALESolver(TankSolver):
         self.tau = 0.25 * self.hval / self.setup.c0
         self.tau_clock = wp.array(np.array([0.0, self.tau, self.tau, 0.0]).astype(numpy_dtype(self.dtype)), dtype=T,
                                   device=device)
-        self.lap_n = wp.ones(n if self.momk is not None else 1, dtype=T, device=device)
+        self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
+                                  device)
         self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=device)
         x0 = self.setup.fluid_x
         self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
@@ -218,7 +219,8 @@ class SPHALESolver(TankSolver):
 
     def _args(self) -> None:
         T = self.T
-        a = self.flux_args = passes.flux_args(self.dtype)()
+        tensor = laplacian_info(self.operators["viscosity"]).tensor
+        a = self.flux_args = passes.flux_args(self.dtype, tensor)()
         a.nf, a.phys, a.w, a.v, a.rho, a.p = self.nf, self.phys, self.w, self.v, self.rho, self.p
         a.grad_h, a.B, a.lap_n, a.wall_v, a.slope, a.h = self.grad_h, self.B_op, self.lap_n, self.wall_v, \
             self.slope, self.h
@@ -230,7 +232,7 @@ class SPHALESolver(TankSolver):
             s.clock, s.U, s.dx, s.rho0 = self.tau_clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
             s.m, s.rho, s.h, s.out = self.m, self.rho, self.h, self.shift
         if self.momk is not None:
-            mo = self.mom_args = moment_args(self.dtype)()
+            mo = self.mom_args = moment_args(self.dtype, tensor)()
             mo.w, mo.n = self.w, self.lap_n
         wa = self.wall_args = wcsph_passes.wall_args(self.dtype)()
         wa.nf, wa.phys, wa.v, wa.rho, wa.p, wa.wall_v = self.nf, self.phys, self.v, self.rho, self.p, self.wall_v

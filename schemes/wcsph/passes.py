@@ -23,8 +23,10 @@ from .physics import density_funcs, pair_terms, physics_struct
 
 
 @functools.cache
-def interaction_args(dtype: str):
+def interaction_args(dtype: str, tensor: bool = False):
+    """tensor: lap_n holds the records of a tensor-normalised Laplacian (warp_sph.laplacian.tensor_moment)."""
     T, vec, mat = warp_types(dtype)
+    M = laplacian.tensor_moment(dtype) if tensor else T
 
     @wp.struct
     class InteractionArgs:
@@ -38,7 +40,7 @@ def interaction_args(dtype: str):
         grad_h: wp.array(dtype=vec)
         B: wp.array(dtype=mat)
         q: wp.array(dtype=vec)  # row-sum correction (operators that read it)
-        lap_n: wp.array(dtype=T)  # particle moments of a normalised viscosity Laplacian (fluid rows)
+        lap_n: wp.array(dtype=M)  # particle moments of a normalised viscosity Laplacian (fluid rows)
         wall_v: wp.array(dtype=vec)
         grad_rho: wp.array(dtype=vec)
         dv: wp.array(dtype=vec)
@@ -85,7 +87,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     visc_weight = laplacian.weight_func(visc_op, kernel, dim, dtype)
     normalised = laminar and laplacian.laplacian_info(visc_op).normalised
     D = dim
-    Args = interaction_args(dtype)
+    Args = interaction_args(dtype, laplacian.laplacian_info(visc_op).tensor)
 
     @wp.func
     def coefficients(a: Args):
@@ -109,7 +111,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         gp: vec
         acc: vec
         drho_diff: T
-        n: T
+        n: laplacian.moment_type(visc_op, dtype)
 
     @wp.func
     def init(a: Args, i: int):

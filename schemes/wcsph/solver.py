@@ -16,7 +16,7 @@ import warp as wp
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
 from warp_sph.errors import InputError, check_choice
 from warp_sph.factory import correction_args, correction_kernel, gradient_args, gradient_kernel
-from warp_sph.laplacian import laplacian_info, moment_args, moment_kernel
+from warp_sph.laplacian import laplacian_info, moment_args, moment_array, moment_kernel
 from warp_sph.gather import pair_counts
 from warp_sph.integrators import StateVar, StateVector
 from warp_sph.kernels import get_kernel
@@ -64,8 +64,8 @@ def check_operators(ops: dict, params: dict) -> None:
     if not visc.symmetric and not params["allow_pairing"]:
         raise InputError(
             f"viscosity Laplacian {visc.name!r} is not symmetric: the viscous forces would not conserve momentum; "
-            f"use 'morris' or 'morris_normalised', or pass allow_pairing=True to run it anyway (recorded in the "
-            f"result)")
+            f"use 'morris', 'morris_normalised' or 'morris_tensor', or pass allow_pairing=True to run it anyway "
+            f"(recorded in the result)")
     if not grad.conservative and not params["allow_pairing"]:
         raise InputError(
             f"pressure-gradient operator {grad.name!r} is not conservative: momentum would not be conserved; use "
@@ -312,7 +312,8 @@ class WCSPHSolver(TankSolver):
         self.grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if self.ghk is not None else None
         self.no_vec = wp.zeros(1, dtype=vec, device=device)
         self.vol = wp.zeros(n, dtype=T, device=device)
-        self.lap_n = wp.ones(n if self.momk is not None else 1, dtype=T, device=device)
+        self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
+                                  device)
         self.shift_dx = wp.zeros(n, dtype=vec, device=device)
         self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=device)
         x0 = self.setup.fluid_x
@@ -362,13 +363,14 @@ class WCSPHSolver(TankSolver):
     def _args(self) -> None:
         """The argument structs of the neighbour passes (they hold the device arrays, which never move)."""
         T = self.T
-        a = self.inter_args = passes.interaction_args(self.dtype)()
+        tensor = laplacian_info(self.operators["viscosity"]).tensor
+        a = self.inter_args = passes.interaction_args(self.dtype, tensor)()
         a.nf, a.phys, a.v, a.rho, a.m, a.p, a.h = self.nf, self.phys, self.v, self.rho, self.m, self.p, self.h
         a.grad_h, a.B, a.wall_v, a.grad_rho = self.grad_h, self.B_op, self.wall_v, self.grad_rho
         a.q = self.rowsum.q if self.rowsum is not None else self.no_vec
         a.lap_n = self.lap_n
         if self.momk is not None:
-            mo = self.mom_args = moment_args(self.dtype)()
+            mo = self.mom_args = moment_args(self.dtype, tensor)()
             mo.w, mo.n = self.vol, self.lap_n
         a.dv, a.drho, a.dt_bound = self.dv, self.drho, self.bound
         w = self.wall_args = passes.wall_args(self.dtype)()
