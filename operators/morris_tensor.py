@@ -7,10 +7,10 @@ per-particle tensor that makes the second-moment quadrature exact for every symm
 (3 unknowns in 2-D, 6 in 3-D; in 1-D A_i = 1/n_i, `morris_normalised` wherever n_i = n_j). Where the trace
 normalisation of `morris_normalised` is exact for x_a^2 only on lattice-symmetric supports, this one is exact for
 every quadratic wherever neighbouring particles see the same neighbourhood: every lattice, sheared ones included
-(rows offset by s, what a shear flow makes of a lattice). The pair mean keeps it symmetric and conservative, and with A_i positive
-definite (checked: lambda_min(A_i) n_i >= 0.25, else A_i = I / n_i, the trace normalisation) dissipative. Not exact
-on disordered sets or truncated supports (A_i != A_j, and the first moment does not vanish); `morris_consistent` is,
-at the price of symmetry."""
+(rows offset by s, what a shear flow makes of a lattice). The pair mean keeps it symmetric and conservative, and
+with A_i positive definite (checked: lambda_min(A_i) n_i >= 0.25, else A_i = I / n_i, the trace normalisation)
+dissipative. Not exact on disordered sets or truncated supports (A_i != A_j, and the first moment does not vanish);
+`morris_consistent` is, at the price of symmetry."""
 
 from warp_sph.laplacian import LaplacianSpec
 from warp_sph_operators.morris import pair
