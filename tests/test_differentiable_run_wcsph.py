@@ -30,7 +30,7 @@ SCALE = {"velocity": 1.0, "positions": 1.0 / 8, "density": 0.1}
 
 
 def _params(**kw):
-    return dict(dx=1.0 / 8, dtype="float64", device=DEVICE, reorder_every=0, alpha=0.05, diffusion="antuono", operators={"viscosity": "morris"}, **kw)
+    return dict(dx=1.0 / 8, dtype="float64", device=DEVICE, reorder_every=0, alpha=0.05, diffusion="antuono", **kw)
 
 
 class Setup:
@@ -112,6 +112,8 @@ def test_forward_sweep_is_simulate(integrator):
 
 def test_refusals(setup):
     loss = setup.loss
+    with pytest.raises(InputError, match="scheme 'sph_ale' has no differentiable run"):
+        ar.gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, scheme="sph_ale")
     with pytest.raises(InputError, match="does not cover walls"):
         ar.gradient_of_run("hydrostatic", loss, steps=2, dx=0.1, device=DEVICE)
     with pytest.raises(InputError, match="row-sum corrected operator 'lacome_consistent'"):

@@ -4,12 +4,16 @@
     r = ar.gradient_of_run("bump_subcritical", loss, wrt=("depth", "bed", "g"), steps=40, checkpoint_every=5,
                            dx=0.25, initial={"discharge": np.full(100, 4.42)})
     r.value, r.gradients["depth"], r.gradients["bed"], r.gradients["g"], r.fields["depth"], r.dt
+    r = ar.gradient_of_run("taylor_green", loss, wrt=("nu", "velocity"), steps=100, dt=8e-4, dx=1/32,
+                           initial={"nu": 0.02})              # wcsph: moving particles
+    r.gradients["nu"], r.gradients["velocity"]                 # float, (N, 2)
 
 ``loss(fields, step) -> (value, {field: dL/dfield})`` is numpy in, numpy out: it is called with the fields of the
-state after `step` steps (``fields["depth"]``, ``fields["discharge"]``: one value per fluid particle, the case's
-order; ``fields["x"]`` the positions) at each step of ``loss_at`` (default: the final step only; ``"all"``: every
-step, 0 included), and returns its value and its derivative with respect to the fields it reads (keys it does
-not return have zero derivative). The run's loss is the sum of these terms; gauge data (depth time series at a
+state after `step` steps (shallow water: ``fields["depth"]``, ``fields["discharge"]``, one value per fluid particle
+in the case's order, and ``fields["x"]`` the fixed positions; wcsph: ``fields["x"]``, ``fields["velocity"]`` (N, d)
+and ``fields["density"]`` (N,), all three differentiable) at each step of ``loss_at`` (default: the final step
+only; ``"all"``: every step, 0 included), and returns its value and its derivative with respect to the fields it
+reads (keys it does not return have zero derivative). The run's loss is the sum of these terms; gauge data (depth time series at a
 few particles) is a loss with a term at each observed step.
 
 How: the scheme's solver is set up as for ``simulate`` (same parameters, same operators, same geometry) and offers
