@@ -84,6 +84,7 @@ def setup():
 def test_gradient_matches_finite_differences(setup):
     res = setup.run(WRT, k=4)
     assert res.steps == N and np.all(res.dt == DT) and res.checkpoint_every == 4
+    assert 0.01 < res.switch_margin < float("inf")  # the correction matrices are recomputed, far from their switch
     err = setup.errors(res)
     assert max(err.values()) <= RTOL, err
     # every input matters (an adjoint dropped on the tape would show as a zero here)

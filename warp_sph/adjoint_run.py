@@ -51,7 +51,9 @@ class RunGradient:
     the bed used); dt: the steps' dt (replayed in the backward sweep); time: the final time; steps, checkpoint_every;
     loss_steps: the steps that had a loss term; seconds: {"setup", "forward", "backward"} (the backward sweep
     includes its recomputation); memory: {"checkpoint_bytes", "window_bytes" (the largest window: arrays its tape
-    holds and their adjoints), "state_bytes" (one state), "bound"}."""
+    holds and their adjoints), "state_bytes" (one state), "bound"}; switch_margin: the smallest relative distance of
+    any particle to the fallback switch of a correction matrix over the run (schemes whose geometry is on the tape:
+    the gradient is that of the branch taken, and is not one across a switch; inf where none is recomputed)."""
 
     value: float
     gradients: dict
@@ -63,6 +65,7 @@ class RunGradient:
     loss_steps: tuple
     seconds: dict = field(default_factory=dict)
     memory: dict = field(default_factory=dict)
+    switch_margin: float = float("inf")
 
 
 def _tape_bytes(tape) -> int:
@@ -251,4 +254,5 @@ def gradient_of_run(case: str, loss: Callable, wrt=None, steps: int = 20, checkp
         memory={"checkpoint_bytes": int(ck_bytes), "window_bytes": int(window_bytes), "state_bytes": int(state_bytes),
                 "bound": "O(N_particles (steps / k + k)): ceil(steps / k) checkpoints of the state and one window of "
                          "k steps on a tape with its adjoints"},
+        switch_margin=float(getattr(model, "switch_margin", float("inf"))),
     )
