@@ -7,9 +7,10 @@ smooth, convex, everywhere-moving state (H = 2 + 0.1 (x/25)^2, q = 4.42 + 0.3 (x
 |u| away from its kink and the outflow subcritical, and an H and q without extrema or inflection points keep the
 MUSCL limiter (order 2) away from its switches at the start. dt fixed (the finite differences would otherwise see
 the adaptive dt move), loss terms every few steps (gauge-like), one random direction per input, eps = 1e-6 of the
-input's scale (1e-5 at order 1). Measured relative errors (CPU, 30 steps): order 1 5e-11 .. 2e-9 (depth, discharge,
-bed, g), order 2 3e-10 .. 2e-8 (eps = 1e-5 at order 2 crosses limiter switches: errors 1e-4 .. 3e-2, the derivative of
-the branch taken, see docs/differentiable.md); lacome_consistent flux, order 1: depth 1e-7, bed 1e-9, g 7e-10."""
+input's scale (1e-5 at order 1, 1e-7 at order 2). Measured relative errors (CPU, 30 steps): order 1 5e-11 .. 2e-9
+(depth, discharge, bed, g), order 2 with the default MC limiter 6e-10 .. 2.4e-7 (eps = 1e-6 crosses one of its switches
+|c| = 2|D|: errors 3e-4 .. 2e-2, the derivative of the branch taken, see docs/differentiable.md; with minmod 1e-6 was
+switch-free); lacome_consistent flux, order 1: depth 1e-7, bed 1e-9, g 7e-10."""
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ CASE = "bump_subcritical"
 N = 30
 DT = 0.02
 RTOL = 1e-6
-EPS = {1: 1e-5, 2: 1e-6}  # by order: at order 2, 1e-5 crosses limiter switches
+EPS = {1: 1e-5, 2: 1e-7}  # by order: at order 2, 1e-6 crosses a switch of the (default) MC limiter
 
 
 def _params(order=1, flux="renormalised_conservative"):

@@ -80,6 +80,31 @@ def test_ritter_depth_stays_non_negative(extra):
     assert 0.0 < r.errors["front_error"] < 0.3
 
 
+def test_ritter_front_at_order_2():
+    # issue 20: the wet/dry front at order 2 is set by the MUSCL limiter and by what it reconstructs. dx = 0.025
+    # (640 particles): the 1e-3 m crossing is 6.7 % behind its exact position on the lattice (minmod on (H, q), the
+    # old default: 7.7 %) and 7.4 % on 30 % jittered variable-h particles with lacome_consistent (old: 9.4 %);
+    # the MC limiter on (H, q) instead ejects a film of ~1e-4 m at u > 6.6 m/s that reaches the far wall (front
+    # "at" 9.99 m): with (H, u) (reconstruct=auto in the hydrostatic form) nothing runs ahead of the exact front
+    for flux, extra, bound in (("renormalised_conservative", {}, 0.072),
+                               ("lacome_consistent", {"jitter": 0.3, "h_variation": 0.3}, 0.08)):
+        r = warp_sph.simulate("ritter", operators={"flux": flux}, dx=0.025, order=2, **extra)
+        assert r.status == "ok" and r.summary["muscl"] == "mc limiter on (H, u)", flux
+        assert 0.0 < r.errors["front_error"] < bound, (flux, r.errors)
+        x, h = r.fields["x"], r.fields["depth"]
+        assert h[x > 2 * np.sqrt(9.81) * r.time + 0.1].max(initial=0.0) < 1e-6, flux  # no precursor film
+        assert h.min() >= 0.0
+
+
+def test_hll_dry_speeds_keep_the_flux_antisymmetric():
+    # HLL against a dry side uses the dry-bed front speed u + 2 c (Toro 2001) only where exactly one side is dry:
+    # with both sides dry the estimates would differ between (i, j) and (j, i) and mass would not be conserved
+    r = warp_sph.simulate("ritter", dx=0.05, order=2, flux_function="hll")
+    assert r.status == "ok"
+    mass = r.diagnostics["mass"]
+    assert np.max(np.abs(mass - mass[0])) <= 1e-13 * mass[0]
+
+
 def test_emerged_bump_stays_non_negative():
     r = warp_sph.simulate("lake_at_rest", H0=0.15, jitter=0.2, t_end=5.0)
     assert r.status == "ok" and r.fields["depth"].min() >= 0.0 and np.all(np.isfinite(r.fields["depth"]))

@@ -27,7 +27,7 @@ hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.ca
 from warp_sph.registry import operator_names
 from warp_sph.simulation import Param, SchemeSpec
 
-from .fluxes import FLUX_FUNCTIONS, FORMS
+from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
 from .setup import ShallowWaterSetup, as_bathymetry, particle_line
 from .solver import ShallowWaterSolver, build, check_operators
 
@@ -47,7 +47,14 @@ SCHEME = SchemeSpec(
                       choices=("auto",) + tuple(FORMS)),
         "flux_function": Param("rusanov", "rusanov or hll (hll with form=hydrostatic)", str,
                                choices=tuple(FLUX_FUNCTIONS)),
-        "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL + minmod, SSP-RK2)", int, choices=(1, 2)),
+        "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL, SSP-RK2)", int, choices=(1, 2)),
+        "limiter": Param("mc", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
+                         " (minmod clips the smooth tip of a wet/dry front: Ritter front 5 % behind at dx 0.0125)",
+                         str, choices=tuple(LIMITERS)),
+        "reconstruct": Param("auto", "what MUSCL reconstructs beside the surface H (order 2): discharge (H, q), "
+                                     "velocity (H, u), or auto (velocity with the hydrostatic form, where a thin "
+                                     "film's u = q / h from separately limited h and q would run ahead of a wet/dry "
+                                     "front; discharge with wb_x)", str, choices=("auto",) + tuple(RECONSTRUCTED)),
         "lagrangian": Param(False, "particles move with the flow (weights evolve)", bool),
         "h_variation": Param(0.0, "relative amplitude of the per-particle variation of h", float, low=0.0, lt=0.9),
         "cfl": Param(0.0, "dt = cfl / max_i sum_j 2 w_j |dW_ij| lambda_ij (0: 0.9 at order 1, 0.45 at order 2)",

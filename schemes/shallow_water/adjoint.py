@@ -36,7 +36,7 @@ from warp_sph.gather import gather_kernel, pair_geometry
 from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
 
-from .fluxes import form_func, state_funcs
+from .fluxes import form_func, interface_func, state_funcs
 from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL
 
 
@@ -64,7 +64,8 @@ def flux_ad_args(dtype: str):
 
 
 @functools.cache
-def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form: str, flux: str, order: int):
+def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form: str, flux: str, order: int,
+                   limiter: str = "minmod", variable: str = "discharge"):
     """The backward-enabled pair-flux pass of fixed particles: d(w h)/dt, d(w q)/dt and the spectral radius."""
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
@@ -72,9 +73,10 @@ def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form:
     context = factory.context_func(operator, kernel, 1, dtype)
     flux_pair = spec.flux_pair
     minmod, velocity, particle_state = state_funcs(dtype, False)
-    pair_flux = form_func(form, flux, dtype, False)
     muscl = order == 2
-    half = T(0.5)
+    by_velocity = muscl and variable == "velocity"
+    pair_flux = form_func(form, flux, dtype, False, variable if muscl else "discharge")
+    interface = interface_func(dtype, limiter)
     two = T(2.0)
     Args = flux_ad_args(dtype)
 
@@ -128,16 +130,17 @@ def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form:
         Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, a.h_dry)
         HL = s.H
         HR = Hj
-        qL = s.q
-        qR = qj
-        if wp.static(muscl) and s.h > a.h_dry and hj > a.h_dry:
-            d = -p.x_ij[0]
+        bi = s.q
+        bj = qj
+        if wp.static(by_velocity):
+            bi = s.u
+            bj = uj
+        bL = bi
+        bR = bj
+        if wp.static(muscl):
             sj = a.slope[j]
-            HL = s.H + half * minmod(s.sH * d, Hj - s.H)
-            HR = Hj - half * minmod(sj[0] * d, Hj - s.H)
-            qL = s.q + half * minmod(s.sq * d, qj - s.q)
-            qR = qj - half * minmod(sj[1] * d, qj - s.q)
-        Gh, Gq, lam = pair_flux(HL, HR, qL, qR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, g, a.h_dry)
+            HL, HR, bL, bR = interface(s.h, s.H, bi, s.sH, s.sq, hj, Hj, bj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
+        Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, g, a.h_dry)
         s.am = s.am - two * wj * aa * Gh
         s.ap = s.ap - two * wj * aa * Gq
         s.arho = s.arho + two * wj * aa * lam
@@ -156,8 +159,10 @@ def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form:
 
 @functools.cache
 def elementwise_ad_kernels(dtype: str):
-    """(conserved, bed_fill, fill, stage, pack_Hq, pack_slope), backward-enabled, no array updated in place."""
+    """(conserved, bed_fill, fill, stage, pack_Hq, pack_slope, pack_Hu), backward-enabled, no array updated in
+    place."""
     T, vec, mat = warp_types(dtype)
+    velocity = state_funcs(dtype, False)[1]
 
     @wp.kernel(enable_backward=True, module="unique")
     def conserved(w: wp.array(dtype=T), h: wp.array(dtype=T), q: wp.array(dtype=T), wh: wp.array(dtype=T),
@@ -225,6 +230,12 @@ def elementwise_ad_kernels(dtype: str):
         out[i, 1] = q[i]
 
     @wp.kernel(enable_backward=True, module="unique")
+    def pack_Hu(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), h_dry: T, out: wp.array2d(dtype=T)):
+        i = wp.tid()
+        out[i, 0] = h[i] + Z[i]
+        out[i, 1] = velocity(h[i], q[i], h_dry)
+
+    @wp.kernel(enable_backward=True, module="unique")
     def pack_slope(nf: int, mother: wp.array(dtype=wp.int32), kind: wp.array(dtype=wp.int32),
                    s2: wp.array2d(dtype=vec), out: wp.array(dtype=vec)):
         # fluid rows: (dH/dx, dq/dx); ghost rows: the mother's, mirrored (passes' ghost_slopes)
@@ -239,7 +250,7 @@ def elementwise_ad_kernels(dtype: str):
                 o = vec(-s2[m, 0][0], s2[m, 1][0], T(0.0))
             out[i] = o
 
-    return conserved, bed_fill, fill, stage, pack_Hq, pack_slope
+    return conserved, bed_fill, fill, stage, pack_Hq, pack_slope, pack_Hu
 
 
 class State:
@@ -284,9 +295,11 @@ class ShallowWaterAdjoint:
         self.order = s.order
         p = s.params
         self.fluxk = flux_kernel_ad(s.spec.name, s.kname, s.dtype, s.setup.periodic, s.form, p["flux_function"],
-                                    s.order)
-        (self.k_conserved, self.k_bed, self.k_fill, self.k_stage, self.k_pack_Hq,
-         self.k_pack_slope) = elementwise_ad_kernels(s.dtype)
+                                    s.order, p["limiter"], s.variable)
+        (self.k_conserved, self.k_bed, self.k_fill, self.k_stage, k_pack_Hq, self.k_pack_slope,
+         k_pack_Hu) = elementwise_ad_kernels(s.dtype)
+        self.variable = s.variable
+        self.k_pack_Hq = k_pack_Hu if s.variable == "velocity" else k_pack_Hq
         rec = operator_info(s.operators["reconstruction"])
         self.reck = factory.gradient_kernel(rec.name, s.kname, 1, (s.setup.periodic,), s.dtype, 2, True,
                                             differentiable=True) if s.order == 2 else None
@@ -362,7 +375,8 @@ class ShallowWaterAdjoint:
         slope = s.no_vec
         if self.order == 2:
             Hq = wp.zeros((n, 2), dtype=self.T, device=dev, requires_grad=True)
-            wp.launch(self.k_pack_Hq, dim=n, inputs=[depth, discharge, self.Z, Hq], device=dev)
+            pack = [depth, discharge, self.Z] + ([self.h_dry] if self.variable == "velocity" else [])
+            wp.launch(self.k_pack_Hq, dim=n, inputs=pack + [Hq], device=dev)
             r = factory.gradient_args(s.dtype)()
             r.w, r.grad_h, r.B, r.q, r.f = s.w, s.no_vec, s.B, s.no_vec, Hq
             r.out = wp.zeros((n, 2), dtype=self.vec, device=dev, requires_grad=True)

@@ -16,7 +16,7 @@ from warp_sph.registry import operator_info
 from warp_sph.timestep import Failure
 from warp_sph.types import warp_types
 
-from .fluxes import form_func, state_funcs
+from .fluxes import form_func, interface_func, state_funcs
 
 #: ghost kinds: mirror images of the particles near a non-periodic end
 GHOST_WALL, GHOST_COPY, GHOST_INFLOW, GHOST_OUTFLOW = 0, 1, 2, 3
@@ -50,17 +50,20 @@ def flux_args(dtype: str):
 
 @functools.cache
 def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: str, flux: str, order: int,
-                lagrangian: bool):
-    """Per fluid particle: d(w h)/dt, d(w q)/dt, dw/dt and the spectral radius."""
+                lagrangian: bool, limiter: str = "minmod", variable: str = "discharge"):
+    """Per fluid particle: d(w h)/dt, d(w q)/dt, dw/dt and the spectral radius. Order 2: `limiter` the MUSCL
+    limiter (fluxes.LIMITERS), `variable` what is reconstructed beside H (fluxes.RECONSTRUCTED; the slopes are
+    those of (H, q) or (H, u) accordingly)."""
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
     inputs = factory.inputs_for(spec, dtype)
     context = factory.context_func(operator, kernel, 1, dtype)
     flux_pair = spec.flux_pair
     minmod, velocity, particle_state = state_funcs(dtype, lagrangian)
-    pair_flux = form_func(form, flux, dtype, lagrangian)
     muscl = order == 2
-    half = T(0.5)
+    by_velocity = muscl and variable == "velocity"
+    pair_flux = form_func(form, flux, dtype, lagrangian, variable if muscl else "discharge")
+    interface = interface_func(dtype, limiter)
     two = T(2.0)
     Args = flux_args(dtype)
 
@@ -107,21 +110,21 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         qj = a.discharge[j]
         Zj = a.Z[j]
         Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, a.h_dry)
-        # states at the pair interface (MUSCL: H and q reconstructed at the midpoint between two wet particles;
-        # a pair with a dry side stays first order, as at rest H is not constant across a wet/dry front and a
-        # reconstructed H there would break the hydrostatic balance of the emerged bed)
+        # states at the pair interface (MUSCL: H and q reconstructed at the midpoint between two wet particles,
+        # fluxes.interface_func)
         HL = s.H
         HR = Hj
-        qL = s.q
-        qR = qj
-        if wp.static(muscl) and s.h > a.h_dry and hj > a.h_dry:
-            d = -p.x_ij[0]  # x_j - x_i (minimum image)
+        bi = s.q  # the second reconstructed variable: q, or u (variable "velocity")
+        bj = qj
+        if wp.static(by_velocity):
+            bi = s.u
+            bj = uj
+        bL = bi
+        bR = bj
+        if wp.static(muscl):
             sj = a.slope[j]
-            HL = s.H + half * minmod(s.s[0] * d, Hj - s.H)
-            HR = Hj - half * minmod(sj[0] * d, Hj - s.H)
-            qL = s.q + half * minmod(s.s[1] * d, qj - s.q)
-            qR = qj - half * minmod(sj[1] * d, qj - s.q)
-        Gh, Gq, lam = pair_flux(HL, HR, qL, qR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, a.g, a.h_dry)
+            HL, HR, bL, bR = interface(s.h, s.H, bi, s.s[0], s.s[1], hj, Hj, bj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
+        Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, a.g, a.h_dry)
         s.am = s.am - two * wj * aa * Gh
         s.ap = s.ap - two * wj * aa * Gq
         s.arho = s.arho + two * wj * aa * lam
@@ -165,8 +168,9 @@ def ghost_mirror_kernel(dtype: str):
 
 @functools.cache
 def elementwise_kernels(dtype: str):
-    """(derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope)."""
+    """(derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope, pack_Hu)."""
     T, vec, mat = warp_types(dtype)
+    velocity = state_funcs(dtype, False)[1]
     record_failure = timestep.failure_recorder(dtype)
     F_DEPTH, F_DISCHARGE = int(Failure.NONFINITE_DEPTH), int(Failure.NONFINITE_DISCHARGE)
     F_NEGATIVE, F_WEIGHT = int(Failure.NEGATIVE_DEPTH), int(Failure.NONPOSITIVE_WEIGHT)
@@ -262,8 +266,15 @@ def elementwise_kernels(dtype: str):
         out[i, 1] = q[i]
 
     @wp.kernel(enable_backward=False, module="unique")
+    def pack_Hu(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), h_dry: T, out: wp.array2d(dtype=T)):
+        # (H, u) for the reconstruction of variable "velocity" (u = 0 where dry)
+        i = wp.tid()
+        out[i, 0] = h[i] + Z[i]
+        out[i, 1] = velocity(h[i], q[i], h_dry)
+
+    @wp.kernel(enable_backward=False, module="unique")
     def pack_slope(s2: wp.array2d(dtype=vec), out: wp.array(dtype=vec)):
         i = wp.tid()
         out[i] = vec(s2[i, 0][0], s2[i, 1][0], T(0.0))
 
-    return derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope
+    return derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope, pack_Hu

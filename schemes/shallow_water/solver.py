@@ -26,7 +26,7 @@ from warp_sph.types import warp_types
 
 from . import passes
 from .adjoint import ShallowWaterAdjoint
-from .fluxes import FLUX_FUNCTIONS, FORMS
+from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
 
 
 #: the default tolerance of the row-sum solve (max_i |rho_i| h_i), parameter row_sum_tol = 0
@@ -67,6 +67,8 @@ def check_operators(ops: dict, params: dict) -> None:
     check_choice("form", params["form"], ("auto",) + tuple(FORMS))
     check_choice("flux_function", params["flux_function"], tuple(FLUX_FUNCTIONS))
     check_choice("order", params["order"], (1, 2))
+    check_choice("limiter", params["limiter"], tuple(LIMITERS))
+    check_choice("reconstruct", params["reconstruct"], ("auto",) + tuple(RECONSTRUCTED))
 
 
 class ShallowWaterSolver(Solver):
@@ -155,10 +157,16 @@ class ShallowWaterSolver(Solver):
 
     def _passes(self) -> None:
         params, kname, dtype, order, spec = self.params, self.kname, self.dtype, self.order, self.spec
-        (self.derive, self.ghosts, self.ghost_slopes, self.ghost_geometry, self.health, self.pack_Hq,
-         self.pack_slope) = passes.elementwise_kernels(dtype)
+        (self.derive, self.ghosts, self.ghost_slopes, self.ghost_geometry, self.health, pack_Hq,
+         self.pack_slope, pack_Hu) = passes.elementwise_kernels(dtype)
+        variable = params["reconstruct"]
+        if variable == "auto":
+            variable = "velocity" if self.form == "hydrostatic" else "discharge"
+        self.variable = variable if order == 2 else "discharge"
+        self.pack_Hq = pack_Hu if self.variable == "velocity" else pack_Hq
         self.fluxk = passes.flux_kernel(spec.name, kname, dtype, self.setup.periodic, self.form,
-                                        params["flux_function"], order, self.lagrangian)
+                                        params["flux_function"], order, self.lagrangian, params["limiter"],
+                                        self.variable)
         periodic = (self.setup.periodic,)
         rec = operator_info(self.operators["reconstruction"])
         self.reck = gradient_kernel(rec.name, kname, 1, periodic, dtype, 2) if order == 2 else None
@@ -295,7 +303,8 @@ class ShallowWaterSolver(Solver):
         if not self.lagrangian:  # moving particles refreshed their ghosts in geometry() after the last update
             self._refresh_ghosts()
         if self.order == 2:
-            wp.launch(self.pack_Hq, dim=n, inputs=[self.depth, self.discharge, self.Z, self.Hq], device=d)
+            pack = [self.depth, self.discharge, self.Z] + ([self.T(self.h_dry)] if self.variable == "velocity" else [])
+            wp.launch(self.pack_Hq, dim=n, inputs=pack + [self.Hq], device=d)
             self.reck.launch(self.grid, self.x, self.h, self.rec_args)
             wp.launch(self.pack_slope, dim=n, inputs=[self.slope2, self.slope], device=d)
             if self.ng:
@@ -369,6 +378,8 @@ class ShallowWaterSolver(Solver):
                  if on]
         return {"dim": 1, "pairs": pairs, "form": self.form, "flux_function": self.params["flux_function"],
                 "order": self.order, "lagrangian": self.lagrangian,
+                "muscl": f"{self.params['limiter']} limiter on (H, {'u' if self.variable == 'velocity' else 'q'})"
+                if self.order == 2 else "none (order 1)",
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})", "terms": terms,
                 "ghost_particles": self.ng, "correction_fallbacks": self.fallbacks, "cfl": self.cfl,
                 "flux_first_moment": FIRST_MOMENT[bool(self.spec.needs_correction)]}
