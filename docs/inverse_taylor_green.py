@@ -118,7 +118,14 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--verbose", action="store_true", help="print every gradient evaluation")
+    ap.add_argument("--replot", metavar="JSON", help="only redraw --out from an earlier --json file")
     args = ap.parse_args(argv)
+    if args.replot:
+        with open(args.replot) as fh:
+            d = json.load(fh)
+        _figure(args.out, d["rows"], {k: (np.array(v[0]), np.array(v[1]), 0.0) for k, v in d["data"].items()},
+                np.array(d["times"]))
+        return 0
     every = int(round(EVERY_T / DT))
     nsteps = int(round(T_END / DT))
     steps = list(range(every, nsteps + 1, every))
@@ -176,10 +183,11 @@ def _figure(path, rows, sources, times):
     ax[0].legend(fontsize=7)
     for r in rows:
         h = np.array(r["history"])
-        ax[1].semilogy(np.arange(1, len(h) + 1), np.abs(h[:, 0] / NU_TRUE - 1) + 1e-6, "o-", ms=3,
-                       label=f"{r['data']}: {r['divergence']}/{r['pressure_gradient']}, {r['viscosity']}")
+        ax[1].plot(np.arange(1, len(h) + 1), h[:, 0], "o-" if r["data"] == "exact" else "s--", ms=3,
+                   label=f"{r['data']}: {r['divergence']}/{r['pressure_gradient']}, {r['viscosity']}")
+    ax[1].axhline(NU_TRUE, color="k", lw=0.8)
     ax[1].set_xlabel("gradient evaluation")
-    ax[1].set_ylabel("|nu / nu_true - 1|")
+    ax[1].set_ylabel("nu")
     ax[1].legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
