@@ -1,14 +1,13 @@
 """WCSPH throughput on the 2-D dam break: particle-steps per second at several resolutions, float32 and float64,
-cpu and (where present) cuda, with PySPH 1.0b2's figures on its own dam break for reference.
+cpu and (where present) cuda. A comparison with PySPH is measured side by side by bench/pysph_side_by_side.py
+(both codes in the same run, on the same machine); this script measures warp-sph only.
 
     python bench/wcsph.py                          # dx = 0.03 (PySPH's set-up), 0.015, cpu, to t = 0.1
     python bench/wcsph.py --devices cuda --dx 0.004 0.002 0.001 --t-end 0.02
 
-PySPH reference (same CPU class, from the issue): dam_break_2d.py, dx = 0.03, Wendland, h = 1.3 dx,
-3938 particles: 8.7e5 particle-steps/s on one thread, 1.27e6 on two OpenMP threads, to t = 0.6. Here the
-set-up is the same (column 1 x 2 in a 4 x 4 tank, dx = 0.03, Wendland C2, h = 1.3 dx, alpha = 0.1,
-delta-SPH), three wall layers; particle-steps count fluid particles, as PySPH's count includes its walls
-the table gives both. Compile time is reported apart and excluded from the rate.
+The set-up is the case's dam break (column 1 x 2 in a 4 x 4 tank, Wendland C2, h = 1.3 dx, alpha = 0.1, the
+case's delta-SPH diffusion), three wall layers; the table counts fluid particle-steps and, beside them, fluid and
+walls (the count PySPH uses). Compile time is reported apart and excluded from the rate.
 """
 
 import argparse
@@ -52,8 +51,7 @@ def main():
                 print(f"[{device}] {dtype:7s} dx={dx:<7g} fluid {r.particles:8d} (+walls {total:8d}) steps {r.steps:6d}"
                       f" {r.status:6s} {r.particle_steps_per_s:9.3e} fluid particle-steps/s "
                       f"({row['all_particle_steps_per_s']:9.3e} counting walls)  wall {wall:7.2f} s", flush=True)
-    print("PySPH 1.0b2 reference, dx = 0.03 (3938 particles with walls): 8.7e5 particle-steps/s (1 thread), "
-          "1.27e6 (2 threads)")
+    print("PySPH: not measured here; bench/pysph_side_by_side.py runs both codes side by side")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
