@@ -134,8 +134,12 @@ print("PYSPH_RESULT " + json.dumps(dict(
 
 
 def pysph_available(python):
-    if not python:
-        return False, "no --pysph-python given"
+    if not python:  # PySPH in this environment (pip install "warp-sph[bench]")?
+        import importlib.util
+
+        if importlib.util.find_spec("pysph") is None:
+            return False, "no --pysph-python given and pysph is not importable here (pip install \"warp-sph[bench]\")"
+        python = sys.executable
     if not os.path.exists(python):
         return False, f"{python} does not exist"
     p = subprocess.run([python, "-c", "import pysph; print(pysph.__version__)"], capture_output=True, text=True)
@@ -220,10 +224,13 @@ def main():
         k, v = kv.split("=", 1)
         params[k] = type(params[k])(v) if k in params and not isinstance(params[k], str) else v
     ok, pysph_msg = pysph_available(args.pysph_python)
+    if ok and not args.pysph_python:
+        args.pysph_python = sys.executable  # PySPH installed beside warp-sph (the bench extra)
     if not ok:
         print(f"PySPH NOT AVAILABLE ({pysph_msg}): the PySPH column is skipped; warp-sph is measured alone.\n"
               "  Install it apart (python -m venv /tmp/pysph-venv && /tmp/pysph-venv/bin/pip install pysph==1.0b2)"
-              " and pass --pysph-python /tmp/pysph-venv/bin/python.", flush=True)
+              " and pass --pysph-python /tmp/pysph-venv/bin/python, or pip install \"warp-sph[bench]\" here.",
+              flush=True)
 
     import warp as wp
 
