@@ -350,3 +350,54 @@ def test_linear_no_slip_restart_keeps_the_wall_depths(tmp_path):
     assert rest.steps == full.steps
     for k in ("x", "velocity", "density"):
         assert np.array_equal(rest.fields[k], full.fields[k]), k
+
+
+def test_taylor_shift_correction_is_exact_for_linear_fields_and_keeps_the_masses():
+    # issue 11 (consistent shifting): with shifting_correction = taylor a shifted particle's u and rho' become
+    # f_i + grad f_i . d_i with the renormalised gradient of the unshifted set, i.e. exactly f(x_i + d_i) for linear
+    # f on any particle set (checked away from the periodic seam, where a linear field is not periodic); the masses
+    # are not touched
+    s = warp_sph.build_solver("taylor_green", dx=1 / 16, jitter=0.2, t_end=0.01, shifting_correction="taylor")
+    assert "shift correction (taylor)" in s.passes()
+    nf = s.nf
+    x0 = s.x.numpy()[:nf, :2].copy()
+    A, c = np.array([[0.3, -0.7], [1.1, 0.4]]), np.array([0.2, -0.1])
+    g, r0 = np.array([0.02, -0.03]), 0.001
+    v = np.zeros((s.n, 3))
+    v[:nf, :2] = x0 @ A.T + c
+    rho = s.rho.numpy().copy()
+    rho[:nf] = x0 @ g + r0
+    s.v.assign(v)
+    s.rho.assign(rho)
+    m0 = s.m.numpy().copy()
+    s.clock.clock.assign(np.array([0.0, 0.01, 0.01]))  # clock = [t, dt, last dt]: a step of 0.01 (d is 4 dt U h ...)
+    s.end_of_step()
+    d = s.shift_dx.numpy()[:nf, :2]
+    inner = np.all((x0 > 0.3) & (x0 < 0.7), axis=1)
+    assert inner.sum() > 20 and np.abs(d[inner]).max() > 1e-6  # a jittered set is shifted
+    assert np.array_equal(s.shift_flag.numpy()[:nf][inner], np.zeros(inner.sum(), dtype=np.int32))
+    xs = x0 + d
+    np.testing.assert_allclose(s.x.numpy()[:nf, :2][inner], xs[inner], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(s.v.numpy()[:nf, :2][inner], (xs @ A.T + c)[inner], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.rho.numpy()[:nf][inner], (xs @ g + r0)[inner], rtol=0, atol=1e-14)
+    assert np.array_equal(s.m.numpy(), m0)
+
+
+def test_taylor_shift_correction_run_option_and_refusals():
+    # a short run: mass exact; momentum is not conserved exactly by the correction (sum_i m_i G_i . d_i), but its
+    # drift is bounded (measured 1.5e-3 M U here, from a 0.1 dx jitter: the first steps' shifts are the largest;
+    # without the correction it is round-off, test_momentum_conserved_in_a_periodic_box); the option is validated,
+    # only built where the case shifts, and refused by the differentiable run
+    r = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.05, jitter=0.1, shifting_correction="taylor")
+    assert r.status == "ok" and r.summary["shifting_correction"] == "taylor"
+    assert "shift correction (taylor)" in r.summary["passes"]
+    d = r.diagnostics
+    assert np.ptp(d["mass"]) <= 1e-14 * d["mass"][0]
+    for k in ("momentum_x", "momentum_y"):
+        assert np.max(np.abs(d[k] - d[k][0])) < 5e-3 * d["mass"][0], k
+    off = warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.01, shifting=False, shifting_correction="taylor")
+    assert off.summary["shifting_correction"] == "none" and "shift correction (taylor)" not in off.summary["passes"]
+    with pytest.raises(InputError, match=r"shifting_correction must be 'none' or 'taylor'.*Did you mean 'taylor'"):
+        warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.01, shifting_correction="taylr")
+    with pytest.raises(InputError, match="shifting_correction=none"):
+        warp_sph.build_solver("taylor_green", dx=1 / 16, shifting_correction="taylor").adjoint_model()

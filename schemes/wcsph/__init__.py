@@ -27,7 +27,7 @@ from warp_sph.simulation import Param, SchemeSpec
 
 from .passes import NO_SLIP_EXTRAPOLATIONS
 from .setup import WCSPHSetup, block, walls_around
-from .solver import WCSPHSolver, build, check_operators
+from .solver import SHIFTING_CORRECTIONS, WCSPHSolver, build, check_operators
 
 SCHEME = SchemeSpec(
     name="wcsph",
@@ -67,6 +67,11 @@ SCHEME = SchemeSpec(
                                                  "depth to the fluid centroid's height: exact for a linear profile) "
                                                  "or shepard (Adami et al. 2012, 2 u_wall - u~)", str,
                                        choices=tuple(NO_SLIP_EXTRAPOLATIONS)),
+        "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
+                                             "taylor (the ALE correction f += grad f . d of u and rho', the "
+                                             "renormalised gradient, off where the correction matrix falls back at "
+                                             "a free surface; mass exact, momentum not: docs/validation.md §2)", str,
+                                     choices=SHIFTING_CORRECTIONS),
         "row_sum_iterations": Param(20, "row-sum corrected operators (lacome_consistent): warm-started CG iterations "
                                         "per right-hand side", int, low=1),
         "row_sum_tol": Param(1e-2, "row-sum corrected operators: a row residual max_i |sum_j w_j A_ij| h_i above "

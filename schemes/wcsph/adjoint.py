@@ -321,6 +321,9 @@ class WCSPHAdjoint:
                        f"lacome or a renormalised pair)")
         if "gravity" in terms and s.setup.gravity_ramp > 0:
             why.append("a gravity ramp")
+        if getattr(s, "shift_corr", None) is not None:
+            why.append("the Taylor correction of shifted fields (shifting_correction=taylor: its gradient pass is not "
+                       "built for the tape; use shifting_correction=none)")
         if why:
             raise InputError("a differentiable wcsph run does not cover " + "; ".join(why))
 

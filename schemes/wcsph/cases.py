@@ -132,9 +132,10 @@ def _hs_setup(p):
     c0 = float(p["c0"]) * np.sqrt(g * H)
     U = np.sqrt(g * H)
     nu = U * float(p["Ly"]) / float(p["Re"]) if float(p["Re"]) > 0 else 0.0
+    shifting = bool(p.get("shifting", False))  # hydrostatic_3d has no such parameter
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, gravity=[0.0, -g], nu=nu,
                       alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], gravity_ramp=float(p["t_damp"]),
-                      reference={"H": H, "g": g})
+                      reference={"H": H, "g": g}, shifting=shifting, free_surface=shifting)
 
 
 def compressible_column(H: float, g: float, c0: float, gamma: float = 7.0, rho0: float = 1.0):
@@ -183,10 +184,15 @@ HYDROSTATIC_PARAMS = {
     "t_damp": Param(1.0, "gravity ramp time (0: no ramp)", float, low=0.0)}
 
 
+#: delta+ shifting in the free-surface cases (off by default: their published numbers are without it)
+SURFACE_SHIFTING = Param(False, "delta+ particle shifting, normal part removed at the free surface (with "
+                                "shifting_correction = taylor: the ALE correction of the shifted fields)", bool)
+
+
 HYDROSTATIC = CaseSpec(
     name="hydrostatic", scheme="wcsph",
     summary="water at rest in a tank (Adami 2012 §6): pressure against rho0 g (H - y), spurious velocity",
-    params=HYDROSTATIC_PARAMS,
+    params={**HYDROSTATIC_PARAMS, "shifting": SURFACE_SHIFTING},
     check=lambda p: (_fits("hydrostatic", p["dx"], p["H"], "the water depth H"),
                      _fits("hydrostatic", p["dx"], p["Lx"], "the tank width Lx")),
     setup=_hs_setup, errors=_hs_errors, error_names=("pressure_l2", "pressure_l2_nominal", "max_velocity"),
@@ -314,9 +320,10 @@ def _db_setup(p):
     tank = float(p["tank"]) * a
     walls = walls_around([0, 0], [tank, tank], dx, 3, 2, ("left", "right", "bottom", "top"))
     c0 = float(p["c0"]) * np.sqrt(2 * g * 2 * a)
+    shifting = bool(p.get("shifting", False))  # dam_break_3d has no such parameter
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, gravity=[0.0, -g],
                       nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False,
-                      wall_clamp=True, reference={"a": a, "g": g})
+                      wall_clamp=True, reference={"a": a, "g": g}, shifting=shifting, free_surface=shifting)
 
 
 def _front_misfit(T, Z, ref, t_max):
@@ -366,7 +373,7 @@ DAM_BREAK_MEASURES = ("T_end",) + tuple(f"{q}_T{k}" for q in ("front", "height")
 DAM_BREAK = CaseSpec(
     name="dam_break", scheme="wcsph",
     summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
-    params=DAM_BREAK_PARAMS,
+    params={**DAM_BREAK_PARAMS, "shifting": SURFACE_SHIFTING},
     check=lambda p: _fits("dam_break", p["dx"], p["a"], "the column width a"),
     setup=_db_setup, errors=_db_errors, error_names=DAM_BREAK_ERRORS, measure_names=DAM_BREAK_MEASURES,
     primary="front_edge_error",

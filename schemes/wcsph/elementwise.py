@@ -82,6 +82,48 @@ def elementwise_kernels(dtype: str, dim: int, periodic: tuple):
 
 
 @functools.cache
+def shift_correction_kernels(dtype: str, dim: int, periodic: tuple):
+    """(pack, apply) of the Taylor (ALE) correction of shifted fields (shifting_correction = taylor, docs/theory.md
+    §3.8), built only when it is on:
+
+    pack:  f[i] = (u_i, rho'_i) for the fluid rows, (u~_w, rho'_w) for the walls, u~_w the ghost velocity the wall
+           pass left in wall_v (no-slip: the viscous term's extrapolation; free-slip: the fluid's Shepard average);
+    apply: x_i <- x_i + d_i (wrapped) and, where the correction matrix did not fall back (flag 0: the support is
+           not truncated, B_i is well-posed), f_i <- f_i + G_i . d_i with G_i the renormalised gradient of f at the
+           unshifted positions: the first-order Taylor interpolation of the fields at the particle's new position.
+           Masses are not touched (mass is conserved exactly); momentum changes by sum_i m_i G_i . d_i."""
+    T, vec, _ = warp_types(dtype)
+    wrap = wrap_func(dtype, periodic)
+    D = int(dim)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def pack(nf: int, v: wp.array(dtype=vec), rho: wp.array(dtype=T), wall_v: wp.array(dtype=vec),
+             f: wp.array2d(dtype=T)):
+        i = wp.tid()
+        u = v[i]
+        if i >= nf:
+            u = wall_v[i]
+        for c in range(wp.static(D)):
+            f[i, c] = u[c]
+        f[i, D] = rho[i]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def apply(x: wp.array(dtype=vec), d: wp.array(dtype=vec), lo: vec, L: vec, g: wp.array2d(dtype=vec),
+              flag: wp.array(dtype=wp.int32), v: wp.array(dtype=vec), rho: wp.array(dtype=T)):
+        i = wp.tid()
+        di = d[i]
+        x[i] = wrap(x[i] + di, lo, L)
+        if flag[i] == 0:
+            u = v[i]
+            for c in range(wp.static(D)):
+                u[c] = u[c] + wp.dot(g[i, c], di)
+            v[i] = u
+            rho[i] = rho[i] + wp.dot(g[i, D], di)
+
+    return pack, apply
+
+
+@functools.cache
 def diagnostics_kernel(dtype: str):
     """Per block of fluid particles, in float64: mass, sum m|u|^2, max |u|^2, min and max rho', momentum (3),
     max x (the front), max x of the particles below floor_y (the front on the floor: a splash ahead of it does not

@@ -234,12 +234,17 @@ LINEAR_BETA_MAX = 4.0
 
 
 @functools.cache
-def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: bool, extrapolation: str = "shepard"):
+def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: bool, extrapolation: str = "shepard",
+                free_slip_ghost: bool = False):
     """Adami et al. (2012): wall pressure p_w = (sum_f p_f W_wf + g . sum_f rho_f x_wf W_wf) / sum_f W_wf,
     density from the inverse EOS, and the no-slip velocity extrapolated from the fluid neighbours
     (`extrapolation`, one of :data:`NO_SLIP_EXTRAPOLATIONS`): 2 u_w - u~ (shepard) or u_w - beta (u~ - u_w) with
-    beta the ratio of the wall particle's depth to the fluid centroid's distance from the surface (linear)."""
-    linear = NO_SLIP_EXTRAPOLATIONS[extrapolation].depths
+    beta the ratio of the wall particle's depth to the fluid centroid's distance from the surface (linear).
+
+    free_slip_ghost: a free-slip wall (no viscous wall term, so nothing else reads wall_v) stores the Shepard
+    average u~ of its fluid neighbours instead (zero normal gradient of the velocity): the ghost velocity that the
+    Taylor correction of shifted fields reads at the walls (shifting_correction = taylor)."""
+    linear = NO_SLIP_EXTRAPOLATIONS[extrapolation].depths and not free_slip_ghost
     T, vec, _ = warp_types(dtype)
     kf = kernel_functions(kernel, dim, dtype)
     density_deviation = density_funcs(dtype)[1]
@@ -295,7 +300,9 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
             pw = wp.max(pw, a.phys.p_bg)
         a.p[i] = pw
         a.rho[i] = density_deviation(a.phys, pw)
-        if wp.static(not linear):
+        if wp.static(free_slip_ghost):
+            a.wall_v[i] = vt
+        elif wp.static(not linear):
             a.wall_v[i] = T(2.0) * a.v[i] - vt
         else:
             beta = T(1.0)
@@ -310,7 +317,8 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
                     beta = wp.min(dw / db, T(LINEAR_BETA_MAX))
             a.wall_v[i] = a.v[i] - beta * (vt - a.v[i])
 
-    return gather_kernel("wcsph_walls", dtype, periodic, True, Args, init, pair, finish, candidate=fluid_only)
+    return gather_kernel("wcsph_walls" + ("_free_slip_ghost" if free_slip_ghost else ""), dtype, periodic, True, Args,
+                         init, pair, finish, candidate=fluid_only)
 
 
 # ------------------------------------------------------------------------------------------------ shifting

@@ -32,6 +32,10 @@ from .physics import TERMS, physics_struct
 
 #: the gradient that supplies grad rho (Antuono diffusion) and grad h (operators on variable h)
 AUX_GRADIENT = "renormalised"
+#: what shifting_correction accepts: none (a shifted particle keeps the fields of its old position) or taylor (the
+#: ALE correction f_i <- f_i + grad f_i . d_i of u and rho' with the AUX_GRADIENT of the unshifted set, where the
+#: correction matrix did not fall back; docs/theory.md §3.8)
+SHIFTING_CORRECTIONS = ("none", "taylor")
 #: the row-sum correction of operators that read it (lacome_consistent) is solved to ROW_SUM_START_TOL at set-up;
 #: then every right-hand side runs `row_sum_iterations` CG iterations warm-started from the last q, and a row
 #: residual max |rho_i| h_i above `row_sum_tol` fails the run. Rows whose Shepard sum is below `row_sum_surface`
@@ -72,6 +76,7 @@ def check_operators(ops: dict, params: dict) -> None:
             f"'conservative' (the adjoint of 'classic'), 'renormalised_conservative' or 'lacome', or pass "
             f"allow_pairing=True to run it anyway (recorded in the result)")
     check_choice("integrator", params["integrator"], WCSPHSolver.integrators)
+    check_choice("shifting_correction", params.get("shifting_correction", "none"), SHIFTING_CORRECTIONS)
 
 
 class TankSolver(Solver):
@@ -224,6 +229,7 @@ class WCSPHSolver(TankSolver):
         self._args()
         self.load([self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.grho,
                    self.ghk, self.shiftk, self.sumk, self.h_kernel if self.setup.variable_h else None,
+                   self.shift_corr, self.shift_grad, self.shift_pack, self.shift_apply,
                    *self.clock.kernels, *self.state_vector.kernels(),
                    *(self.rowsum.kernels if self.rowsum is not None else [])])
         self.set_gravity(0.0)
@@ -270,8 +276,14 @@ class WCSPHSolver(TankSolver):
             if visc.normalised and "laminar_viscosity" in terms else None
         (self.eos, self.h_kernel, self.volume_kernel, self.copy_vec, self.shift_positions,
          self.health) = elementwise.elementwise_kernels(dtype, dim, periodic)
+        # the Taylor (ALE) correction of the shifted fields: only where the case shifts and the option is on
+        taylor = self.setup.shifting and self.params.get("shifting_correction", "none") == "taylor"
+        self.shifting_correction = "taylor" if taylor else "none"
+        # a free-slip wall then keeps the fluid's Shepard velocity as its ghost (what the correction's gradient
+        # reads there; nothing else reads a free-slip wall's wall_v)
         self.wallk = passes.wall_kernel(kname, dim, dtype, periodic, "gravity" in terms,
-                                        self.params["no_slip_extrapolation"]) if self.nw else None
+                                        self.params["no_slip_extrapolation"],
+                                        free_slip_ghost=taylor and "no_slip" not in terms) if self.nw else None
         needs_grad_h = sd.needs_grad_h or sp.needs_grad_h
         # the mean-h correction matrix (Antuono's density gradient, the grad h estimate, mean-h operators that read
         # it) and, for an own-h (Lacome) operator that reads one, that of its own pair gradient with grad h
@@ -294,6 +306,14 @@ class WCSPHSolver(TankSolver):
             if needs_grad_h else None
         self.shiftk = passes.shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
             if self.setup.shifting else None
+        # its passes: the correction matrix at the unshifted positions (with the free-surface fallback of the
+        # operators: no correction where it falls back), one gradient pass over the K = dim + 1 fields (u, rho')
+        self.shift_corr = correction_kernel(kname, dim, periodic, dtype, ordered=True, surface=surface) \
+            if taylor else None
+        self.shift_grad = gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, dim + 1, ordered=True) \
+            if taylor else None
+        self.shift_pack, self.shift_apply = elementwise.shift_correction_kernels(dtype, dim, periodic) \
+            if taylor else (None, None)
         self.sumk = passes.summation_kernel(kname, dim, dtype, periodic) \
             if self.setup.density == "summation" else None
         self.diag_k = elementwise.diagnostics_kernel(dtype)
@@ -315,6 +335,12 @@ class WCSPHSolver(TankSolver):
         self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
                                   device)
         self.shift_dx = wp.zeros(n, dtype=vec, device=device)
+        if self.shift_corr is not None:  # scratch of the Taylor correction (rewritten before it is read)
+            K = self.dim + 1
+            self.shift_B = wp.zeros(n, dtype=mat, device=device)
+            self.shift_flag = wp.zeros(n, dtype=wp.int32, device=device)
+            self.shift_f = wp.zeros((n, K), dtype=T, device=device)
+            self.shift_g = wp.zeros((n, K), dtype=vec, device=device)
         self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=device)
         x0 = self.setup.fluid_x
         # the floor rows and the wall column of the initial fluid (the dam break's front on the floor and
@@ -385,6 +411,13 @@ class WCSPHSolver(TankSolver):
         s = self.shift_args = passes.shifting_args(self.dtype)()
         s.clock, s.U, s.dx, s.rho0 = self.clock.clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
         s.m, s.rho, s.h, s.out = self.m, self.rho, self.h, self.shift_dx
+        if self.shift_corr is not None:
+            c = self.shift_corr_args = correction_args(self.dtype)()
+            c.w, c.grad_h, c.det_min, c.cond_max, c.lam_min, c.B, c.flag = self.vol, self.no_vec, T(1e-6), T(1e3), \
+                T(float(self.params["surface_lambda"])), self.shift_B, self.shift_flag
+            g = self.shift_grad_args = gradient_args(self.dtype)()
+            g.w, g.grad_h, g.B, g.q, g.f, g.out = self.vol, self.no_vec, self.shift_B, self.no_vec, self.shift_f, \
+                self.shift_g
         r = self.sum_args = passes.summation_args(self.dtype)()
         r.rho0, r.m, r.h, r.rho = T(self.setup.rho0), self.m, self.h, self.rho
 
@@ -437,7 +470,17 @@ class WCSPHSolver(TankSolver):
         if self.shiftk is not None:
             self.grid.build(self.x)
             self.shiftk.launch(self.grid, self.x, self.h, self.shift_args, (0, nf))
-            wp.launch(self.shift_positions, dim=nf, inputs=[self.x, self.shift_dx, self.lo, self.L], device=d)
+            if self.shift_corr is None:
+                wp.launch(self.shift_positions, dim=nf, inputs=[self.x, self.shift_dx, self.lo, self.L], device=d)
+            else:  # f_i <- f_i + grad f_i . d_i (u, rho') where B_i is well-posed, then x_i <- x_i + d_i
+                n, grid, x, h = self.n, self.grid, self.x, self.h
+                wp.launch(self.volume_kernel, dim=n, inputs=[self.m, self.rho, self.T(self.setup.rho0), self.vol],
+                          device=d)
+                self.shift_corr.launch(grid, x, h, self.shift_corr_args, (0, nf))
+                wp.launch(self.shift_pack, dim=n, inputs=[nf, self.v, self.rho, self.wall_v, self.shift_f], device=d)
+                self.shift_grad.launch(grid, x, h, self.shift_grad_args, (0, nf))
+                wp.launch(self.shift_apply, dim=nf, inputs=[x, self.shift_dx, self.lo, self.L, self.shift_g,
+                                                            self.shift_flag, self.v, self.rho], device=d)
         f = self.failures
         lo, hi = (float(self.params.get(k, v)) - 1.0 for k, v in (("fail_density_below", 0.5),
                                                                     ("fail_density_above", 2.0)))
@@ -468,7 +511,8 @@ class WCSPHSolver(TankSolver):
             + ["eos"] + (["walls"] if self.wallk else []) + (["correction matrix"] if self.corr else []) \
             + (["grad h"] if self.ghk else []) + (["correction matrix (own h)"] if self.corr_op else []) \
             + (["row-sum correction"] if self.rowsum else []) + (["density gradient"] if self.grho else []) \
-            + (["laplacian moment"] if self.momk else []) + ["interaction"] + (["shifting"] if self.shiftk else [])
+            + (["laplacian moment"] if self.momk else []) + ["interaction"] + (["shifting"] if self.shiftk else []) \
+            + (["shift correction (taylor)"] if self.shift_corr else [])
 
     def summary(self, res) -> dict:
         pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
@@ -477,6 +521,7 @@ class WCSPHSolver(TankSolver):
                 "term_references": {t: TERMS[t].reference for t in self.terms if TERMS[t].reference},
                 "pairs": pairs, "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,
                 "c0": self.setup.c0, "allow_pairing": bool(self.params["allow_pairing"]),
+                "shifting_correction": self.shifting_correction,
                 "periodic": list(self.periodic)}
 
 
