@@ -136,7 +136,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         clean = exact_ratio(times, NU_TRUE) if src == "exact" else reference_ratio(times, NU_TRUE)[0]
         sources[src] = (clean, clean + NOISE * rng.standard_normal(len(times)), time.perf_counter() - t0)
-    print(f"cpu float64; model dx = 1/{round(1 / DX)}, dt = {DT:g}, {nsteps} steps, {len(steps)} readings of E(t)/E(0), "
+    print(f"cpu float64; model dx = 1/{round(1 / DX)}, dt = {DT:g}, {nsteps} steps, {len(steps)} readings of "
+          f"E(t)/E(0), "
           f"noise {NOISE:g}; truth nu = {NU_TRUE:g}, start {NU_START:g}")
     rows = []
     for src, (clean, data, t_data) in sources.items():
@@ -156,7 +157,8 @@ def main(argv=None):
                    "seconds_per_gradient": float(np.mean([h[2] for h in model.history])),
                    "history": [[h[0], h[1]] for h in model.history]}
             rows.append(row)
-            print(f"{src:5s} {pair[0]:>12s}/{pair[1]:<26s} {pair[2]:18s} nu = {nu:.6f} ({100 * row['nu_error']:+.2f} %) "
+            print(f"{src:5s} {pair[0]:>12s}/{pair[1]:<26s} {pair[2]:18s} nu = {nu:.6f} "
+                  f"({100 * row['nu_error']:+.2f} %) "
                   f"loss {row['loss']:.3g} (truth {truth_loss:.3g}) {row['iterations']} it, "
                   f"{row['gradient_runs']} gradients, {wall:.0f} s", flush=True)
     if args.json:

@@ -118,8 +118,8 @@ def test_refusals(setup):
     with pytest.raises(InputError, match="does not cover walls"):
         ar.gradient_of_run("hydrostatic", loss, steps=2, dx=0.1, device=DEVICE)
     with pytest.raises(InputError, match="row-sum corrected operator 'lacome_consistent'"):
-        ar.gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE,
-                           operators={"pressure_gradient": "lacome_consistent", "divergence": "lacome_consistent_strong"})
+        ar.gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, operators={
+            "pressure_gradient": "lacome_consistent", "divergence": "lacome_consistent_strong"})
     with pytest.raises(InputError, match=r"initial\['velocity'\] must be shaped \(64, 2\)"):
         ar.gradient_of_run(CASE, loss, steps=2, initial={"velocity": np.zeros(64)}, **setup.kw)
     with pytest.raises(InputError, match=r"initial\['c0'\] must be a finite number > 0"):

@@ -13,8 +13,8 @@ state after `step` steps (shallow water: ``fields["depth"]``, ``fields["discharg
 in the case's order, and ``fields["x"]`` the fixed positions; wcsph: ``fields["x"]``, ``fields["velocity"]`` (N, d)
 and ``fields["density"]`` (N,), all three differentiable) at each step of ``loss_at`` (default: the final step
 only; ``"all"``: every step, 0 included), and returns its value and its derivative with respect to the fields it
-reads (keys it does not return have zero derivative). The run's loss is the sum of these terms; gauge data (depth time series at a
-few particles) is a loss with a term at each observed step.
+reads (keys it does not return have zero derivative). The run's loss is the sum of these terms; gauge data (depth
+time series at a few particles) is a loss with a term at each observed step.
 
 How: the scheme's solver is set up as for ``simulate`` (same parameters, same operators, same geometry) and offers
 a step model (``solver.adjoint_model()``: backward-enabled variants of its passes, per-substep arrays). The forward

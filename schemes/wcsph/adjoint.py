@@ -350,8 +350,9 @@ class WCSPHAdjoint:
                 v = float(value)
             except (TypeError, ValueError):
                 raise InputError(f"initial[{name!r}] must be a number, got {value!r}") from None
-            if not np.isfinite(v) or v < 0 or (name in ("c0", "h_factor") and v == 0):
-                raise InputError(f"initial[{name!r}] must be a finite number {'> 0' if name in ('c0', 'h_factor') else '>= 0'}, "
+            positive = name in ("c0", "h_factor")
+            if not np.isfinite(v) or v < 0 or (positive and v == 0):
+                raise InputError(f"initial[{name!r}] must be a finite number {'> 0' if positive else '>= 0'}, "
                                  f"got {value!r}")
             return v
         shape = (self.nf, self.dim) if name in ("velocity", "positions") else (self.nf,)
