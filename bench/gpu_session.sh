@@ -7,6 +7,8 @@
 #   PYTEST_ARGS="-n 8 --dist loadfile"   extra pytest arguments (pytest-xdist is in the device image)
 #   TRIAL_S=seconds TRIAL_ARGS="--cell-divisions 2 ..."   a second targets.py run (targets_trial.txt / .json)
 #   SCALE_S=seconds SCALE_ARGS="..."                      bench/scale.py (scale.txt / .json / .png)
+#   ADJ_S=seconds      the differentiable paths on the GPU (adjoint_gpu.txt): bench/backward.py (operators, 2-D,
+#                      256^2 particles) and bench/adjoint_run.py for taylor_green (wcsph) and bump_subcritical
 # Everything is written under $OUT: gpu_session.txt (GPU, pip), targets_gpu.txt / .json, tests_cuda.txt and the
 # optional files above (at most 8 files come back from a call).
 set -u
@@ -37,6 +39,15 @@ if [ "${SCALE_S:-0}" -gt 0 ]; then
   # shellcheck disable=SC2086
   timeout "$SCALE_S" python bench/scale.py --budget-s $((SCALE_S * 8 / 10)) --json "$OUT/scale.json" \
     --png "$OUT/scale.png" ${SCALE_ARGS:-} 2>&1 | tee "$OUT/scale.txt"
+fi
+if [ "${ADJ_S:-0}" -gt 0 ]; then
+  echo "== differentiable paths (at most $ADJ_S s)"
+  (timeout $((ADJ_S / 2)) python bench/backward.py --device cuda --n 256 --repeat 3 \
+     --operators classic,renormalised,lacome,lacome_consistent
+   timeout $((ADJ_S / 2)) python bench/adjoint_run.py --device cuda --case taylor_green --dx 0.03125 0.015625 \
+     --steps 100 --k 10 --repeat 2
+   timeout $((ADJ_S / 4)) python bench/adjoint_run.py --device cuda --case bump_subcritical --dx 0.05 0.01 \
+     --steps 100 --k 10 --repeat 2) 2>&1 | grep -v "^Module" | tee "$OUT/adjoint_gpu.txt"
 fi
 if [ "$TT" -gt 0 ]; then
   if [ "${SUITE:-subset}" = all ]; then
