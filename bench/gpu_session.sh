@@ -42,11 +42,11 @@ if [ "${SCALE_S:-0}" -gt 0 ]; then
 fi
 if [ "${ADJ_S:-0}" -gt 0 ]; then
   echo "== differentiable paths (at most $ADJ_S s)"
-  (timeout $((ADJ_S / 2)) python bench/backward.py --device cuda --n 256 --repeat 3 \
+  (timeout $((ADJ_S / 3)) python bench/backward.py --device cuda --n 256 --repeat 3 \
      --operators classic,renormalised,lacome,lacome_consistent
-   timeout $((ADJ_S / 2)) python bench/adjoint_run.py --device cuda --case taylor_green --dx 0.03125 0.015625 \
+   timeout $((ADJ_S / 3)) python bench/adjoint_run.py --device cuda --case taylor_green --dx 0.03125 0.015625 \
      --steps 100 --k 10 --repeat 2
-   timeout $((ADJ_S / 4)) python bench/adjoint_run.py --device cuda --case bump_subcritical --dx 0.05 0.01 \
+   timeout $((ADJ_S / 3)) python bench/adjoint_run.py --device cuda --case bump_subcritical --dx 0.05 0.01 \
      --steps 100 --k 10 --repeat 2) 2>&1 | grep -v "^Module" | tee "$OUT/adjoint_gpu.txt"
 fi
 if [ "$TT" -gt 0 ]; then
