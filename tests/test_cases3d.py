@@ -1,5 +1,9 @@
 """The 3-D validation cases of wcsph (schemes/wcsph/cases3d.py; docs/cases-3d.md): tiny CPU runs, float64.
 
+The DNS comparison of taylor_green_3d (dissipation_l2, dissipation_peak_*) is tested on synthetic histories made
+from the stored reference table itself (no run to t = 10: that takes minutes even at 12^3); the table is checked
+against the documented values of the full file (its peak 0.01285753 at t = 8.97).
+
 The tolerances are measured values with margin (docs/cases-3d.md gives the runs):
 * taylor_green_3d at dx = 2 pi / 15 (3375 particles), diag_every = 1: the first-step dissipation is 1.085 times
   the exact 3 nu / 4 (error 0.085; 0.036 at dx = 2 pi / 20). Of the 0.085, about 0.14 is the start of the acoustic
@@ -18,7 +22,8 @@ import pytest
 
 import warp_sph
 from warp_sph.errors import InputError
-from warp_sph_schemes.wcsph.cases3d import TWO_PI, tgv3d_initial_dissipation, tgv3d_velocity
+from warp_sph_schemes.wcsph.cases3d import (TGV_DNS_PEAK, TGV_DNS_PEAK_TIME, TWO_PI, tgv3d_dissipation_errors,
+                                            tgv3d_initial_dissipation, tgv3d_reference, tgv3d_velocity)
 
 TG = dict(dx=TWO_PI / 15)
 
@@ -41,6 +46,61 @@ def test_exact_initial_enstrophy_matches_a_spectral_derivative():
     assert 0.5 * np.mean(np.sum(u**2, axis=-1)) == pytest.approx(0.125, rel=1e-12)  # E(0) = 1/8
 
 
+def test_the_stored_dns_reference_is_the_documented_table():
+    ref = tgv3d_reference()
+    t, K, eps, ens = ref.T
+    assert ref.shape == (400, 4) and np.allclose(t, 0.05 * np.arange(400), atol=1e-12)
+    assert K[0] == 0.125 and ens[0] == 0.375
+    assert eps[0] == pytest.approx(tgv3d_initial_dissipation(1 / 1600), rel=1e-4)
+    assert np.allclose(eps, 2 / 1600 * ens, rtol=5e-5)  # eps = 2 nu Omega (incompressible)
+    # eps is -dK/dt: central differences of the 0.05 table agree to 1e-3 of the peak
+    assert np.max(np.abs(-np.gradient(K, t)[1:-1] - eps[1:-1])) < 1e-3 * TGV_DNS_PEAK
+    # the subsample reproduces the full file's peak (0.01285753 at t = 8.97) by a parabola through its largest row
+    k = int(np.argmax(eps))
+    y0, y1, y2 = eps[k - 1: k + 2]
+    s = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
+    assert t[k] == pytest.approx(8.95) and eps[k] == pytest.approx(0.0128553, abs=1e-7)
+    assert abs(t[k] + 0.05 * s - TGV_DNS_PEAK_TIME) < 0.005
+    assert abs(y1 - 0.25 * (y0 - y2) * s - TGV_DNS_PEAK) < 1e-6
+
+
+def _shifted(ref, s, a=0.0):
+    """E(t) of the reference with eps scaled by (1 + a) and delayed by s (eps = eps(0) before s)."""
+    t, K, eps = ref[:, 0], ref[:, 1], ref[:, 2]
+    Ks = np.interp(t - s, t, K) - eps[0] * np.minimum(t - s, 0.0)
+    return K[0] - (1 + a) * (K[0] - Ks)
+
+
+def test_dissipation_errors_on_synthetic_histories():
+    ref = tgv3d_reference()
+    t, K, eps = ref[:, 0], ref[:, 1], ref[:, 2]
+    # the reference itself: zero to the differentiation error (central differences over 0.05: 1.5e-4)
+    e = tgv3d_dissipation_errors(t, K)
+    assert e["dissipation_l2"] < 3e-4 and e["dissipation_l2_until"] == pytest.approx(10.0)
+    assert e["dissipation_peak_error"] < 2e-4 and e["dissipation_peak_time_error"] <= 0.025 + 1e-12
+    # eps 10 % too large everywhere: every relative error is 0.1
+    e = tgv3d_dissipation_errors(t, _shifted(ref, 0.0, a=0.1))
+    assert e["dissipation_l2"] == pytest.approx(0.1, abs=1e-3)
+    assert e["dissipation_peak_error"] == pytest.approx(0.1, abs=1e-3)
+    # eps half a time unit late: the peak time error is 0.5, the L2 that of the shifted curve on [0, 10]
+    e = tgv3d_dissipation_errors(t, _shifted(ref, 0.5))
+    assert e["dissipation_peak_time_error"] == pytest.approx(0.5, abs=0.03)
+    assert e["dissipation_peak_error"] < 1e-3
+    tf = np.linspace(0.0, 10.0, 20001)
+    late = np.interp(tf - 0.5, t, eps, left=eps[0])
+    now = np.interp(tf, t, eps)
+    want = np.sqrt(np.sum((late - now) ** 2) / np.sum(now**2))  # uniform grid: the weights cancel
+    assert e["dissipation_l2"] == pytest.approx(want, rel=0.01)
+    # a series that stops at t = 5: L2 on [0, 5] only (reported), no peak errors; irregular sampling is fine
+    ti = np.sort(np.concatenate([t[t <= 5.0], [0.013, 2.37]]))
+    e = tgv3d_dissipation_errors(ti, np.interp(ti, t, K))
+    assert e["dissipation_l2_until"] == pytest.approx(5.0) and e["dissipation_l2"] < 1e-3
+    assert np.isnan(e["dissipation_peak_error"]) and np.isnan(e["dissipation_peak_time_error"])
+    # a longer series is compared on [0, 10] only
+    assert tgv3d_dissipation_errors(t, K)["dissipation_l2_until"] == pytest.approx(10.0)
+    assert np.isnan(tgv3d_dissipation_errors(t[:1], K[:1])["dissipation_l2"])
+
+
 def test_taylor_green_3d_initial_dissipation_is_viscous():
     r = warp_sph.simulate("taylor_green_3d", max_steps=4, diag_every=1, **TG)
     assert r.status == "ok"
@@ -48,6 +108,12 @@ def test_taylor_green_3d_initial_dissipation_is_viscous():
     assert E0 == pytest.approx(0.125, rel=1e-4)
     assert r.errors["initial_dissipation_error"] < 0.15
     assert np.isnan(r.errors["dissipation_peak_error"]) and np.isnan(r.errors["dissipation_peak_time_error"])
+    # the primary error exists on a short run, on the part run only (its domain is reported); over these 4 steps
+    # (t = 0.03) it is 0.55: after the first step the exchange of kinetic and elastic energy (the weakly-compressible
+    # start, absent from the incompressible DNS) dominates -dE/dt
+    assert warp_sph.get_case("taylor_green_3d").primary_error == "dissipation_l2"
+    assert r.measures["dissipation_l2_until"] == pytest.approx(r.time)
+    assert 0.0 < r.errors["dissipation_l2"] < 1.0
     assert r.measures["kinetic_energy_end"] < E0
 
 

@@ -1,7 +1,9 @@
 """3-D validation cases of the weakly-compressible scheme (issue #18, "3-D cases"; docs/cases-3d.md).
 
-taylor_green_3d  periodic [0, 2 pi]^3, Re = 1600: the initial viscous dissipation against the exact 3 nu / 4, the
-                 peak of the dissipation rate against the spectral DNS (0.0127 near t = 9)
+taylor_green_3d  periodic [0, 2 pi]^3, Re = 1600: the dissipation rate eps(t) = -dE/dt against the 512^3 spectral
+                 DNS of the 1st High-Order CFD Workshop (case C3.5; the table tgv3d_re1600_spectral512.dat beside
+                 this module): its L2 on [0, 10], its peak (0.01286 at t = 8.97) and peak time; the initial
+                 dissipation against 3 nu / 4
 hydrostatic_3d   the 2-D hydrostatic tank extruded in z (periodic z): the pressure errors of the 2-D case
 dam_break_3d     the 2-D dam-break column a x 2a extruded in z (periodic z): the front errors of the 2-D case
 
@@ -15,6 +17,9 @@ dependence, kept to round-off by the symmetric lattice); side walls would add th
 the side faces, which the 2-D case does not have, and the comparison with the 2-D front would mix the two.
 """
 
+import functools
+from importlib import resources
+
 import numpy as np
 
 from warp_sph.errors import InputError
@@ -23,10 +28,16 @@ from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDR
                     _db_errors, _fits, _hs_errors, _jitter)
 from .setup import WCSPHSetup, block, walls_around
 
-#: the spectral DNS of the Re = 1600 Taylor-Green vortex (512^3; Brachet et al. 1983, van Rees et al. 2011,
-#: DeBonis 2013): peak of the dissipation rate -dE/dt (per unit volume, U = L = rho0 = 1) and its time
-TGV_DNS_PEAK = 0.0127
-TGV_DNS_PEAK_TIME = 9.0
+#: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
+#: Methods (case C3.5), every 0.05 from t = 0 to 19.95, columns t, K*, eps* = -dK*/dt*, enstrophy (provenance and
+#: normalisation in the file's header; shipped as package data, pyproject.toml)
+TGV_REFERENCE_FILE = "tgv3d_re1600_spectral512.dat"
+#: the peak of eps* in the full reference file (every 0.01): its largest row, 0.01285753 at t = 8.97 (the stored
+#: subsample reproduces it by a parabola through its largest row and neighbours: 0.0128571 at 8.973; tests)
+TGV_DNS_PEAK = 0.01285753
+TGV_DNS_PEAK_TIME = 8.97
+#: the window of the dissipation comparison (convective times): eps(t) on [0, min(t reached, 10)]
+TGV_L2_T_MAX = 10.0
 #: the periodic box length of taylor_green_3d
 TWO_PI = 2.0 * np.pi
 #: a periodic width must hold this many particle layers (the grid needs a box longer than twice the support,
@@ -52,6 +63,63 @@ def tgv3d_initial_dissipation(nu: float) -> float:
     the enstrophy Omega = <|omega|^2> / 2 = 3/8 (each of the six non-zero derivatives of u and v is a product of
     three sines/cosines, mean square 1/8: <|grad u|^2> = 6/8 = 3/4). At Re = 1600: 4.6875e-4."""
     return 2.0 * nu * 3.0 / 8.0
+
+
+@functools.lru_cache(maxsize=1)
+def tgv3d_reference() -> np.ndarray:
+    """The stored spectral DNS table (rows t, K*, eps*, enstrophy; read once). K* = <|u|^2>/2 per unit volume with
+    U0 = L = 1, the same normalisation as the run's E = sum m |u|^2 / 2 / (rho0 (2 pi)^3)."""
+    text = resources.files(__package__).joinpath(TGV_REFERENCE_FILE).read_text()
+    table = np.loadtxt(text.splitlines())
+    table.setflags(write=False)
+    return table
+
+
+def tgv3d_dissipation_errors(t, E, t_max: float = TGV_L2_T_MAX) -> dict:
+    """The dissipation errors of a kinetic-energy history E(t) (per unit volume, E(0) = 1/8) against the spectral
+    DNS (tgv3d_reference), and the measures that go with them.
+
+    eps(t) = -dE/dt by the central difference over each interval of the series, at its midpoint:
+    eps_k = -(E_{k+1} - E_k) / (t_{k+1} - t_k) at (t_k + t_{k+1}) / 2 (second order in the interval, which is the
+    diagnostics interval of the run: diag_every steps). No other smoothing: the acoustic oscillation of a
+    weakly-compressible E(t) stays in eps (it is an error of the run against the incompressible DNS).
+
+    dissipation_l2 = sqrt(sum_k dt_k (eps_k - eps_ref(m_k))^2 / sum_k dt_k eps_ref(m_k)^2) over the intervals in
+    [0, T], T = min(last sample, t_max): the relative L2 norm of the error of eps(t) on [0, T] (midpoint rule;
+    eps_ref linearly interpolated from the 0.05 table, 4e-4 of the peak at most). The domain is reported as the
+    measure dissipation_l2_until = T: on a run that stops before t = 10 it is the L2 on [0, T] only (early times,
+    mostly the weakly-compressible start-up: 0.55 over 4 steps at dx = 2 pi / 15), not comparable with [0, 10].
+
+    dissipation_peak_error = |max eps / 0.01285753 - 1| (relative) and dissipation_peak_time_error =
+    |t(max eps) - 8.97| (absolute, convective times), the maximum over every interval of the series (not only
+    [0, 10]), NaN unless the series reaches t = 10 (before that the maximum is only that of the part run).
+
+    initial_dissipation_error = |eps_0 / (3 nu / 4) - 1| is the case's (it needs nu) and is not computed here."""
+    t = np.asarray(t, dtype=float)
+    E = np.asarray(E, dtype=float)
+    ref = tgv3d_reference()
+    nan = float("nan")
+    out = {"dissipation_l2": nan, "dissipation_peak_error": nan, "dissipation_peak_time_error": nan,
+           "dissipation_peak": nan, "dissipation_peak_time": nan, "dissipation_l2_until": nan,
+           "kinetic_energy_end": float(E[-1]) if len(E) else nan}
+    if len(t) < 2 or not np.all(np.diff(t) > 0):
+        return out
+    dt = np.diff(t)
+    eps = -np.diff(E) / dt
+    tm = 0.5 * (t[1:] + t[:-1])
+    k = int(np.argmax(eps))
+    out["dissipation_peak"], out["dissipation_peak_time"] = float(eps[k]), float(tm[k])
+    if t[-1] >= TGV_L2_T_MAX * (1 - 1e-9):
+        out["dissipation_peak_error"] = float(abs(eps[k] / TGV_DNS_PEAK - 1.0))
+        out["dissipation_peak_time_error"] = float(abs(tm[k] - TGV_DNS_PEAK_TIME))
+    T = min(float(t[-1]), float(t_max))
+    inside = t[1:] <= T * (1 + 1e-12)
+    if inside.any():
+        e_ref = np.interp(tm[inside], ref[:, 0], ref[:, 2])
+        w = dt[inside]
+        out["dissipation_l2"] = float(np.sqrt(np.sum(w * (eps[inside] - e_ref) ** 2) / np.sum(w * e_ref**2)))
+        out["dissipation_l2_until"] = float(t[1:][inside][-1])
+    return out
 
 
 def _periodic_count(name: str, dx: float, length: float, what: str) -> int:
@@ -99,48 +167,35 @@ def _tg3_setup(p):
 
 
 def _tg3_errors(res, p):
-    """E(t) = kinetic_energy / (rho0 (2 pi)^3) (per unit volume, E(0) = 1/8 for the continuous field) from the
-    diagnostics series (diag_every sets the sampling); eps = -dE/dt by differences between successive samples, at
-    the interval midpoints.
+    """E(t) = kinetic_energy / (rho0 (2 pi)^3) from the diagnostics series (diag_every sets the sampling): the
+    kinetic energy sum m |u|^2 / 2 is mass-weighted (m = rho dx^3 with rho from p0 through the Tait EOS), so E is
+    the workshop's K* = <|u|^2> / 2 up to the density variation (total mass / (rho0 (2 pi)^3) - 1 = -5.3e-6 at
+    c0 = 10, E(0) = 0.125 (1 - 3.8e-6) on the lattice, at any n).
 
-    initial_dissipation_error (primary) = |eps(0+) / eps_exact(0) - 1| with eps(0+) from the first diagnostics
-    interval and eps_exact(0) = 2 nu Omega(0) = 3 nu / 4 (exact: at t = 0 the flow is solenoidal, so the pressure
-    work vanishes and the energy decays at the viscous rate only). It is the primary error because it exists on
-    any run, however small or short — the DNS comparison needs t >= 10, thousands of steps at 64^3 and more.
-    Over a first interval of length t1 it carries an O(t1) bias from the curvature of E(t) and the start of the
-    acoustic exchange (keep t1 << 1: a few steps).
+    dissipation_l2 (primary), dissipation_peak_error, dissipation_peak_time_error: tgv3d_dissipation_errors (eps by
+    central differences over the diagnostics intervals; L2 on [0, min(t reached, 10)], that upper end reported as
+    the measure dissipation_l2_until).
 
-    dissipation_peak_error = |max eps / 0.0127 - 1| and dissipation_peak_time_error = |t(max eps) - 9.0| against
-    the peak of the 512^3 spectral DNS (Brachet et al. 1983; van Rees et al. 2011; DeBonis 2013), NaN unless the
-    run reaches t >= 10 (before that the maximum of eps is only that of the part run). A full L2 of eps(t) over
-    [0, 10] needs the DNS table eps(t); it is not in this repository (the stored copies that were found were
-    git-LFS pointers, not data), so it is not reported: no reference values are invented here.
-    Measures: dissipation_peak, dissipation_peak_time (over the part run), kinetic_energy_end (E at the end)."""
+    initial_dissipation_error = |eps(0+) / eps_exact(0) - 1| with eps(0+) from the first diagnostics interval and
+    eps_exact(0) = 2 nu Omega(0) = 3 nu / 4 (exact: at t = 0 the flow is solenoidal, so the pressure work vanishes
+    and the energy decays at the viscous rate only). Over a first interval of length t1 it carries an O(t1) bias
+    from the curvature of E(t) and the start of the acoustic exchange (keep t1 << 1: diag_every = 1, a few steps).
+    Measures: dissipation_peak, dissipation_peak_time (over the part run), dissipation_l2_until,
+    kinetic_energy_end (E at the end)."""
     d = res.diagnostics
     t = np.asarray(d["t"], dtype=float)
     E = np.asarray(d["kinetic_energy"], dtype=float) / (1.0 * TWO_PI**3)
+    out = tgv3d_dissipation_errors(t, E)
     nu = 1.0 / float(p["Re"])
-    nan = float("nan")
-    if len(t) >= 2 and t[1] > t[0]:
-        eps = -np.diff(E) / np.diff(t)
-        tm = 0.5 * (t[1:] + t[:-1])
-        k = int(np.argmax(eps))
-        peak, t_peak = float(eps[k]), float(tm[k])
-        init = float(abs(eps[0] / tgv3d_initial_dissipation(nu) - 1.0))
-    else:
-        peak = t_peak = init = nan
-    done = len(t) and t[-1] >= 10.0 * (1 - 1e-9)
-    return {"initial_dissipation_error": init,
-            "dissipation_peak_error": float(abs(peak / TGV_DNS_PEAK - 1.0)) if done else nan,
-            "dissipation_peak_time_error": float(abs(t_peak - TGV_DNS_PEAK_TIME)) if done else nan,
-            "dissipation_peak": peak, "dissipation_peak_time": t_peak,
-            "kinetic_energy_end": float(E[-1]) if len(E) else nan}
+    out["initial_dissipation_error"] = (float(abs(-(E[1] - E[0]) / (t[1] - t[0]) / tgv3d_initial_dissipation(nu)
+                                                  - 1.0)) if len(t) >= 2 and t[1] > t[0] else float("nan"))
+    return out
 
 
 TAYLOR_GREEN_3D = CaseSpec(
     name="taylor_green_3d", scheme="wcsph",
-    summary="3-D periodic Taylor-Green vortex, Re = 1600: initial dissipation (exact 3 nu/4), peak of -dE/dt "
-            "against the spectral DNS (0.0127 near t = 9)",
+    summary="3-D periodic Taylor-Green vortex, Re = 1600: eps(t) = -dE/dt against the 512^3 spectral DNS (L2 on "
+            "[0, 10], peak 0.01286 at t = 8.97), initial dissipation (exact 3 nu/4)",
     params={"dx": (TWO_PI / 32, "particle spacing (must divide 2 pi)"), "t_end": (10.0, "end time"),
             "Re": Param(1600.0, "Reynolds number (U = L = 1, nu = 1 / Re)", float, gt=0.0),
             "c0": Param(10.0, "artificial sound speed (10 U)", float, gt=0.0),
@@ -151,10 +206,12 @@ TAYLOR_GREEN_3D = CaseSpec(
             "shifting": Param(True, "delta+ particle shifting", bool),
             "density": Param("continuity", "continuity or summation", str, choices=("continuity", "summation"))},
     check=_tg3_check, setup=_tg3_setup, errors=_tg3_errors,
-    error_names=("initial_dissipation_error", "dissipation_peak_error", "dissipation_peak_time_error"),
-    measure_names=("dissipation_peak", "dissipation_peak_time", "kinetic_energy_end"),
-    primary="initial_dissipation_error",
-    reference="Brachet et al. (1983); van Rees et al. (2011); DeBonis (2013); docs/cases-3d.md")
+    error_names=("dissipation_l2", "dissipation_peak_error", "dissipation_peak_time_error",
+                 "initial_dissipation_error"),
+    measure_names=("dissipation_peak", "dissipation_peak_time", "dissipation_l2_until", "kinetic_energy_end"),
+    primary="dissipation_l2",
+    reference="512^3 spectral DNS, 1st International Workshop on High-Order CFD Methods, case C3.5 "
+              "(https://cfd.ku.edu/hiocfd/data.tgz; schemes/wcsph/tgv3d_re1600_spectral512.dat); docs/cases-3d.md")
 
 
 # ---------------------------------------------------------------------------------------------- hydrostatic 3-D
