@@ -70,7 +70,7 @@ SCHEME = SchemeSpec(
         "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
                                              "taylor (the ALE correction f += grad f . d of u and rho', the "
                                              "renormalised gradient, off where the correction matrix falls back at "
-                                             "a free surface; mass exact, momentum not: docs/validation.md §2)", str,
+                                             "a free surface; mass exact, momentum not: docs/validation.md §2.9)", str,
                                      choices=SHIFTING_CORRECTIONS),
         "row_sum_iterations": Param(20, "row-sum corrected operators (lacome_consistent): warm-started CG iterations "
                                         "per right-hand side", int, low=1),
