@@ -14,11 +14,12 @@ G_ij between the pair:
   Z* = max(Z_i, Z_j), h*_i = max(0, H_i - Z*), momentum in difference form. Exact at rest including
   emerged bumps, positive depths under dt sum_j 2 w_j |dW_ij| lambda_ij <= 1 (forward Euler). Rusanov or HLL.
 
-First order, or second order with MUSCL reconstruction of (H, q) at the pair midpoint (minmod limiter on
-the `reconstruction` operator's gradient) and SSP-RK2. Particles fixed (Eulerian) or moving with the flow
-(Lagrangian, v0 = u, weights dw_i/dt = w_i sum_j w_j (u_j - u_i) dW_ij). Boundaries by mirror ghost
-particles: walls (q -> -q), inflow discharge, outflow depth, transmissive; or periodic. dt adapts to the
-pair spectral radius, reduced on the device (no atomics, no host synchronisation inside a chunk).
+First order, or second order with MUSCL reconstruction of (H, q) (wb_x) or (H, u) (hydrostatic) at the pair
+midpoint (parameter `limiter`, MC by default, on the `reconstruction` operator's gradient) and SSP-RK2.
+Particles fixed (Eulerian) or moving with the flow (Lagrangian, v0 = u, weights dw_i/dt = w_i sum_j w_j (u_j -
+u_i) dW_ij). Boundaries by mirror ghost particles: walls (q -> -q), inflow discharge, outflow depth,
+transmissive; or periodic. dt adapts to the pair spectral radius, reduced on the device (no atomics, no host
+synchronisation inside a chunk).
 
 Modules: :mod:`.fluxes` (numerical fluxes and forms), :mod:`.passes` (the kernels), :mod:`.setup` (what a case
 hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.cases` (the verification cases).
