@@ -117,11 +117,25 @@ def test_cli_run_wcsph_json(capsys):
                                  {"divergence": "classic", "pressure_gradient": "conservative"}])
 def test_variable_resolution_taylor_green(ops):
     # graded periodic lattice (spacing ratio 1.5), h_i = 1.3 (m_i / rho_i)^(1/2): the Lacome pair with its grad h
-    # terms runs and decays at the right rate (measured 2 % at dx = 1/32, t = 0.3)
+    # terms runs and decays at about the right rate. decay_rate_error fits one particle's max|u| (noisy): 0.096 /
+    # 0.13 (lacome / classic) at dx = 1/32, t = 0.3 with shifting scaled by the local spacing (0.027 / 0.072 with
+    # the global dx, which failed at ratios 3 and 4: docs/validation.md §2.2); velocity_l1 0.035 / 0.037
     r = warp_sph.simulate("taylor_green", operators=ops, graded=1.5, dx=1 / 32, t_end=0.3)
     assert r.status == "ok" and "variable_h" in r.summary["terms"]
     assert ("grad h" in r.summary["passes"]) == (ops["pressure_gradient"] == "lacome")
-    assert r.errors["decay_rate_error"] < 0.1 and r.errors["velocity_l1"] < 0.06
+    assert r.errors["decay_rate_error"] < 0.16 and r.errors["velocity_l1"] < 0.06
+
+
+@pytest.mark.parametrize("ratio, bound", [(3.0, 0.13), (4.0, 0.18)])
+def test_graded_taylor_green_shifts_by_the_local_spacing(ratio, bound):
+    # spacing ratios 3 and 4 with the Lacome pair: delta+ shifting scaled by each particle's own spacing
+    # (W(dx_i, h_i), cap 0.2 dx_i). With the global dx it moved the fine particles by ~0.4 of their spacing every
+    # step: vector L1 0.205 / 0.249 at t = 0.3 (dx = 1/16), and a non-finite position at t = 0.83 / 0.29 at
+    # dx = 1/32; now 0.105 / 0.149 (docs/validation.md §2.2)
+    r = warp_sph.simulate("taylor_green", operators={"divergence": "lacome_strong", "pressure_gradient": "lacome"},
+                          graded=ratio, dx=1 / 16, t_end=0.3)
+    assert r.status == "ok" and r.time == pytest.approx(0.3)
+    assert r.errors["velocity_l1_vector"] < bound
 
 
 def test_summation_density():

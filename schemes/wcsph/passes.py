@@ -333,6 +333,9 @@ def shifting_args(dtype: str):
         clock: wp.array(dtype=T)
         U: T
         dx: T
+        # > 0 (variable h): the reference spacing of particle i is its own, h_i / hf, in W(dx_i, h_i) and the
+        # cap; 0 (uniform h, the default of a struct left unset): the global dx
+        hf: T
         rho0: T
         m: wp.array(dtype=T)
         rho: wp.array(dtype=T)
@@ -346,8 +349,12 @@ def shifting_args(dtype: str):
 def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_surface: bool,
                     differentiable: bool = False):
     """delta+ SPH particle shifting (Sun et al. 2017): dx_i = -4 dt U h sum_j [1 + R (W_ij/W(dx))^4] gradW_ij V_j,
-    R = 0.2 (CFL Ma (2h)^2 with CFL Ma = dt U / h). With a free surface the normal part is removed where the
-    position divergence sum_j V_j (x_j - x_i).gradW_ij falls below d - 0.5 (normal: -sum_j V_j gradW_ij)."""
+    R = 0.2 (CFL Ma (2h)^2 with CFL Ma = dt U / h). dx is the particle's own spacing: the global dx on uniform h,
+    dx_i = h_i / h_factor on variable h (args.hf > 0), in W(dx_i) and in the cap 0.2 dx_i; the global dx there made
+    W_ij / W(dx) of a fine particle (dx_i = dx / 2.5 at ratio 4) 10^4 times too large, (.)^4 10^17, and moved a
+    third of the particles by 0.2 dx = half their own spacing every step (docs/validation.md §2.2). With a free
+    surface the normal part is removed where the position divergence sum_j V_j (x_j - x_i).gradW_ij falls below
+    d - 0.5 (normal: -sum_j V_j gradW_ij)."""
     T, vec, _ = warp_types(dtype)
     kf = kernel_functions(kernel, dim, dtype)
     g_w = factory.pair_gradient_func(kernel, dim, dtype, "mean_h", False, False)
@@ -356,6 +363,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
     @wp.struct
     class Acc:
         h: T
+        dx: T
         Wdx: T
         s: vec
         m0: vec
@@ -365,7 +373,10 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
     def init(a: Args, i: int):
         acc = Acc()
         acc.h = a.h[i]
-        acc.Wdx = kf.W(a.dx, acc.h)
+        acc.dx = a.dx
+        if a.hf > T(0.0):
+            acc.dx = acc.h / a.hf
+        acc.Wdx = kf.W(acc.dx, acc.h)
         return acc
 
     @wp.func
@@ -388,7 +399,7 @@ def shifting_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, free_sur
                 if nm > T(0.0):
                     nrm = -acc.m0 / nm
                     d = d - wp.dot(d, nrm) * nrm
-        lim = T(0.2) * a.dx  # never move a particle by more than a fifth of the spacing in one step
+        lim = T(0.2) * acc.dx  # never move a particle by more than a fifth of its spacing in one step
         ld = wp.length(d)
         if ld > lim:
             d = d * (lim / ld)

@@ -410,6 +410,7 @@ class WCSPHSolver(TankSolver):
                 self.rho.reshape((self.n, 1)), self.grad_rho2
         s = self.shift_args = passes.shifting_args(self.dtype)()
         s.clock, s.U, s.dx, s.rho0 = self.clock.clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
+        s.hf = T(self.hf) if self.setup.variable_h else T(0.0)  # variable h: each particle's own spacing
         s.m, s.rho, s.h, s.out = self.m, self.rho, self.h, self.shift_dx
         if self.shift_corr is not None:
             c = self.shift_corr_args = correction_args(self.dtype)()
