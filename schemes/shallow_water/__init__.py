@@ -15,7 +15,8 @@ G_ij between the pair:
   emerged bumps, positive depths under dt sum_j 2 w_j |dW_ij| lambda_ij <= 1 (forward Euler). Rusanov or HLL.
 
 First order, or second order with MUSCL reconstruction of (H, q) (wb_x) or (H, u) (hydrostatic) at the pair
-midpoint (parameter `limiter`, MC by default, on the `reconstruction` operator's gradient) and SSP-RK2.
+midpoint (parameter `limiter`: MC in the hydrostatic form, minmod in wb_x by default, on the
+`reconstruction` operator's gradient) and SSP-RK2.
 Particles fixed (Eulerian) or moving with the flow (Lagrangian, v0 = u, weights dw_i/dt = w_i sum_j w_j (u_j -
 u_i) dW_ij). Boundaries by mirror ghost particles: walls (q -> -q), inflow discharge, outflow depth,
 transmissive; or periodic. dt adapts to the pair spectral radius, reduced on the device (no atomics, no host
@@ -49,9 +50,11 @@ SCHEME = SchemeSpec(
         "flux_function": Param("rusanov", "rusanov or hll (hll with form=hydrostatic)", str,
                                choices=tuple(FLUX_FUNCTIONS)),
         "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL, SSP-RK2)", int, choices=(1, 2)),
-        "limiter": Param("mc", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
-                         " (minmod clips the smooth tip of a wet/dry front: Ritter front 5 % behind at dx 0.0125)",
-                         str, choices=tuple(LIMITERS)),
+        "limiter": Param("auto", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
+                         ", or auto: mc with the hydrostatic form (minmod clips the smooth tip of a wet/dry front: "
+                         "Ritter front 5 % behind at dx 0.0125, mc 3.2 %), minmod with wb_x (mc leaves "
+                         "bump_transcritical unsteady and the jittered Stoker's order below 0.5; docs/validation.md "
+                         "§1)", str, choices=("auto",) + tuple(LIMITERS)),
         "reconstruct": Param("auto", "what MUSCL reconstructs beside the surface H (order 2): discharge (H, q), "
                                      "velocity (H, u), or auto (velocity with the hydrostatic form, where a thin "
                                      "film's u = q / h from separately limited h and q would run ahead of a wet/dry "

@@ -295,7 +295,7 @@ class ShallowWaterAdjoint:
         self.order = s.order
         p = s.params
         self.fluxk = flux_kernel_ad(s.spec.name, s.kname, s.dtype, s.setup.periodic, s.form, p["flux_function"],
-                                    s.order, p["limiter"], s.variable)
+                                    s.order, s.limiter, s.variable)
         (self.k_conserved, self.k_bed, self.k_fill, self.k_stage, k_pack_Hq, self.k_pack_slope,
          k_pack_Hu) = elementwise_ad_kernels(s.dtype)
         self.variable = s.variable

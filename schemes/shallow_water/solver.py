@@ -67,7 +67,7 @@ def check_operators(ops: dict, params: dict) -> None:
     check_choice("form", params["form"], ("auto",) + tuple(FORMS))
     check_choice("flux_function", params["flux_function"], tuple(FLUX_FUNCTIONS))
     check_choice("order", params["order"], (1, 2))
-    check_choice("limiter", params["limiter"], tuple(LIMITERS))
+    check_choice("limiter", params["limiter"], ("auto",) + tuple(LIMITERS))
     check_choice("reconstruct", params["reconstruct"], ("auto",) + tuple(RECONSTRUCTED))
 
 
@@ -163,9 +163,12 @@ class ShallowWaterSolver(Solver):
         if variable == "auto":
             variable = "velocity" if self.form == "hydrostatic" else "discharge"
         self.variable = variable if order == 2 else "discharge"
+        self.limiter = params["limiter"]
+        if self.limiter == "auto":  # measured per form (docs/validation.md §1): MC at a wet/dry front, minmod in wb_x
+            self.limiter = "mc" if self.form == "hydrostatic" else "minmod"
         self.pack_Hq = pack_Hu if self.variable == "velocity" else pack_Hq
         self.fluxk = passes.flux_kernel(spec.name, kname, dtype, self.setup.periodic, self.form,
-                                        params["flux_function"], order, self.lagrangian, params["limiter"],
+                                        params["flux_function"], order, self.lagrangian, self.limiter,
                                         self.variable)
         periodic = (self.setup.periodic,)
         rec = operator_info(self.operators["reconstruction"])
@@ -378,7 +381,7 @@ class ShallowWaterSolver(Solver):
                  if on]
         return {"dim": 1, "pairs": pairs, "form": self.form, "flux_function": self.params["flux_function"],
                 "order": self.order, "lagrangian": self.lagrangian,
-                "muscl": f"{self.params['limiter']} limiter on (H, {'u' if self.variable == 'velocity' else 'q'})"
+                "muscl": f"{self.limiter} limiter on (H, {'u' if self.variable == 'velocity' else 'q'})"
                 if self.order == 2 else "none (order 1)",
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})", "terms": terms,
                 "ghost_particles": self.ng, "correction_fallbacks": self.fallbacks, "cfl": self.cfl,
