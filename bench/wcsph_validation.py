@@ -22,6 +22,7 @@ VARIANTS = {
     "morris": {"viscosity": "morris"},  # the default pairing with the unnormalised Laplacian (before issue 11)
     "renormalised": {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"},
     "lacome": {"divergence": "lacome_strong", "pressure_gradient": "lacome"},
+    "classic": {"divergence": "classic", "pressure_gradient": "conservative"},
 }
 #: table -> (case, parameters, resolutions, errors shown, measures shown)
 TABLES = {
