@@ -97,11 +97,9 @@ def _tg_errors(res, p):
             "decay_rate": fit, "decay_rate_exact": b, "decay_rate_error": abs(fit - b) / abs(b)}
 
 
-TAYLOR_GREEN = CaseSpec(
-    name="taylor_green", scheme="wcsph",
-    summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",
-    params={"dx": (0.02, "particle spacing"), "t_end": (1.0, "end time"),
-            "Re": Param(100.0, "Reynolds number (U=L=1)", float, gt=0.0),
+def vortex_params(Re: float) -> dict:
+    """The physics parameters of the periodic Taylor-Green vortices (taylor_green; taylor_green_3d at Re = 1600)."""
+    return {"Re": Param(Re, "Reynolds number (U = L = 1, nu = 1 / Re)", float, gt=0.0),
             "c0": Param(10.0, "artificial sound speed (10 U)", float, gt=0.0),
             "gamma": Param(7.0, "EOS exponent", float, gt=0.0),
             "alpha": Param(0.0, "Monaghan artificial viscosity", float, low=0.0),
@@ -109,7 +107,13 @@ TAYLOR_GREEN = CaseSpec(
             "p_bg": Param(0.0, "background pressure (keeps p > 0 against the tensile instability)", float, low=0.0),
             "shifting": Param(True, "delta+ particle shifting (regularises the Lagrangian particle distribution)",
                               bool),
-            "density": Param("continuity", "continuity or summation", str, choices=("continuity", "summation")),
+            "density": Param("continuity", "continuity or summation", str, choices=("continuity", "summation"))}
+
+
+TAYLOR_GREEN = CaseSpec(
+    name="taylor_green", scheme="wcsph",
+    summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",
+    params={"dx": (0.02, "particle spacing"), "t_end": (1.0, "end time"), **vortex_params(100.0),
             "graded": Param(1.0, "> 1: variable resolution (graded lattice, spacing ratio), h_i from the volume",
                             float, low=1.0)},
     check=lambda p: _fits("taylor_green", p["dx"], 1.0, "the periodic box"),

@@ -24,8 +24,8 @@ import numpy as np
 
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
-from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, DIFFUSION,
-                    _db_errors, _fits, _hs_errors, _jitter)
+from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, _db_errors, _fits,
+                    _hs_errors, _jitter, vortex_params)
 from .setup import WCSPHSetup, block, walls_around
 
 #: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
@@ -197,14 +197,7 @@ TAYLOR_GREEN_3D = CaseSpec(
     summary="3-D periodic Taylor-Green vortex, Re = 1600: eps(t) = -dE/dt against the 512^3 spectral DNS (L2 on "
             "[0, 10], peak 0.01286 at t = 8.97), initial dissipation (exact 3 nu/4)",
     params={"dx": (TWO_PI / 32, "particle spacing (must divide 2 pi)"), "t_end": (10.0, "end time"),
-            "Re": Param(1600.0, "Reynolds number (U = L = 1, nu = 1 / Re)", float, gt=0.0),
-            "c0": Param(10.0, "artificial sound speed (10 U)", float, gt=0.0),
-            "gamma": Param(7.0, "EOS exponent", float, gt=0.0),
-            "alpha": Param(0.0, "Monaghan artificial viscosity", float, low=0.0),
-            "diffusion": Param("none", "none, molteni or antuono", str, choices=DIFFUSION),
-            "p_bg": Param(0.0, "background pressure (keeps p > 0 against the tensile instability)", float, low=0.0),
-            "shifting": Param(True, "delta+ particle shifting", bool),
-            "density": Param("continuity", "continuity or summation", str, choices=("continuity", "summation"))},
+            **vortex_params(1600.0)},
     check=_tg3_check, setup=_tg3_setup, errors=_tg3_errors,
     error_names=("dissipation_l2", "dissipation_peak_error", "dissipation_peak_time_error",
                  "initial_dissipation_error"),
