@@ -95,24 +95,30 @@ class _Chain:
 
     def nbytes(self) -> tuple:
         """(bytes of the arrays the tapes read and write, bytes of their gradients)."""
-        seen, grads = {}, {}
+        return tape_nbytes(s for s in self.segments if isinstance(s, wp.Tape))
 
-        def visit(a):
-            if isinstance(a, wp.array):
-                if a.ptr is not None:
-                    seen[(a.ptr, a.capacity)] = a.capacity
-                if a.grad is not None and a.grad.ptr is not None:
-                    grads[(a.grad.ptr, a.grad.capacity)] = a.grad.capacity
-            elif wp._src.types.is_struct(a):
-                for name in a._cls.vars:
-                    visit(getattr(a, name))
 
-        for s in self.segments:
-            if isinstance(s, wp.Tape):
-                for launch in s.launches:
-                    for a in list(launch[3]) + list(launch[4]):
-                        visit(a)
-        return int(sum(seen.values())), int(sum(grads.values()))
+def tape_nbytes(tapes) -> tuple:
+    """(bytes of the distinct arrays the tapes' launches read and write, struct fields included, bytes of their
+    gradients)."""
+    seen, grads = {}, {}
+
+    def visit(a):
+        if isinstance(a, wp.array):
+            if a.ptr is not None:
+                seen[(a.ptr, a.capacity)] = a.capacity
+            if a.grad is not None and a.grad.ptr is not None:
+                grads[(a.grad.ptr, a.grad.capacity)] = a.grad.capacity
+        elif wp._src.types.is_struct(a):
+            for name in a._cls.vars:
+                visit(getattr(a, name))
+
+    for tape in tapes:
+        for launch in tape.launches:
+            if not callable(launch):
+                for a in list(launch[3]) + list(launch[4]):
+                    visit(a)
+    return int(sum(seen.values())), int(sum(grads.values()))
 
 
 class _Recorder:

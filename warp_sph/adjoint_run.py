@@ -38,6 +38,7 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
+from .adjoint import tape_nbytes
 from .errors import InputError
 from .simulation import build_solver
 
@@ -70,23 +71,7 @@ class RunGradient:
 
 def _tape_bytes(tape) -> int:
     """Bytes of the distinct arrays a tape's launches read and write, and of their adjoints."""
-    seen = {}
-
-    def visit(a):
-        if isinstance(a, wp.array):
-            if a.ptr is not None:
-                seen[(a.ptr, a.capacity)] = a.capacity
-            if a.grad is not None and a.grad.ptr is not None:
-                seen[(a.grad.ptr, a.grad.capacity)] = a.grad.capacity
-        elif wp._src.types.is_struct(a):
-            for name in a._cls.vars:
-                visit(getattr(a, name))
-
-    for launch in tape.launches:
-        if not callable(launch):
-            for a in list(launch[3]) + list(launch[4]):
-                visit(a)
-    return int(sum(seen.values()))
+    return sum(tape_nbytes([tape]))
 
 
 def _steps_of(loss_at, steps: int) -> tuple:

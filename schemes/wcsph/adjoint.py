@@ -142,8 +142,6 @@ class State:
     """The state after a step: positions, velocities and density deviations of the fluid particles, and the rates
     of the last evaluation (position Verlet's half step reads them)."""
 
-    names = ("x", "v", "rho", "dv", "drho")
-
     def __init__(self, x, v, rho, dv, drho, bound=None):
         self.x, self.v, self.rho, self.dv, self.drho = x, v, rho, dv, drho
         self.bound = bound  # the last evaluation's dt bound (not differentiated: the next verlet dt)
@@ -165,8 +163,8 @@ class _Stepper:
     """The solver protocol an integrator object drives (warp_sph.integrators), over rebound arrays: every update
     writes a new array (recorded on the tape when one is given), nothing is overwritten."""
 
-    def __init__(self, model, st: State, dt, t: float, tape):
-        self.m, self.tape, self.t = model, tape, t
+    def __init__(self, model, st: State, dt, tape):
+        self.m, self.tape = model, tape
         self.dt_given = dt
         self.dt = None
         self.cur = {"x": st.x, "v": st.v, "rho": st.rho}
@@ -337,7 +335,7 @@ class WCSPHAdjoint:
 
     def defaults(self) -> dict:
         """The case's values of the inputs (numpy, the case's order)."""
-        s, nf, d = self.s, self.nf, self.dim
+        s = self.s
         f = s.fields()
         return {"velocity": f["velocity"], "density": f["density"], "positions": f["x"],
                 "nu": float(s.setup.nu), "alpha": float(s.setup.alpha), "c0": float(s.setup.c0),
@@ -510,7 +508,7 @@ class WCSPHAdjoint:
         """One step from `st` recorded on `tape` (None: not recorded) into new arrays: (state, dt). dt None
         chooses it as the solver does (from the last evaluation's bound for position Verlet)."""
         s = self.s
-        run = _Stepper(self, st, dt, t, tape)
+        run = _Stepper(self, st, dt, tape)
         s.integrator.step(run)
         x = run.cur["x"]
         if self.shiftk is not None:  # delta+ shifting after the step (WCSPHSolver.end_of_step)
