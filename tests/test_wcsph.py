@@ -415,3 +415,37 @@ def test_taylor_shift_correction_run_option_and_refusals():
         warp_sph.simulate("taylor_green", dx=1 / 16, t_end=0.01, shifting_correction="taylr")
     with pytest.raises(InputError, match="shifting_correction=none"):
         warp_sph.build_solver("taylor_green", dx=1 / 16, shifting_correction="taylor").adjoint_model()
+
+
+def test_free_surface_shift_has_no_normal_part_over_the_surface_band():
+    # issue 11 (free-surface shifting): the normal part of the delta+ shift is removed over the surface band, the
+    # surface row (position divergence below d - 0.5) and every particle with a surface particle in its support,
+    # i.e. every truncated support; on the surface row alone the rows beneath kept an outward shift (-grad C points
+    # out of the fluid) and a tank at rest drifted (docs/validation.md §2.9). Tank at rest, lattice, dx = 0.05:
+    s = warp_sph.build_solver("hydrostatic", dx=0.05, shifting=True)
+    assert s.passes()[-2:] == ["surface indicator", "shifting"]
+    nf, dx, h = s.nf, 0.05, 1.3 * 0.05
+    s.clock.clock.assign(np.array([0.0, 1e-3, 1e-3]))  # [t, dt, last dt]: the shift is 4 dt U h grad C
+    s.grid.build(s.x)
+    s.surfk.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
+    surf = s.surf.numpy()[:nf]
+    y = s.x.numpy()[:nf, 1]
+    top = y.max()
+    assert np.array_equal(surf == 1, y > top - 0.5 * dx)  # the surface row, and only it, is found
+    s.shiftk.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
+    d = s.shift_dx.numpy()[:nf, :2].copy()
+    raw = passes_module().shifting_kernel("wendland_c2", 2, "float64", (False, False), False)
+    raw.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))  # the same shift, no surface treatment
+    d_raw = s.shift_dx.numpy()[:nf, :2]
+    xs = s.x.numpy()[:nf, 0]
+    band = y > top - 2 * h - 1e-9  # the rows that see the surface row
+    mid = band & (xs > 2 * h) & (xs < 2.0 - 2 * h)  # away from the side walls, where the normal is vertical
+    beneath = mid & (y < top - 0.5 * dx) & (y > top - 1.5 * dx)  # the second row (the third's support is full)
+    assert beneath.sum() >= 30 and d_raw[beneath, 1].min() > 1e-3 * dx  # its raw shift: outward (measured 3.6e-3 dx)
+    assert np.abs(d[mid, 1]).max() <= 1e-15 * dx  # normal (vertical) part gone over the band
+    np.testing.assert_allclose(d[~band], d_raw[~band], rtol=0, atol=1e-18)  # untouched below it
+
+
+def passes_module():
+    from warp_sph_schemes.wcsph import passes
+    return passes

@@ -93,8 +93,9 @@ class SPHALESolver(TankSolver):
         self._integration()
         self._args()
         self.load([self.fluxk, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.ghk,
-                   self.reck, self.momk, self.shiftk, self.derive, self.pack, self.copy_vec, *self.clock.kernels,
-                   *self.state_vector.kernels(), *(self.rowsum.kernels if self.rowsum is not None else [])])
+                   self.reck, self.momk, self.surfk, self.shiftk, self.derive, self.pack, self.copy_vec,
+                   *self.clock.kernels, *self.state_vector.kernels(),
+                   *(self.rowsum.kernels if self.rowsum is not None else [])])
         self.set_gravity(0.0)
         self.rates()
         self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.corr is not None else 0
@@ -142,6 +143,8 @@ class SPHALESolver(TankSolver):
         # tau = 0.25 h / c0 in place of dt, du = dx_shift / tau (its 0.2 dx cap per tau: |du| <= 0.8 dx c0 / h)
         self.shiftk = wcsph_passes.shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
             if self.setup.shifting else None
+        self.surfk = wcsph_passes.surface_indicator_kernel(kname, dim, dtype, periodic) \
+            if self.setup.shifting and self.setup.free_surface else None  # the band without the shift's normal part
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
             if visc.normalised and "laminar_viscosity" in terms else None
         (self.eos, _, _, self.copy_vec, _, self.health) = wcsph_elementwise.elementwise_kernels(dtype, dim, periodic)
@@ -177,6 +180,7 @@ class SPHALESolver(TankSolver):
         self.slope = wp.zeros((n if self.reck is not None else 1, 4), dtype=vec, device=device)
         self.no_vec = wp.zeros(1, dtype=vec, device=device)
         self.shift = wp.zeros(n if self.shiftk is not None else 1, dtype=vec, device=device)
+        self.surf = wp.zeros(n if self.surfk is not None else 1, dtype=wp.int32, device=device)  # walls stay 0
         self.tau = 0.25 * self.hval / self.setup.c0
         self.tau_clock = wp.array(np.array([0.0, self.tau, self.tau, 0.0]).astype(numpy_dtype(self.dtype)), dtype=T,
                                   device=device)
@@ -230,7 +234,7 @@ class SPHALESolver(TankSolver):
         if self.shiftk is not None:
             s = self.shift_args = wcsph_passes.shifting_args(self.dtype)()
             s.clock, s.U, s.dx, s.rho0 = self.tau_clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
-            s.m, s.rho, s.h, s.out = self.m, self.rho, self.h, self.shift
+            s.m, s.rho, s.h, s.surf, s.out = self.m, self.rho, self.h, self.surf, self.shift
         if self.momk is not None:
             mo = self.mom_args = moment_args(self.dtype, tensor)()
             mo.w, mo.n = self.w, self.lap_n
@@ -264,6 +268,8 @@ class SPHALESolver(TankSolver):
         if self.reck is not None:
             wp.launch(self.pack, dim=n, inputs=[nf, self.p, self.v, self.wall_v, self.recf], device=d)
             self.reck.launch(grid, x, h, self.rec_args, (0, nf))
+        if self.surfk is not None:
+            self.surfk.launch(grid, x, h, self.shift_args, (0, nf))
         if self.shiftk is not None:
             self.shiftk.launch(grid, x, h, self.shift_args, (0, nf))
         self.fluxk.launch(grid, x, h, self.flux_args, (0, nf))
@@ -312,6 +318,7 @@ class SPHALESolver(TankSolver):
             + (["correction matrix"] if self.corr else []) + (["grad h"] if self.ghk else []) \
             + (["correction matrix (own h)"] if self.corr_op else []) \
             + (["row-sum correction"] if self.rowsum else []) + (["MUSCL gradients"] if self.reck else []) \
+            + (["surface indicator"] if self.surfk else []) \
             + (["shifting (transport velocity)"] if self.shiftk else []) \
             + ["riemann fluxes"]
 

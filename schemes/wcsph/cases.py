@@ -343,7 +343,9 @@ def _db_errors(res, p):
     y < 2.5 dx above the first row, + dx/2: the edge of the fluid, not the centre of its last particle) against
     both of Martin & Moyce's n^2 = 2 series (9 points with T <= 3); front_edge_error_ko: the same against
     Koshizuka & Oka (1996); measures front_T1..3 (edge) and height_T1..3 (the residual column height at the left
-    wall: the highest centre in the first column + dx/2), all / a, at T = 1, 2, 3, for a converged reference."""
+    wall: the highest centre in the first column + dx/2), all / a, at T = 1, 2, 3, for a converged reference;
+    penetrated: the fluid particles whose centres lie outside the tank's walls (x or y < 0 or > the tank size) at
+    the end, a wall leak that the front and height measures do not show."""
     a, g, dx = float(p["a"]), float(p["g"]), float(p["dx"])
     d = res.diagnostics
     T = d["t"] * np.sqrt(2 * g / a)
@@ -353,6 +355,8 @@ def _db_errors(res, p):
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
+    x = np.asarray(res.fields["x"])[:, :2]
+    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > float(p["tank"]) * a), axis=1)))
     for k, Tk in enumerate(DB_TIMES, 1):
         ok = T[-1] >= Tk
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")
@@ -371,7 +375,7 @@ DAM_BREAK_PARAMS = {
     "nu": Param(0.0, "laminar viscosity", float, low=0.0),
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
-DAM_BREAK_MEASURES = ("T_end",) + tuple(f"{q}_T{k}" for q in ("front", "height") for k in (1, 2, 3))
+DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height") for k in (1, 2, 3))
 
 
 DAM_BREAK = CaseSpec(

@@ -228,7 +228,7 @@ class WCSPHSolver(TankSolver):
         self._integration()
         self._args()
         self.load([self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.grho,
-                   self.ghk, self.shiftk, self.sumk, self.h_kernel if self.setup.variable_h else None,
+                   self.ghk, self.surfk, self.shiftk, self.sumk, self.h_kernel if self.setup.variable_h else None,
                    self.shift_corr, self.shift_grad, self.shift_pack, self.shift_apply,
                    *self.clock.kernels, *self.state_vector.kernels(),
                    *(self.rowsum.kernels if self.rowsum is not None else [])])
@@ -306,6 +306,9 @@ class WCSPHSolver(TankSolver):
             if needs_grad_h else None
         self.shiftk = passes.shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
             if self.setup.shifting else None
+        # with a free surface, the surface row first: the shift's normal part is removed over its band
+        self.surfk = passes.surface_indicator_kernel(kname, dim, dtype, periodic) \
+            if self.setup.shifting and self.setup.free_surface else None
         # its passes: the correction matrix at the unshifted positions (with the free-surface fallback of the
         # operators: no correction where it falls back), one gradient pass over the K = dim + 1 fields (u, rho')
         self.shift_corr = correction_kernel(kname, dim, periodic, dtype, ordered=True, surface=surface) \
@@ -335,6 +338,7 @@ class WCSPHSolver(TankSolver):
         self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
                                   device)
         self.shift_dx = wp.zeros(n, dtype=vec, device=device)
+        self.surf = wp.zeros(n if self.surfk is not None else 1, dtype=wp.int32, device=device)  # walls stay 0
         if self.shift_corr is not None:  # scratch of the Taylor correction (rewritten before it is read)
             K = self.dim + 1
             self.shift_B = wp.zeros(n, dtype=mat, device=device)
@@ -411,7 +415,7 @@ class WCSPHSolver(TankSolver):
         s = self.shift_args = passes.shifting_args(self.dtype)()
         s.clock, s.U, s.dx, s.rho0 = self.clock.clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
         s.hf = T(self.hf) if self.setup.variable_h else T(0.0)  # variable h: each particle's own spacing
-        s.m, s.rho, s.h, s.out = self.m, self.rho, self.h, self.shift_dx
+        s.m, s.rho, s.h, s.surf, s.out = self.m, self.rho, self.h, self.surf, self.shift_dx
         if self.shift_corr is not None:
             c = self.shift_corr_args = correction_args(self.dtype)()
             c.w, c.grad_h, c.det_min, c.cond_max, c.lam_min, c.B, c.flag = self.vol, self.no_vec, T(1e-6), T(1e3), \
@@ -470,6 +474,8 @@ class WCSPHSolver(TankSolver):
         d, nf = self.device, self.nf
         if self.shiftk is not None:
             self.grid.build(self.x)
+            if self.surfk is not None:
+                self.surfk.launch(self.grid, self.x, self.h, self.shift_args, (0, nf))
             self.shiftk.launch(self.grid, self.x, self.h, self.shift_args, (0, nf))
             if self.shift_corr is None:
                 wp.launch(self.shift_positions, dim=nf, inputs=[self.x, self.shift_dx, self.lo, self.L], device=d)
@@ -512,7 +518,8 @@ class WCSPHSolver(TankSolver):
             + ["eos"] + (["walls"] if self.wallk else []) + (["correction matrix"] if self.corr else []) \
             + (["grad h"] if self.ghk else []) + (["correction matrix (own h)"] if self.corr_op else []) \
             + (["row-sum correction"] if self.rowsum else []) + (["density gradient"] if self.grho else []) \
-            + (["laplacian moment"] if self.momk else []) + ["interaction"] + (["shifting"] if self.shiftk else []) \
+            + (["laplacian moment"] if self.momk else []) + ["interaction"] \
+            + (["surface indicator"] if self.surfk else []) + (["shifting"] if self.shiftk else []) \
             + (["shift correction (taylor)"] if self.shift_corr else [])
 
     def summary(self, res) -> dict:
