@@ -133,7 +133,7 @@ def test_taylor_green_3d_conserves_momentum_in_the_periodic_box():
 
 def test_dam_break_3d_front_agrees_with_the_2d_case():
     kw = dict(dx=0.125, t_end=0.3, tank=3.0)
-    r2 = warp_sph.simulate("dam_break", **kw)
+    r2 = warp_sph.simulate("dam_break", shifting=False, **kw)  # the 3-D case does not shift: the same scheme
     r3 = warp_sph.simulate("dam_break_3d", w=0.75, **kw)
     assert r2.status == r3.status == "ok"
     assert r3.diagnostics["t"][-1] == pytest.approx(0.3)

@@ -42,12 +42,18 @@ def test_poiseuille_start_up():
 
 
 def test_dam_break_front_and_long_run():
-    # dx = 0.1 a (200 fluid particles): front within 15 % of Martin & Moyce up to T = 3 (measured 3 %), and the run
-    # continues past the impact on the far wall to T = 8 without blow-up
-    r = warp_sph.simulate("dam_break", dx=0.1, t_end=8 / np.sqrt(2 * 9.81))
-    assert r.status == "ok" and r.measures["T_end"] >= 7.99
+    # dx = 0.1 a (200 fluid particles): front within 15 % of Martin & Moyce up to T = 3 (measured 4.9 %), and the run
+    # continues past the impact on the far wall to T = 8 without blow-up and without a particle through the walls:
+    # with shifting off (the default before issue 11's fix) the renormalised divergence let 4 particles through the
+    # floor by T = 8 here (26 at dx 0.05; at dx 0.02 the run failed at T = 3.0), docs/validation.md §2.3
+    T8 = 8 / np.sqrt(2 * 9.81)
+    r = warp_sph.simulate("dam_break", dx=0.1, t_end=T8)
+    assert r.status == "ok" and r.measures["T_end"] >= 7.99 and r.params["shifting"]
     assert r.errors["front_error"] < 0.15
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
+    assert r.measures["penetrated"] == 0
+    leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
+    assert leak.status == "ok" and leak.measures["penetrated"] >= 1
 
 
 @pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])

@@ -7,6 +7,8 @@ couette        periodic channel, upper plate sliding: velocity_l2 against the st
 dam_break      column a x 2a in a closed tank: front_error against Martin & Moyce (T <= 3)
 """
 
+import dataclasses
+
 import numpy as np
 
 from warp_sph.errors import InputError
@@ -188,9 +190,12 @@ HYDROSTATIC_PARAMS = {
     "t_damp": Param(1.0, "gravity ramp time (0: no ramp)", float, low=0.0)}
 
 
-#: delta+ shifting in the free-surface cases (off by default: their published numbers are without it)
-SURFACE_SHIFTING = Param(False, "delta+ particle shifting, normal part removed at the free surface (with "
+#: delta+ shifting in the free-surface cases: off in the tank at rest (nothing to regularise; with it the tank
+#: drifts, docs/validation.md §2.9), on in the dam break (without it the renormalised divergence lets particles
+#: through the floor after the impact and the default pair fails at dx 0.02: §2.3)
+SURFACE_SHIFTING = Param(False, "delta+ particle shifting, normal part removed over the free-surface band (with "
                                 "shifting_correction = taylor: the ALE correction of the shifted fields)", bool)
+DAM_BREAK_SHIFTING = dataclasses.replace(SURFACE_SHIFTING, default=True)
 
 
 HYDROSTATIC = CaseSpec(
@@ -381,7 +386,7 @@ DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("fron
 DAM_BREAK = CaseSpec(
     name="dam_break", scheme="wcsph",
     summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
-    params={**DAM_BREAK_PARAMS, "shifting": SURFACE_SHIFTING},
+    params={**DAM_BREAK_PARAMS, "shifting": DAM_BREAK_SHIFTING},
     check=lambda p: _fits("dam_break", p["dx"], p["a"], "the column width a"),
     setup=_db_setup, errors=_db_errors, error_names=DAM_BREAK_ERRORS, measure_names=DAM_BREAK_MEASURES,
     primary="front_edge_error",
