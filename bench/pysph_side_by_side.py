@@ -45,7 +45,7 @@ sys.path.insert(0, HERE)
 
 #: warp-sph's dam_break parameters chosen to match PySPH 1.0b2's dam_break_2d.py (scheme wcsph)
 MATCHED = {"kernel": "wendland_c2", "h_factor": 1.3, "c0": 10.0, "alpha": 0.1, "nu": 0.0, "diffusion": "none",
-           "cfl": 0.3}
+           "cfl": 0.3, "shifting": False}  # PySPH's example does not shift
 
 DIFFERENCES = """\
 Same in both: column 1 x 2 in a 4 x 4 tank, dx = 0.03, h = 1.3 dx, Wendland C2, rho0 = 1000, Tait gamma = 7,

@@ -81,7 +81,7 @@ def dam_break_point(device, n, steps):
     t0 = time.perf_counter()
     before, high0 = _mem(device), _mem(device, high=True)
     r = warp_sph.simulate("dam_break", dx=dx, dtype="float32", device=device, t_end=10.0, max_steps=steps,
-                          operators=PAIRING)
+                          operators=PAIRING, shifting=False)  # as bench/targets.py: the step without shifting
     high1 = _mem(device, high=True)
     after = _mem(device)
     total = r.particles + r.summary["wall_particles"]
@@ -177,7 +177,7 @@ def main():
     t0 = time.perf_counter()
     # compile both first (a small run each), so that no point pays for it
     warp_sph.simulate("dam_break", dx=0.05, dtype="float32", device=args.device, t_end=10.0, max_steps=2,
-                      operators=PAIRING)
+                      operators=PAIRING, shifting=False)
     gradient_point(args.device, 1e4, 2)
     print(f"compiled in {time.perf_counter() - t0:.1f} s", flush=True)
     res = {"device": args.device, "device_name": card, "warp": wp.__version__}

@@ -218,7 +218,9 @@ def _dam_break(device, dx, steps, dtype, plain, t_end=10.0, params=None):
     try:
         if plain:
             os.environ["WARP_SPH_GRAPH"] = "0"
-        kw = dict(dx=dx, dtype=dtype, device=device, t_end=t_end, operators=PAIRING, **(params or {}))
+        # shifting off: the speed figures and the peers' runs (PySPH's example, TrixiParticles) have none
+        kw = dict(dx=dx, dtype=dtype, device=device, t_end=t_end, operators=PAIRING, **{"shifting": False,
+                                                                                          **(params or {})})
         if steps:
             kw["max_steps"] = steps
         if plain:

@@ -6,7 +6,7 @@ cpu and (where present) cuda. A comparison with PySPH is measured side by side b
     python bench/wcsph.py --devices cuda --dx 0.004 0.002 0.001 --t-end 0.02
 
 The set-up is the case's dam break (column 1 x 2 in a 4 x 4 tank, Wendland C2, h = 1.3 dx, alpha = 0.1, the
-case's delta-SPH diffusion), three wall layers; the table counts fluid particle-steps and, beside them, fluid and
+case's delta-SPH diffusion; shifting off unless --shifting), three wall layers; the table counts fluid particle-steps and, beside them, fluid and
 walls (the count PySPH uses). Compile time is reported apart and excluded from the rate.
 """
 
@@ -23,6 +23,9 @@ def main():
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
     ap.add_argument("--devices", nargs="+", default=None)
     ap.add_argument("--integrator", default="verlet")
+    ap.add_argument("--shifting", action="store_true",
+                    help="the case's delta+ shifting on (its default since 2026-12-18; off here, as in the figures "
+                         "measured before and in the peers' runs)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     import warp as wp
@@ -37,10 +40,11 @@ def main():
         print(f"device {device}: {wp.get_device(device).name}")
         for dtype in args.dtypes:
             for dx in args.dx:
-                warp_sph.simulate("dam_break", dx=dx, t_end=2e-4, dtype=dtype, device=device)  # compile / warm up
+                warp_sph.simulate("dam_break", dx=dx, t_end=2e-4, dtype=dtype, device=device,
+                                  shifting=args.shifting)  # compile / warm up
                 t0 = time.perf_counter()
                 r = warp_sph.simulate("dam_break", dx=dx, t_end=args.t_end, dtype=dtype, device=device,
-                                      integrator=args.integrator)
+                                      integrator=args.integrator, shifting=args.shifting)
                 wall = time.perf_counter() - t0
                 total = r.particles + r.summary["wall_particles"]
                 row = dict(device=device, dtype=dtype, dx=dx, fluid=r.particles, with_walls=total, steps=r.steps,
