@@ -4,10 +4,11 @@
 history (the diagnostics series t, kinetic_energy, every ``--diag-every`` steps) with the run's record to
 docs/tgv3d/SCHEME-N.csv; ``table`` prints the case's errors recomputed from those files (the same function the case
 uses, warp_sph_schemes.wcsph.cases3d.tgv3d_dissipation_errors); ``plot`` draws eps(t) = -dE/dt of every stored run
-against the reference (docs/tgv3d-dissipation.png).
+against the reference (docs/tgv3d-dissipation.png). ``--tag`` marks an ablation (written to SCHEME-N-TAG.csv, a row
+of its own in the table, its orders against the same scheme and tag; not drawn).
 
     python docs/taylor_green_3d.py run --n 16 [--scheme wcsph] [--diag-every 5] [--t-end 10] [--device cpu]
-                                       [--set KEY=VALUE ...]
+                                       [--set KEY=VALUE ...] [--slot SLOT=NAME ...] [--tag NAME]
     python docs/taylor_green_3d.py table
     python docs/taylor_green_3d.py plot [--out docs/tgv3d-dissipation.png]
 """
@@ -33,14 +34,15 @@ def _run(a):
         kw[key] = guess_value(value)
     if a.scheme != "wcsph":
         kw["scheme"] = a.scheme
-    r = warp_sph.simulate("taylor_green_3d", **kw)
+    ops = dict(item.partition("=")[::2] for item in a.slot) or None  # SLOT=NAME, as warp-sph run --slot
+    r = warp_sph.simulate("taylor_green_3d", operators=ops, **kw)
     d = r.diagnostics
     rec = {"scheme": a.scheme, "n": a.n, "particles": r.particles, "steps": r.steps, "t": r.time,
            "status": r.status, "run_time_s": round(r.run_time_s, 2), "compile_time_s": round(r.compile_time_s, 2),
            "wall_time_s": round(r.wall_time_s, 2), "diag_every": a.diag_every, "device": a.device,
-           "operators": r.operators}  # the errors: recomputed from the series by ``table``
+           "operators": r.operators, "tag": a.tag, "set": a.set + a.slot}  # the errors: recomputed by ``table``
     os.makedirs(RUNS, exist_ok=True)
-    path = os.path.join(RUNS, f"{a.scheme}-{a.n}.csv")
+    path = os.path.join(RUNS, f"{a.scheme}-{a.n}" + (f"-{a.tag}" if a.tag else "") + ".csv")
     with open(path, "w") as f:
         f.write("# " + json.dumps(rec) + "\n# t kinetic_energy (sum m |u|^2 / 2, rho0 = 1, box (2 pi)^3)\n")
         for t, e in zip(d["t"], d["kinetic_energy"]):
@@ -57,7 +59,7 @@ def _load():
             rec = json.loads(f.readline()[2:])
         t, ke = np.loadtxt(path, unpack=True)
         out.append((rec, t, ke))
-    return sorted(out, key=lambda x: (x[0]["scheme"], x[0]["n"]))
+    return sorted(out, key=lambda x: (x[0]["scheme"], x[0].get("tag") or "", x[0]["n"]))
 
 
 def _table(a):
@@ -71,11 +73,13 @@ def _table(a):
     for rec, t, ke in _load():
         e = tgv3d_dissipation_errors(t, ke / TWO_PI**3)
         orders = []
+        key = (rec["scheme"], rec.get("tag") or "")
         for k in ("dissipation_l2", "dissipation_peak_error"):
-            p = prev.get(rec["scheme"])
+            p = prev.get(key)
             orders.append(f" ({np.log(p[1][k] / e[k]) / np.log(rec['n'] / p[0]):.2f})" if p else "")
-        prev[rec["scheme"]] = (rec["n"], e)
-        print(f"| {rec['scheme']} | {rec['n']}³ = {rec['particles']} | {rec['steps']} | {np.mean(np.diff(t)):.3f} | "
+        prev[key] = (rec["n"], e)
+        label = rec["scheme"] + (f" ({rec['tag']}: {' '.join(rec.get('set') or [])})" if rec.get("tag") else "")
+        print(f"| {label} | {rec['n']}³ = {rec['particles']} | {rec['steps']} | {np.mean(np.diff(t)):.3f} | "
               f"{rec['t']:.3g} | {rec['run_time_s']:.0f} | {e['dissipation_l2']:.3f}{orders[0]} | "
               f"{e['dissipation_peak_error']:.3f}{orders[1]} | {e['dissipation_peak_time_error']:.2f} | "
               f"{e['dissipation_peak']:.4f} at {e['dissipation_peak_time']:.2f} | {e['kinetic_energy_end']:.4f} |")
@@ -90,8 +94,9 @@ def _plot(a):
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     ax[0].plot(ref[:, 0], ref[:, 2], "k-", lw=2, label="spectral DNS 512³ (HiOCFD C3.5)")
     ax[1].plot(ref[:, 0], ref[:, 1], "k-", lw=2, label="spectral DNS 512³")
-    sizes = sorted({rec["n"] for rec, _, _ in _load()})
-    for rec, t, ke in _load():
+    runs = [run for run in _load() if not run[0].get("tag")]  # ablations are in the table only
+    sizes = sorted({rec["n"] for rec, _, _ in runs})
+    for rec, t, ke in runs:
         E = ke / TWO_PI**3
         eps = -np.diff(E) / np.diff(t)
         colour = f"C{sizes.index(rec['n']) % 10}"  # one colour per size, one line style per scheme
@@ -123,6 +128,9 @@ def main():
     r.add_argument("--device", default="cpu")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="another parameter of the case or scheme (repeatable), e.g. checkpoint=tg64.h5")
+    r.add_argument("--slot", action="append", default=[], metavar="SLOT=NAME",
+                   help="an operator for one slot (repeatable), e.g. viscosity=morris_tensor")
+    r.add_argument("--tag", default="", help="an ablation's name: SCHEME-N-TAG.csv, not drawn by plot")
     sub.add_parser("table")
     p = sub.add_parser("plot")
     p.add_argument("--out", default=os.path.join(HERE, "tgv3d-dissipation.png"))
