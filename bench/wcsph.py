@@ -6,8 +6,9 @@ cpu and (where present) cuda. A comparison with PySPH is measured side by side b
     python bench/wcsph.py --devices cuda --dx 0.004 0.002 0.001 --t-end 0.02
 
 The set-up is the case's dam break (column 1 x 2 in a 4 x 4 tank, Wendland C2, h = 1.3 dx, alpha = 0.1, the
-case's delta-SPH diffusion; shifting off unless --shifting), three wall layers; the table counts fluid particle-steps and, beside them, fluid and
-walls (the count PySPH uses). Compile time is reported apart and excluded from the rate.
+case's delta-SPH diffusion; shifting off unless --shifting), three wall layers; the table counts fluid
+particle-steps and, beside them, fluid and walls (the count PySPH uses). Compile time is reported apart and
+excluded from the rate.
 """
 
 import argparse

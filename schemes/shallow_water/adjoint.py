@@ -36,7 +36,7 @@ from warp_sph.gather import gather_kernel, pair_geometry
 from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
 
-from .fluxes import form_func, interface_func, state_funcs
+from .fluxes import form_func, pair_states_func, state_funcs
 from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL
 
 
@@ -74,9 +74,8 @@ def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form:
     flux_pair = spec.flux_pair
     minmod, velocity, particle_state = state_funcs(dtype, False)
     muscl = order == 2
-    by_velocity = muscl and variable == "velocity"
     pair_flux = form_func(form, flux, dtype, False, variable if muscl else "discharge")
-    interface = interface_func(dtype, limiter)
+    states = pair_states_func(dtype, order, limiter, variable)
     two = T(2.0)
     Args = flux_ad_args(dtype)
 
@@ -128,18 +127,10 @@ def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form:
         qj = a.discharge[j]
         Zj = a.Z[j]
         Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, a.h_dry)
-        HL = s.H
-        HR = Hj
-        bi = s.q
-        bj = qj
-        if wp.static(by_velocity):
-            bi = s.u
-            bj = uj
-        bL = bi
-        bR = bj
+        sj = vec()
         if wp.static(muscl):
             sj = a.slope[j]
-            HL, HR, bL, bR = interface(s.h, s.H, bi, s.sH, s.sq, hj, Hj, bj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
+        HL, HR, bL, bR = states(s.h, s.H, s.q, s.u, s.sH, s.sq, hj, Hj, qj, uj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
         Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, g, a.h_dry)
         s.am = s.am - two * wj * aa * Gh
         s.ap = s.ap - two * wj * aa * Gq

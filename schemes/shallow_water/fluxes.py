@@ -142,6 +142,37 @@ def interface_func(dtype: str, limiter: str):
 
     return interface
 
+
+@functools.cache
+def pair_states_func(dtype: str, order: int, limiter: str, variable: str):
+    """wp.func (hi, Hi, qi, ui, sHi, sbi, hj, Hj, qj, uj, sHj, sbj, d, h_dry) -> (HL, HR, bL, bR): the states of a
+    pair at its interface, shared by the forward pass and its backward-enabled twin. b is the second variable, q
+    or u (`variable` "velocity", order 2 only); order 1 takes the particles' own (H, b), order 2 the MUSCL states
+    of interface_func with the slopes s (read only at order 2)."""
+    T = warp_types(dtype)[0]
+    muscl = order == 2
+    by_velocity = muscl and variable == "velocity"
+    interface = interface_func(dtype, limiter)
+
+    @wp.func
+    def pair_states(hi: T, Hi: T, qi: T, ui: T, sHi: T, sbi: T, hj: T, Hj: T, qj: T, uj: T, sHj: T, sbj: T, d: T,
+                    h_dry: T):
+        HL = Hi
+        HR = Hj
+        bi = qi
+        bj = qj
+        if wp.static(by_velocity):
+            bi = ui
+            bj = uj
+        bL = bi
+        bR = bj
+        if wp.static(muscl):
+            HL, HR, bL, bR = interface(hi, Hi, bi, sHi, sbi, hj, Hj, bj, sHj, sbj, d, h_dry)
+        return HL, HR, bL, bR
+
+    return pair_states
+
+
 @functools.cache
 def _physical_fluxes(dtype: str):
     T = warp_types(dtype)[0]

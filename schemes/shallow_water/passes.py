@@ -16,7 +16,7 @@ from warp_sph.registry import operator_info
 from warp_sph.timestep import Failure
 from warp_sph.types import warp_types
 
-from .fluxes import form_func, interface_func, state_funcs
+from .fluxes import form_func, pair_states_func, state_funcs
 
 #: ghost kinds: mirror images of the particles near a non-periodic end
 GHOST_WALL, GHOST_COPY, GHOST_INFLOW, GHOST_OUTFLOW = 0, 1, 2, 3
@@ -61,9 +61,8 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
     flux_pair = spec.flux_pair
     minmod, velocity, particle_state = state_funcs(dtype, lagrangian)
     muscl = order == 2
-    by_velocity = muscl and variable == "velocity"
     pair_flux = form_func(form, flux, dtype, lagrangian, variable if muscl else "discharge")
-    interface = interface_func(dtype, limiter)
+    states = pair_states_func(dtype, order, limiter, variable)
     two = T(2.0)
     Args = flux_args(dtype)
 
@@ -110,20 +109,12 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         qj = a.discharge[j]
         Zj = a.Z[j]
         Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, a.h_dry)
-        # states at the pair interface (MUSCL: H and q reconstructed at the midpoint between two wet particles,
-        # fluxes.interface_func)
-        HL = s.H
-        HR = Hj
-        bi = s.q  # the second reconstructed variable: q, or u (variable "velocity")
-        bj = qj
-        if wp.static(by_velocity):
-            bi = s.u
-            bj = uj
-        bL = bi
-        bR = bj
+        # states at the pair interface (MUSCL: H and q, or u, reconstructed at the midpoint between two wet
+        # particles, fluxes.interface_func)
+        sj = vec()
         if wp.static(muscl):
             sj = a.slope[j]
-            HL, HR, bL, bR = interface(s.h, s.H, bi, s.s[0], s.s[1], hj, Hj, bj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
+        HL, HR, bL, bR = states(s.h, s.H, s.q, s.u, s.s[0], s.s[1], hj, Hj, qj, uj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
         Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, a.g, a.h_dry)
         s.am = s.am - two * wj * aa * Gh
         s.ap = s.ap - two * wj * aa * Gq
