@@ -518,6 +518,7 @@ class WCSPHAdjoint:
             sh.clock = wp.array([0.0, run.dt, run.dt], dtype=self.T, device=self.device)
             sh.U, sh.dx, sh.rho0 = s.shift_args.U, s.shift_args.dx, s.shift_args.rho0
             sh.m, sh.rho, sh.h = self.m, run.cur["rho"], self.inp["h"]
+            sh.surf = s.surf  # unread (no free surface here), but a struct field the tape must find set
             sh.out = self._zeros(self.n, self.vec)
             xs = self._zeros(self.nf, self.vec)
             with run.ctx():
