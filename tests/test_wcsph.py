@@ -12,6 +12,9 @@ from warp_sph import InputError, cli
 
 from conftest import kernel_source
 
+#: the default pairing since issue 11 (named where a test is about it)
+RENORMALISED_PAIR = {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}
+
 
 def test_hydrostatic_tank_stays_at_rest():
     # dx = 0.05 (36 x 18 fluid particles), h = 1.3 dx, c0 = 10 sqrt(gH): 15 acoustic periods (2H/c0 = 0.19 s)
@@ -48,8 +51,9 @@ def test_dam_break_front_and_long_run():
     # floor by T = 8 here (26 at dx 0.05; at dx 0.02 the run failed at T = 3.0), docs/validation.md §2.3
     T8 = 8 / np.sqrt(2 * 9.81)
     r = warp_sph.simulate("dam_break", dx=0.1, t_end=T8)
+    assert r.operators == {**r.operators, **RENORMALISED_PAIR}  # the default pair, with the surface fallback
     assert r.status == "ok" and r.measures["T_end"] >= 7.99 and r.params["shifting"]
-    assert r.errors["front_error"] < 0.15
+    assert r.errors["front_error"] < 0.1
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
     assert r.measures["penetrated"] == 0
     leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
@@ -307,9 +311,6 @@ def test_eos_keeps_small_pressures_in_float32():
     assert np.max(np.abs(naive_p / want - 1.0)) > 0.5  # what storing rho itself gives at these deviations
 
 
-RENORMALISED_PAIR = {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}
-
-
 def test_renormalised_pair_survives_the_impact_with_the_surface_fallback():
     # dx = 0.1 a: without the free-surface fallback of the correction (surface_lambda = 0) the renormalised pair
     # blows up at T = 1.6 (density); with Marrone's indicator lambda_min(M) < 0.6 -> B = I it runs through the
@@ -318,8 +319,7 @@ def test_renormalised_pair_survives_the_impact_with_the_surface_fallback():
     T8 = 8 / np.sqrt(2 * 9.81)
     bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.1, t_end=T8, surface_lambda=0.0)
     assert bad.status == "failed" and bad.failure["field"] == "density"
-    r = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.1, t_end=T8)
-    assert r.status == "ok" and r.measures["T_end"] >= 7.99 and r.errors["front_error"] < 0.1
+    # the same run with the fallback (surface_lambda 0.6, the default pair): test_dam_break_front_and_long_run
     r = warp_sph.simulate("hydrostatic", operators=RENORMALISED_PAIR, dx=0.1, t_end=30.0)
     assert r.status == "ok" and r.errors["pressure_l2"] < 0.02
 
