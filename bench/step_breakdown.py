@@ -15,24 +15,11 @@ read and write the solver's own arrays; the state is restored after each one). T
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-
-def _time(fn, repeats, device):
-    import warp as wp
-    out = []
-    for _ in range(repeats):
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
+from targets import _median_time  # noqa: E402  (the same timer as the targets)
 
 
 def breakdown(dx, dtype, pairing, repeats, threads):
@@ -69,7 +56,7 @@ def breakdown(dx, dtype, pairing, repeats, threads):
     out = []
     s.grid.build(s.x)
     for name, fn in rows:
-        t = _time(fn, repeats, d)
+        t = _median_time(fn, d, repeats)
         restore()
         out.append((name, t))
     # the whole step as the run loop runs it: a recorded plan of 20 steps (bench/targets.py's chunk)
@@ -80,7 +67,7 @@ def breakdown(dx, dtype, pairing, repeats, threads):
             s.step()
     plan = StepPlan(d).record(steps)
     restore()
-    t = _time(plan.replay, max(3, repeats // 20), d) / 20
+    t = _median_time(plan.replay, d, max(3, repeats // 20)) / 20
     restore()
     out.append(("whole step, recorded plan", t))
     return s, out
