@@ -58,14 +58,15 @@ def test_dam_break_front_and_long_run():
     assert r.measures["penetrated"] == 0
     leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
     assert leak.status == "ok" and leak.measures["penetrated"] >= 1
-    # the cause: the correction matrix in the wall pairs of the continuity sum; without it (wall_divergence =
-    # uncorrected, B_i = I for wall neighbours only) no particle goes through, shifting off (measured 0 here and
-    # at dx 0.05, where the corrected sum let 26 through)
-    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_divergence="uncorrected")
+    # the cause: the correction matrices in the wall pairs; without them in the continuity sum
+    # (wall_pairs_uncorrected = divergence: B_i = B_j = I for wall neighbours only) no particle goes through here,
+    # shifting off (measured 0 here and at dx 0.05 and 0.03; corrected: 4 here, 26 at dx 0.05)
+    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_pairs_uncorrected="divergence")
     assert tight.status == "ok" and tight.measures["penetrated"] == 0
     assert "wall_divergence_uncorrected" in tight.summary["terms"]
-    with pytest.raises(InputError, match="wall_divergence=uncorrected leaves out the divergence's correction"):
-        warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, wall_divergence="uncorrected",
+    assert "wall_gradient_uncorrected" not in tight.summary["terms"]
+    with pytest.raises(InputError, match="wall_pairs_uncorrected=both leaves out correction matrices at the walls"):
+        warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, wall_pairs_uncorrected="both",
                           operators={"divergence": "classic", "pressure_gradient": "conservative"})
 
 

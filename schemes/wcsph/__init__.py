@@ -27,7 +27,7 @@ from warp_sph.simulation import Param, SchemeSpec
 
 from .passes import NO_SLIP_EXTRAPOLATIONS
 from .setup import WCSPHSetup, block, walls_around
-from .solver import SHIFTING_CORRECTIONS, WALL_DIVERGENCES, WCSPHSolver, build, check_operators
+from .solver import SHIFTING_CORRECTIONS, WALL_PAIRS, WCSPHSolver, build, check_operators
 
 SCHEME = SchemeSpec(
     name="wcsph",
@@ -67,12 +67,12 @@ SCHEME = SchemeSpec(
                                                  "depth to the fluid centroid's height: exact for a linear profile) "
                                                  "or shepard (Adami et al. 2012, 2 u_wall - u~)", str,
                                        choices=tuple(NO_SLIP_EXTRAPOLATIONS)),
-        "wall_divergence": Param("corrected", "the wall pairs of the continuity sum: corrected (the divergence "
-                                              "operator's own pair term) or uncorrected (its correction matrix B_i "
-                                              "left out for wall neighbours only; without it a renormalised "
-                                              "divergence lets particles through the walls unless shifting keeps "
-                                              "them regular: docs/validation.md §2.3)", str,
-                                 choices=WALL_DIVERGENCES),
+        "wall_pairs_uncorrected": Param("none", "wall pairs summed without the operators' correction matrices "
+                                                "(B_i = B_j = I for wall neighbours only): none, divergence (the "
+                                                "continuity sum's) or both (and the pressure gradient's); with "
+                                                "them a renormalised pair lets particles through the walls unless "
+                                                "shifting keeps them regular: docs/validation.md §2.3", str,
+                                        choices=WALL_PAIRS),
         "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
                                              "taylor (the ALE correction f += grad f . d of u and rho', the "
                                              "renormalised gradient, off where the correction matrix falls back at "

@@ -83,7 +83,8 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     diffusion = antuono or "diffusion_molteni" in terms
     walls = "walls" in terms
     no_slip = "no_slip" in terms
-    wall_uncorrected = "wall_divergence_uncorrected" in terms
+    wall_div_plain = "wall_divergence_uncorrected" in terms
+    wall_grad_plain = "wall_gradient_uncorrected" in terms
     eye = mat(*[1.0 if r == c else 0.0 for r in range(mat._shape_[0]) for c in range(mat._shape_[1])])
     laminar_viscosity, artificial_viscosity, density_diffusion = pair_terms(dtype, antuono)
     visc_weight = laplacian.weight_func(visc_op, kernel, dim, dtype)
@@ -137,12 +138,16 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         Vj = a.m[j] / rhoj
         vj = a.v[j]
         cd = ctx_div(q, s.V, Vj, s.inputs, inj)
-        if wp.static(wall_uncorrected):  # the wall pairs without B_i (docs/validation.md §2.3)
+        cp = ctx_p(q, s.V, Vj, s.inputs, inj)
+        if wp.static(wall_div_plain):  # the wall pairs without B_i, B_j (docs/validation.md §2.3)
             if j >= a.nf:
                 own = s.inputs
                 own.B = eye
-                cd = ctx_div(q, s.V, Vj, own, inj)
-        cp = ctx_p(q, s.V, Vj, s.inputs, inj)
+                other = inj
+                other.B = eye
+                cd = ctx_div(q, s.V, Vj, own, other)
+                if wp.static(wall_grad_plain):
+                    cp = ctx_p(q, s.V, Vj, own, other)
         for c in range(wp.static(D)):
             s.div = s.div + Vj * pair_div(s.v[c], vj[c], cd)[c]
         s.gp = s.gp + Vj * pair_p(s.p, a.p[j], cp)

@@ -44,7 +44,9 @@ TERMS = {t.name: t for t in (
          "Adami, Hu & Adams (2012), JCP 231:7057", pre_passes=("walls",)),
     Term("no_slip", "wall velocity 2 u_wall - u~ in the viscous term", "Adami, Hu & Adams (2012)"),
     Term("wall_divergence_uncorrected", "the continuity sum's wall pairs without the divergence's correction "
-         "matrix (B_i = I for wall neighbours)", "docs/validation.md §2.3"),
+         "matrices (B_i = B_j = I for wall neighbours)", "docs/validation.md §2.3"),
+    Term("wall_gradient_uncorrected", "the pressure-gradient sum's wall pairs without the operator's correction "
+         "matrices (B_i = B_j = I for wall neighbours)", "docs/validation.md §2.3"),
     Term("summation_density", "rho_i = sum_j m_j W_ij instead of the continuity equation",
          pre_passes=("summation density",)),
     Term("shifting", "delta+ particle shifting", "Sun et al. (2017), CMAME 315:25", post_passes=("shifting",)),

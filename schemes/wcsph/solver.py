@@ -41,8 +41,8 @@ SHIFTING_CORRECTIONS = ("none", "taylor")
 #: residual max |rho_i| h_i above `row_sum_tol` fails the run. Rows whose Shepard sum is below `row_sum_surface`
 #: (a free surface) are left free, walls keep q = 0
 ROW_SUM_START_TOL = 1e-10
-#: the wall pairs of the continuity sum: the divergence operator's own term, or without its correction matrix
-WALL_DIVERGENCES = ("corrected", "uncorrected")
+#: wall pairs summed without the operators' correction matrices: none, the continuity sum's, or both sums'
+WALL_PAIRS = ("none", "divergence", "both")
 
 
 def check_operators(ops: dict, params: dict) -> None:
@@ -79,11 +79,13 @@ def check_operators(ops: dict, params: dict) -> None:
             f"allow_pairing=True to run it anyway (recorded in the result)")
     check_choice("integrator", params["integrator"], WCSPHSolver.integrators)
     check_choice("shifting_correction", params.get("shifting_correction", "none"), SHIFTING_CORRECTIONS)
-    check_choice("wall_divergence", params.get("wall_divergence", "corrected"), WALL_DIVERGENCES)
-    if params.get("wall_divergence", "corrected") == "uncorrected" and not div.needs_correction:
-        raise InputError(f"wall_divergence=uncorrected leaves out the divergence's correction matrix at the walls, "
-                         f"but {div.name!r} reads none; use it with 'renormalised' (or another corrected "
-                         f"divergence), or keep wall_divergence=corrected")
+    wall = params.get("wall_pairs_uncorrected", "none")
+    check_choice("wall_pairs_uncorrected", wall, WALL_PAIRS)
+    if wall != "none" and not (div.needs_correction or (wall == "both" and grad.needs_correction)):
+        raise InputError(f"wall_pairs_uncorrected={wall} leaves out correction matrices at the walls, but "
+                         f"{div.name!r}" + (f" and {grad.name!r} read none" if wall == "both" else " reads none")
+                         + "; use it with 'renormalised' / 'renormalised_conservative' (or another corrected pair), "
+                         "or keep wall_pairs_uncorrected=none")
 
 
 class TankSolver(Solver):
@@ -277,8 +279,10 @@ class WCSPHSolver(TankSolver):
         kname, dim, dtype, periodic, terms = self.kname, self.dim, self.dtype, self.periodic, self.terms
         sd, sp = operator_info(self.operators["divergence"]), operator_info(self.operators["pressure_gradient"])
         visc = laplacian_info(self.operators["viscosity"])
-        if self.params.get("wall_divergence", "corrected") == "uncorrected" and "walls" in terms:
-            self.terms = terms = terms + ("wall_divergence_uncorrected",)
+        wall = self.params.get("wall_pairs_uncorrected", "none")
+        if wall != "none" and "walls" in terms:
+            self.terms = terms = terms + ("wall_divergence_uncorrected",) \
+                + (("wall_gradient_uncorrected",) if wall == "both" else ())
         self.inter = passes.interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name)
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
