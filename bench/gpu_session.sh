@@ -7,6 +7,7 @@
 #   PYTEST_ARGS="-n 8 --dist loadfile"   extra pytest arguments (pytest-xdist is in the device image)
 #   TRIAL_S=seconds TRIAL_ARGS="--cell-divisions 2 ..."   a second targets.py run (targets_trial.txt / .json)
 #   SCALE_S=seconds SCALE_ARGS="..."                      bench/scale.py (scale.txt / .json / .png)
+#   TGV_S=seconds      taylor_green_3d at 64^3, wcsph then sph_ale (tgv3d_gpu.txt and docs/tgv3d/*-64.csv)
 #   ADJ_S=seconds      the differentiable paths on the GPU (adjoint_gpu.txt): bench/backward.py (operators, 2-D,
 #                      256^2 particles) and bench/adjoint_run.py for taylor_green (wcsph) and bump_subcritical
 # Everything is written under $OUT: gpu_session.txt (GPU, pip), targets_gpu.txt / .json, tests_cuda.txt and the
@@ -48,6 +49,14 @@ if [ "${ADJ_S:-0}" -gt 0 ]; then
      --steps 100 --k 10 --repeat 2
    timeout $((ADJ_S / 3)) python bench/adjoint_run.py --device cuda --case bump_subcritical --dx 0.05 0.01 \
      --steps 100 --k 10 --repeat 2) 2>&1 | grep -v "^Module" | tee "$OUT/adjoint_gpu.txt"
+fi
+if [ "${TGV_S:-0}" -gt 0 ]; then
+  # issue 18: taylor_green_3d at 64^3 on the GPU, both schemes (docs/cases-3d.md); the E(t) files come back in $OUT
+  echo "== taylor_green_3d 64^3 (at most $TGV_S s)"
+  (timeout $((TGV_S * 2 / 3)) python docs/taylor_green_3d.py run --n 64 --diag-every 20 --device cuda
+   timeout $((TGV_S / 3)) python docs/taylor_green_3d.py run --n 64 --diag-every 20 --device cuda --scheme sph_ale
+  ) 2>&1 | grep -v "^Module" | tee "$OUT/tgv3d_gpu.txt"
+  cp docs/tgv3d/*-64.csv "$OUT/" 2>/dev/null
 fi
 if [ "$TT" -gt 0 ]; then
   if [ "${SUITE:-subset}" = all ]; then
