@@ -85,7 +85,6 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     no_slip = "no_slip" in terms
     wall_div_plain = "wall_divergence_uncorrected" in terms
     wall_grad_plain = "wall_gradient_uncorrected" in terms
-    eye = mat(*[1.0 if r == c else 0.0 for r in range(mat._shape_[0]) for c in range(mat._shape_[1])])
     laminar_viscosity, artificial_viscosity, density_diffusion = pair_terms(dtype, antuono)
     visc_weight = laplacian.weight_func(visc_op, kernel, dim, dtype)
     normalised = laminar and laplacian.laplacian_info(visc_op).normalised
@@ -137,17 +136,20 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         rhoj = a.phys.rho0 + a.rho[j]
         Vj = a.m[j] / rhoj
         vj = a.v[j]
-        cd = ctx_div(q, s.V, Vj, s.inputs, inj)
-        cp = ctx_p(q, s.V, Vj, s.inputs, inj)
         if wp.static(wall_div_plain):  # the wall pairs without B_i, B_j (docs/validation.md §2.3)
+            own = s.inputs
+            other = inj
             if j >= a.nf:
-                own = s.inputs
-                own.B = eye
-                other = inj
-                other.B = eye
-                cd = ctx_div(q, s.V, Vj, own, other)
-                if wp.static(wall_grad_plain):
-                    cp = ctx_p(q, s.V, Vj, own, other)
+                own.B = wp.identity(n=3, dtype=T)
+                other.B = own.B
+            cd = ctx_div(q, s.V, Vj, own, other)
+            if wp.static(wall_grad_plain):
+                cp = ctx_p(q, s.V, Vj, own, other)
+            else:
+                cp = ctx_p(q, s.V, Vj, s.inputs, inj)
+        else:
+            cd = ctx_div(q, s.V, Vj, s.inputs, inj)
+            cp = ctx_p(q, s.V, Vj, s.inputs, inj)
         for c in range(wp.static(D)):
             s.div = s.div + Vj * pair_div(s.v[c], vj[c], cd)[c]
         s.gp = s.gp + Vj * pair_p(s.p, a.p[j], cp)
