@@ -9,6 +9,7 @@ import pytest
 
 import warp_sph
 from warp_sph import InputError, cli
+from warp_sph_schemes.wcsph import passes as wcsph_passes
 
 from conftest import kernel_source
 
@@ -450,7 +451,7 @@ def test_free_surface_shift_has_no_normal_part_over_the_surface_band():
     assert np.array_equal(surf == 1, y > top - 0.5 * dx)  # the surface row, and only it, is found
     s.shiftk.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
     d = s.shift_dx.numpy()[:nf, :2].copy()
-    raw = passes_module().shifting_kernel("wendland_c2", 2, "float64", (False, False), False)
+    raw = wcsph_passes.shifting_kernel("wendland_c2", 2, "float64", (False, False), False)
     raw.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))  # the same shift, no surface treatment
     d_raw = s.shift_dx.numpy()[:nf, :2]
     xs = s.x.numpy()[:nf, 0]
@@ -460,8 +461,3 @@ def test_free_surface_shift_has_no_normal_part_over_the_surface_band():
     assert beneath.sum() >= 30 and d_raw[beneath, 1].min() > 1e-3 * dx  # its raw shift: outward (measured 3.6e-3 dx)
     assert np.abs(d[mid, 1]).max() <= 1e-15 * dx  # normal (vertical) part gone over the band
     np.testing.assert_allclose(d[~band], d_raw[~band], rtol=0, atol=1e-18)  # untouched below it
-
-
-def passes_module():
-    from warp_sph_schemes.wcsph import passes
-    return passes
