@@ -20,7 +20,6 @@ import warp_sph
 import warp_sph.adjoint_run as ar
 from warp_sph.errors import InputError
 from warp_sph.simulation import build_solver
-from warp_sph_schemes.shallow_water import adjoint as sw_adjoint
 from warp_sph_schemes.shallow_water import passes
 
 CASE = "bump_subcritical"
@@ -134,7 +133,8 @@ def test_forward_sweep_is_simulate(order):
 def test_forward_kernels_untouched():
     fwd = passes.flux_kernel("renormalised_conservative", "wendland_c2", "float64", False, "wb_x", "rusanov", 1,
                              False)
-    ad = sw_adjoint.flux_kernel_ad("renormalised_conservative", "wendland_c2", "float64", False, "wb_x", "rusanov", 1)
+    ad = passes.flux_kernel("renormalised_conservative", "wendland_c2", "float64", False, "wb_x", "rusanov", 1, False,
+                            differentiable=True)
     assert fwd.kernel.options.get("enable_backward") is False and not fwd.differentiable
     assert ad.kernel.options.get("enable_backward") is True and ad.differentiable
     assert fwd.module.name != ad.module.name

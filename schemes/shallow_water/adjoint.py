@@ -2,12 +2,12 @@
 """The differentiable run of the shallow-water scheme: backward-enabled variants of its passes and the step model
 that :func:`warp_sph.adjoint_run.gradient_of_run` drives (docs/differentiable.md, "Differentiable runs").
 
-The forward kernels of :mod:`.passes` are left exactly as they are (``enable_backward=False``, same source, same
-module hashes); the variants here are separate memoised builds, compiled only when a differentiable run asks:
+The forward kernels of :mod:`.passes` are built as they are (``enable_backward=False``); the differentiable
+variants are separate memoised builds in modules of their own, compiled only when a differentiable run asks:
 
-* ``flux_kernel_ad``: the pair-flux pass through ``gather_kernel(..., differentiable=True)``, the same pair
-  arithmetic as ``passes.flux_kernel`` (the same numbers bit for bit) with g read from a one-element array (Warp
-  returns no adjoint for a struct's scalar) and nothing of moving particles;
+* the pair-flux pass: ``passes.flux_kernel(..., differentiable=True)``, the forward pass's own pair arithmetic
+  (written once; the same numbers bit for bit) built through ``gather_kernel(..., differentiable=True)`` with g
+  read from a one-element array (Warp returns no adjoint for a struct's scalar) and nothing of moving particles;
 * element-wise kernels that never update an array in place (a tape needs every input of every launch kept):
   ``fill`` (the fluid primitives and their mirror ghosts into new arrays, the derive and ghost kernels in one),
   ``stage`` (U <- a U0 + b (U + dt L), then h = wh / w, q = wq / w or 0 where dry: the integrator's blend and the
@@ -32,120 +32,11 @@ import warp as wp
 
 from warp_sph import factory
 from warp_sph.errors import InputError
-from warp_sph.gather import gather_kernel, pair_geometry
 from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
 
-from .fluxes import form_func, pair_states_func, state_funcs
-from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL
-
-
-@functools.cache
-def flux_ad_args(dtype: str):
-    T, vec, mat = warp_types(dtype)
-
-    @wp.struct
-    class FluxAdArgs:
-        w: wp.array(dtype=T)
-        grad_h: wp.array(dtype=vec)
-        B: wp.array(dtype=mat)
-        q: wp.array(dtype=vec)
-        Z: wp.array(dtype=T)
-        depth: wp.array(dtype=T)
-        discharge: wp.array(dtype=T)
-        slope: wp.array(dtype=vec)
-        g: wp.array(dtype=T)  # one element: an input with an adjoint
-        h_dry: T
-        d_wh: wp.array(dtype=T)
-        d_wq: wp.array(dtype=T)
-        radius: wp.array(dtype=T)
-
-    return FluxAdArgs
-
-
-@functools.cache
-def flux_kernel_ad(operator: str, kernel: str, dtype: str, periodic: bool, form: str, flux: str, order: int,
-                   limiter: str = "minmod", variable: str = "discharge"):
-    """The backward-enabled pair-flux pass of fixed particles: d(w h)/dt, d(w q)/dt and the spectral radius."""
-    spec = operator_info(operator)
-    T, vec, mat = warp_types(dtype)
-    inputs = factory.inputs_for(spec, dtype)
-    context = factory.context_func(operator, kernel, 1, dtype)
-    flux_pair = spec.flux_pair
-    minmod, velocity, particle_state = state_funcs(dtype, False)
-    muscl = order == 2
-    pair_flux = form_func(form, flux, dtype, False, variable if muscl else "discharge")
-    states = pair_states_func(dtype, order, limiter, variable)
-    two = T(2.0)
-    Args = flux_ad_args(dtype)
-
-    @wp.struct
-    class AccAd:
-        h: T
-        q: T
-        Z: T
-        H: T
-        X: T
-        u: T
-        v0: T
-        inputs: factory.particle_inputs_struct(dtype)
-        sH: T  # MUSCL slopes of H and q (scalars: see flux_kernel_ad's docstring)
-        sq: T
-        am: T
-        ap: T
-        arho: T
-
-    @wp.func
-    def init(a: Args, i: int):
-        s = AccAd()
-        s.h = a.depth[i]
-        s.q = a.discharge[i]
-        s.Z = a.Z[i]
-        H, X, u, v0 = particle_state(s.h, s.q, s.Z, a.h_dry)
-        s.H = H
-        s.X = X
-        s.u = u
-        s.v0 = v0
-        s.inputs = inputs(a.grad_h, a.B, a.q, i)
-        if wp.static(muscl):
-            sl = a.slope[i]
-            s.sH = sl[0]
-            s.sq = sl[1]
-        return s
-
-    @wp.func
-    def pair(a: Args, p: pair_geometry(dtype), s: AccAd):
-        # the pair of passes.flux_kernel (fixed particles), with g = a.g[0]; the accumulator's sums are linear
-        # in it (the loop's adjoint replays each pair), the particle's own state is read only
-        j = p.j
-        wj = a.w[j]
-        g = a.g[0]
-        pv = flux_pair(context(p, a.w[p.i], wj, s.inputs, inputs(a.grad_h, a.B, a.q, j)))[0]
-        aa = wp.abs(pv)
-        n = wp.sign(pv)
-        hj = a.depth[j]
-        qj = a.discharge[j]
-        Zj = a.Z[j]
-        Hj, Xj, uj, v0j = particle_state(hj, qj, Zj, a.h_dry)
-        sj = vec()
-        if wp.static(muscl):
-            sj = a.slope[j]
-        HL, HR, bL, bR = states(s.h, s.H, s.q, s.u, s.sH, s.sq, hj, Hj, qj, uj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
-        Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, g, a.h_dry)
-        s.am = s.am - two * wj * aa * Gh
-        s.ap = s.ap - two * wj * aa * Gq
-        s.arho = s.arho + two * wj * aa * lam
-        return s
-
-    @wp.func
-    def finish(a: Args, i: int, s: AccAd):
-        wi = a.w[i]
-        a.d_wh[i] = wi * s.am
-        a.d_wq[i] = wi * s.ap
-        a.radius[i] = s.arho
-
-    return gather_kernel(f"shallow_water_ad_{form}", dtype, (periodic,), False, Args, init, pair, finish,
-                         differentiable=True)
+from .fluxes import state_funcs
+from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL, flux_ad_args, flux_kernel
 
 
 @functools.cache
@@ -285,8 +176,8 @@ class ShallowWaterAdjoint:
         self.nf, self.n, self.device = s.nf, s.n, s.device
         self.order = s.order
         p = s.params
-        self.fluxk = flux_kernel_ad(s.spec.name, s.kname, s.dtype, s.setup.periodic, s.form, p["flux_function"],
-                                    s.order, s.limiter, s.variable)
+        self.fluxk = flux_kernel(s.spec.name, s.kname, s.dtype, s.setup.periodic, s.form, p["flux_function"],
+                                 s.order, False, s.limiter, s.variable, differentiable=True)
         (self.k_conserved, self.k_bed, self.k_fill, self.k_stage, k_pack_Hq, self.k_pack_slope,
          k_pack_Hu) = elementwise_ad_kernels(s.dtype)
         self.variable = s.variable

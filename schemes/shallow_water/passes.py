@@ -49,11 +49,40 @@ def flux_args(dtype: str):
 
 
 @functools.cache
+def flux_ad_args(dtype: str):
+    """The arguments of the differentiable pair-flux pass (fixed particles): those of :func:`flux_args` less what
+    moving particles need, with g a one-element array (Warp returns no adjoint for a struct's scalar)."""
+    T, vec, mat = warp_types(dtype)
+
+    @wp.struct
+    class FluxAdArgs:
+        w: wp.array(dtype=T)
+        grad_h: wp.array(dtype=vec)
+        B: wp.array(dtype=mat)
+        q: wp.array(dtype=vec)
+        Z: wp.array(dtype=T)
+        depth: wp.array(dtype=T)
+        discharge: wp.array(dtype=T)
+        slope: wp.array(dtype=vec)
+        g: wp.array(dtype=T)  # one element: an input with an adjoint
+        h_dry: T
+        d_wh: wp.array(dtype=T)
+        d_wq: wp.array(dtype=T)
+        radius: wp.array(dtype=T)
+
+    return FluxAdArgs
+
+
+@functools.cache
 def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: str, flux: str, order: int,
-                lagrangian: bool, limiter: str = "minmod", variable: str = "discharge"):
+                lagrangian: bool, limiter: str = "minmod", variable: str = "discharge", differentiable: bool = False):
     """Per fluid particle: d(w h)/dt, d(w q)/dt, dw/dt and the spectral radius. Order 2: `limiter` the MUSCL
     limiter (fluxes.LIMITERS), `variable` what is reconstructed beside H (fluxes.RECONSTRUCTED; the slopes are
-    those of (H, q) or (H, u) accordingly)."""
+    those of (H, q) or (H, u) accordingly). `differentiable`: the backward-enabled build of the differentiable run
+    (fixed particles only; arguments :func:`flux_ad_args`, g read from a one-element array), the same pair
+    arithmetic bit for bit, a module of its own."""
+    if differentiable and lagrangian:
+        raise ValueError("the differentiable pair-flux pass is written for fixed particles (lagrangian=False)")
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
     inputs = factory.inputs_for(spec, dtype)
@@ -64,7 +93,16 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
     pair_flux = form_func(form, flux, dtype, lagrangian, variable if muscl else "discharge")
     states = pair_states_func(dtype, order, limiter, variable)
     two = T(2.0)
-    Args = flux_args(dtype)
+    Args = flux_ad_args(dtype) if differentiable else flux_args(dtype)
+
+    if differentiable:
+        @wp.func
+        def gravity(a: Args):
+            return a.g[0]
+    else:
+        @wp.func
+        def gravity(a: Args):
+            return a.g
 
     @wp.struct
     class Acc:
@@ -76,7 +114,8 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         u: T
         v0: T
         inputs: factory.particle_inputs_struct(dtype)
-        s: vec
+        sH: T  # MUSCL slopes of H and q (or u), as scalars (a vec member of the accumulator has no adjoint here)
+        sq: T
         am: T
         ap: T
         aw: T
@@ -95,13 +134,18 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         s.v0 = v0
         s.inputs = inputs(a.grad_h, a.B, a.q, i)
         if wp.static(muscl):
-            s.s = a.slope[i]
+            sl = a.slope[i]
+            s.sH = sl[0]
+            s.sq = sl[1]
         return s
 
     @wp.func
     def pair(a: Args, p: pair_geometry(dtype), s: Acc):
+        # differentiable: the accumulator's sums are linear in g (the loop's adjoint replays each pair), the
+        # particle's own state is read only
         j = p.j
         wj = a.w[j]
+        g = gravity(a)
         pv = flux_pair(context(p, a.w[p.i], wj, s.inputs, inputs(a.grad_h, a.B, a.q, j)))[0]
         aa = wp.abs(pv)
         n = wp.sign(pv)
@@ -114,8 +158,8 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         sj = vec()
         if wp.static(muscl):
             sj = a.slope[j]
-        HL, HR, bL, bR = states(s.h, s.H, s.q, s.u, s.s[0], s.s[1], hj, Hj, qj, uj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
-        Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, a.g, a.h_dry)
+        HL, HR, bL, bR = states(s.h, s.H, s.q, s.u, s.sH, s.sq, hj, Hj, qj, uj, sj[0], sj[1], -p.x_ij[0], a.h_dry)
+        Gh, Gq, lam = pair_flux(HL, HR, bL, bR, s.H, s.X, s.u, s.v0, s.h, s.q, s.Z, Hj, Xj, v0j, Zj, n, g, a.h_dry)
         s.am = s.am - two * wj * aa * Gh
         s.ap = s.ap - two * wj * aa * Gq
         s.arho = s.arho + two * wj * aa * lam
@@ -129,12 +173,14 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         wi = a.w[i]
         a.d_wh[i] = wi * s.am
         a.d_wq[i] = wi * s.ap
-        a.d_w[i] = wi * s.aw
         a.radius[i] = s.arho
+        if wp.static(not differentiable):
+            a.d_w[i] = wi * s.aw
         if wp.static(lagrangian):
             a.transport[i] = vec(s.u, T(0.0), T(0.0))
 
-    return gather_kernel(f"shallow_water_{form}", dtype, (periodic,), False, Args, init, pair, finish)
+    name = f"shallow_water_ad_{form}" if differentiable else f"shallow_water_{form}"
+    return gather_kernel(name, dtype, (periodic,), False, Args, init, pair, finish, differentiable=differentiable)
 
 
 @functools.cache
