@@ -164,8 +164,8 @@ class _Recorder:
             a.B = wp.zeros(ev.n, dtype=ev.mat_type, device=ev.device, requires_grad=True)
             a.flag = wp.zeros(ev.n, dtype=wp.int32, device=ev.device)
             a.margin = wp.zeros(ev.n, dtype=T, device=ev.device)
-            k = factory.correction_ad_kernel(ev.kernel, ev.dim, ev.periodic, ev.dtype, form, use_gh, ev.reorder,
-                                             surface=ev.surface_lambda > 0.0)
+            k = factory.correction_kernel(ev.kernel, ev.dim, ev.periodic, ev.dtype, form, use_gh, ev.reorder,
+                                          surface=ev.surface_lambda > 0.0, differentiable=True)
             self.launch(k, a)
             margin = a.margin.numpy().astype(np.float64)
             k_min = int(np.argmin(margin))

@@ -283,66 +283,6 @@ CORRECTED, FALLBACK_ILL_CONDITIONED, FALLBACK_SURFACE = 0, 1, 2
 
 
 @functools.cache
-def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: str = "mean_h",
-                      with_grad_h: bool = False, ordered: bool = False, surface: bool = False):
-    """B_i = [sum_j w_j g_ij (x) (x_j - x_i)]^-1 (gradient as the first factor), with the identity as the
-    fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max (flag 1). With surface,
-    also where the smallest eigenvalue of the symmetric part of M falls below lam_min (flag 2): Marrone et al.
-    (2010)'s free-surface indicator, about 1 inside the fluid, 0.5 on a flat surface, lower at corners; a
-    renormalised gradient over a truncated support is consistent but has no pressure condition behind it, and
-    is what makes renormalised pairs blow up at an impact (docs/validation.md). Unused axes (d < 3) get
-    M_aa = 1."""
-    T, vec, mat = warp_types(dtype)
-    pg = pair_gradient_func(kernel, dim, dtype, form, with_grad_h, False)
-    inputs = particle_inputs_func(dtype, with_grad_h, False)  # B is this pass's output: never read
-    Args = correction_args(dtype)
-
-    @wp.struct
-    class Acc:
-        M: mat
-        gh: vec
-
-    @wp.func
-    def init(a: Args, i: int):
-        acc = Acc()
-        acc.gh = inputs(a.grad_h, a.B, a.grad_h, i).gh
-        return acc
-
-    @wp.func
-    def pair(a: Args, p: pair_geometry(dtype), acc: Acc):
-        gi, gj = pg(p.x_ij, p.r, p.h_i, p.h_j, acc.gh, inputs(a.grad_h, a.B, a.grad_h, p.j).gh)
-        acc.M = acc.M + a.w[p.j] * wp.outer(gi, -p.x_ij)
-        return acc
-
-    @wp.func
-    def finish(a: Args, i: int, acc: Acc):
-        M = acc.M
-        if wp.static(dim < 3):
-            M[2, 2] = T(1.0)
-        if wp.static(dim < 2):
-            M[1, 1] = T(1.0)
-        det = wp.determinant(M)
-        flag = int(FALLBACK_ILL_CONDITIONED)
-        Binv = wp.identity(n=3, dtype=T)
-        if wp.abs(det) > a.det_min:
-            Minv = wp.inverse(M)
-            cond = wp.sqrt(wp.ddot(M, M) * wp.ddot(Minv, Minv))
-            if cond < a.cond_max:
-                Binv = Minv
-                flag = CORRECTED
-        if wp.static(surface):
-            Q, lam = wp.eig3(T(0.5) * (M + wp.transpose(M)))
-            if wp.min(lam) < a.lam_min:
-                Binv = wp.identity(n=3, dtype=T)
-                flag = FALLBACK_SURFACE
-        a.B[i] = Binv
-        a.flag[i] = flag
-
-    return gather_kernel(f"correction_{form}" + ("_surface" if surface else ""), dtype, periodic, ordered, Args, init,
-                         pair, finish)
-
-
-@functools.cache
 def correction_ad_args(dtype: str):
     """The arrays of the backward variant of the correction pass: those of :func:`correction_args` and the
     distance of each particle to the nearest switch of the fallback (``margin``)."""
@@ -363,18 +303,26 @@ def correction_ad_args(dtype: str):
 
 
 @functools.cache
-def correction_ad_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: str = "mean_h",
-                         with_grad_h: bool = False, ordered: bool = False, surface: bool = False):
-    """The backward-enabled variant of :func:`correction_kernel` (same B, same flags; args
-    :func:`correction_ad_args`). B = M^-1 is differentiated through; the fallback to the identity is a switch
-    (|det M| against det_min, the condition number against cond_max, lambda_min(sym M) against lam_min):
-    piecewise, B = I has zero derivative, and at the switch itself there is none: ``margin`` says how close each
-    particle is to one (callers refuse a margin below their tolerance). Unused axes get M_aa = 1 by adding the
-    identity there (the sums in M_aa are exact zeros for a set in fewer dimensions)."""
+def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: str = "mean_h",
+                      with_grad_h: bool = False, ordered: bool = False, surface: bool = False,
+                      differentiable: bool = False):
+    """B_i = [sum_j w_j g_ij (x) (x_j - x_i)]^-1 (gradient as the first factor), with the identity as the
+    fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max (flag 1). With surface,
+    also where the smallest eigenvalue of the symmetric part of M falls below lam_min (flag 2): Marrone et al.
+    (2010)'s free-surface indicator, about 1 inside the fluid, 0.5 on a flat surface, lower at corners; a
+    renormalised gradient over a truncated support is consistent but has no pressure condition behind it, and
+    is what makes renormalised pairs blow up at an impact (docs/validation.md). Unused axes (d < 3) get
+    M_aa = 1 by adding the identity there (the sums in M_aa are exact zeros for a set in fewer dimensions).
+
+    differentiable: the backward-enabled build (args :func:`correction_ad_args`, same B and flags). B = M^-1 is
+    differentiated through; the fallback to the identity is a switch (|det M| against det_min, the condition
+    number against cond_max, lambda_min(sym M) against lam_min): piecewise, B = I has zero derivative, and at
+    the switch itself there is none: ``margin`` says how close each particle is to one (callers refuse a margin
+    below their tolerance)."""
     T, vec, mat = warp_types(dtype)
     pg = pair_gradient_func(kernel, dim, dtype, form, with_grad_h, False)
-    inputs = particle_inputs_func(dtype, with_grad_h, False)
-    Args = correction_ad_args(dtype)
+    inputs = particle_inputs_func(dtype, with_grad_h, False)  # B is this pass's output: never read
+    Args = correction_ad_args(dtype) if differentiable else correction_args(dtype)
     pad = mat(*[T(1.0) if (r == c and r >= dim) else T(0.0) for r in range(3) for c in range(3)])
     big = T(1.0e300) if dtype == "float64" else T(1.0e30)
 
@@ -401,28 +349,33 @@ def correction_ad_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, for
         det = wp.determinant(M)
         flag = int(FALLBACK_ILL_CONDITIONED)
         Binv = wp.identity(n=3, dtype=T)
-        margin = wp.abs(wp.abs(det) / a.det_min - T(1.0))
+        margin = T(0.0)
+        if wp.static(differentiable):
+            margin = wp.abs(wp.abs(det) / a.det_min - T(1.0))
         if wp.abs(det) > a.det_min:
             Minv = wp.inverse(M)
             cond = wp.sqrt(wp.ddot(M, M) * wp.ddot(Minv, Minv))
-            margin = wp.min(margin, wp.abs(cond / a.cond_max - T(1.0)))
+            if wp.static(differentiable):
+                margin = wp.min(margin, wp.abs(cond / a.cond_max - T(1.0)))
             if cond < a.cond_max:
                 Binv = Minv
                 flag = CORRECTED
         if wp.static(surface):
             Q, lam = wp.eig3(T(0.5) * (M + wp.transpose(M)))
             lmin = wp.min(lam)
-            if a.lam_min > T(0.0):
-                margin = wp.min(margin, wp.abs(lmin / a.lam_min - T(1.0)))
+            if wp.static(differentiable):
+                if a.lam_min > T(0.0):
+                    margin = wp.min(margin, wp.abs(lmin / a.lam_min - T(1.0)))
             if lmin < a.lam_min:
                 Binv = wp.identity(n=3, dtype=T)
                 flag = FALLBACK_SURFACE
         a.B[i] = Binv
         a.flag[i] = flag
-        a.margin[i] = wp.min(margin, big)
+        if wp.static(differentiable):
+            a.margin[i] = wp.min(margin, big)
 
-    return gather_kernel(f"correction_ad_{form}" + ("_surface" if surface else ""), dtype, periodic, ordered, Args,
-                         init, pair, finish, differentiable=True)
+    name = ("correction_ad_" if differentiable else "correction_") + form + ("_surface" if surface else "")
+    return gather_kernel(name, dtype, periodic, ordered, Args, init, pair, finish, differentiable=differentiable)
 
 
 @functools.cache

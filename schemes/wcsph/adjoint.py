@@ -278,9 +278,9 @@ class WCSPHAdjoint:
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True, differentiable=True) \
             if s.momk is not None else None
         surface = float(s.params["surface_lambda"]) > 0.0
-        self.corr = factory.correction_ad_kernel(kname, dim, periodic, dtype, "mean_h", False, True, surface) \
+        self.corr = factory.correction_kernel(kname, dim, periodic, dtype, "mean_h", False, True, surface, True) \
             if s.corr is not None else None
-        self.corr_op = factory.correction_ad_kernel(kname, dim, periodic, dtype, "own_h", True, True, surface) \
+        self.corr_op = factory.correction_kernel(kname, dim, periodic, dtype, "own_h", True, True, surface, True) \
             if s.corr_op is not None else None
         aux = lambda: factory.gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, 1,  # noqa: E731
                                               differentiable=True, ordered=True)
