@@ -119,13 +119,12 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     filtered = candidate is not None
     accept = candidate if filtered else _accept_all
 
-    def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
-        i = index(ctx, wp.tid(), first)
-        if wp.static(not ordered):
-            if i < first or i >= last:
-                return
-        xi = x[i]
-        hi = h[i]
+    @wp.func
+    def accumulate(ctx: ctx_t, i: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
+        # init and the neighbour loop in a function that returns the accumulator (the backward kernel needs it:
+        # Warp's adjoint does not re-run a dynamic loop of the kernel body before the adjoint of what follows it,
+        # so a finish nonlinear in the accumulator would see its initial value; a function call is re-run whole;
+        # the loop's own adjoint replays each pair and needs `pair` to pass the accumulator through linearly)
         acc = init(args, i)
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
             if wp.static(filtered):
@@ -144,51 +143,9 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
             p.h_i = hi
             p.h_j = hj
             acc = pair(args, p, acc)
-        finish(args, i, acc)
-
-    if differentiable:
-        return _gather_ad(name, dtype, ordered, args_t, init, pair, finish, candidate, test)
-    gather.__name__ = gather.__qualname__ = f"gather_{name}"
-    return GatherKernel(wp.kernel(gather, enable_backward=False, module="unique"), ordered, name)
-
-
-def _gather_ad(name, dtype, ordered, args_t, init, pair, finish, candidate, test) -> GatherKernel:
-    """The backward-enabled loop: the same pairs in the same order, with init and the neighbour loop inside a
-    ``wp.func`` that returns the accumulator. Warp's backward kernel does not re-run a dynamic loop of the kernel
-    body before the adjoint of what follows it, so a ``finish`` that is nonlinear in the accumulator (the inverse
-    of the correction matrix) would see the initial value; a function call is re-run whole. The adjoint of the
-    loop itself replays each pair and needs ``pair`` to pass the accumulator through linearly (sums), which every
-    pass of the library does."""
-    T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
-    index = particle_index_func(dtype, ordered)
-    Pair = pair_geometry(dtype)
-    filtered = candidate is not None
-    accept = candidate if filtered else _accept_all
-
-    @wp.func
-    def accumulate(ctx: ctx_t, i: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
-        acc = init(args, i)
-        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if wp.static(filtered):
-                if not accept(args, i, j):
-                    continue
-            hj = h[j]
-            inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
-            if not inside:
-                continue
-            p = Pair()
-            p.i = i
-            p.j = j
-            p.x_ij = xij
-            p.r2 = r2
-            p.r = wp.sqrt(r2)
-            p.h_i = hi
-            p.h_j = hj
-            acc = pair(args, p, acc)
         return acc
 
-    def gather_ad(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
+    def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
         i = index(ctx, wp.tid(), first)
         if wp.static(not ordered):
             if i < first or i >= last:
@@ -198,8 +155,10 @@ def _gather_ad(name, dtype, ordered, args_t, init, pair, finish, candidate, test
         acc = accumulate(ctx, i, xi, hi, x, h, args)
         finish(args, i, acc)
 
-    gather_ad.__name__ = gather_ad.__qualname__ = f"gather_ad_{name}"
-    return GatherKernel(wp.kernel(gather_ad, enable_backward=True, module="unique"), ordered, name, True)
+    prefix = "gather_ad_" if differentiable else "gather_"
+    gather.__name__ = gather.__qualname__ = prefix + name
+    return GatherKernel(wp.kernel(gather, enable_backward=differentiable, module="unique"), ordered, name,
+                        differentiable)
 
 
 # ------------------------------------------------------------------------------------------- pair lists
