@@ -35,8 +35,7 @@ from warp_sph.errors import InputError
 from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
 
-from .fluxes import state_funcs
-from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL, flux_ad_args, flux_kernel
+from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL, flux_ad_args, flux_kernel, pack_kernels
 
 
 @functools.cache
@@ -44,7 +43,6 @@ def elementwise_ad_kernels(dtype: str):
     """(conserved, bed_fill, fill, stage, pack_Hq, pack_slope, pack_Hu), backward-enabled, no array updated in
     place."""
     T, vec, mat = warp_types(dtype)
-    velocity = state_funcs(dtype, False)[1]
 
     @wp.kernel(enable_backward=True, module="unique")
     def conserved(w: wp.array(dtype=T), h: wp.array(dtype=T), q: wp.array(dtype=T), wh: wp.array(dtype=T),
@@ -105,17 +103,7 @@ def elementwise_ad_kernels(dtype: str):
         h_out[i] = hn
         q_out[i] = qn
 
-    @wp.kernel(enable_backward=True, module="unique")
-    def pack_Hq(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), out: wp.array2d(dtype=T)):
-        i = wp.tid()
-        out[i, 0] = h[i] + Z[i]
-        out[i, 1] = q[i]
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def pack_Hu(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), h_dry: T, out: wp.array2d(dtype=T)):
-        i = wp.tid()
-        out[i, 0] = h[i] + Z[i]
-        out[i, 1] = velocity(h[i], q[i], h_dry)
+    pack_Hq, pack_Hu = pack_kernels(dtype, True)
 
     @wp.kernel(enable_backward=True, module="unique")
     def pack_slope(nf: int, mother: wp.array(dtype=wp.int32), kind: wp.array(dtype=wp.int32),

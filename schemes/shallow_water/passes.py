@@ -204,10 +204,31 @@ def ghost_mirror_kernel(dtype: str):
 
 
 @functools.cache
+def pack_kernels(dtype: str, differentiable: bool):
+    """(pack_Hq, pack_Hu): the fields the MUSCL slopes are taken of, (H, q) or (H, u) (u = 0 where dry), packed
+    as the two components of the reconstruction's input; backward-enabled for the differentiable run."""
+    T = warp_types(dtype)[0]
+    velocity = state_funcs(dtype, False)[1]
+
+    @wp.kernel(enable_backward=differentiable, module="unique")
+    def pack_Hq(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), out: wp.array2d(dtype=T)):
+        i = wp.tid()
+        out[i, 0] = h[i] + Z[i]
+        out[i, 1] = q[i]
+
+    @wp.kernel(enable_backward=differentiable, module="unique")
+    def pack_Hu(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), h_dry: T, out: wp.array2d(dtype=T)):
+        i = wp.tid()
+        out[i, 0] = h[i] + Z[i]
+        out[i, 1] = velocity(h[i], q[i], h_dry)
+
+    return pack_Hq, pack_Hu
+
+
+@functools.cache
 def elementwise_kernels(dtype: str):
     """(derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope, pack_Hu)."""
     T, vec, mat = warp_types(dtype)
-    velocity = state_funcs(dtype, False)[1]
     record_failure = timestep.failure_recorder(dtype)
     F_DEPTH, F_DISCHARGE = int(Failure.NONFINITE_DEPTH), int(Failure.NONFINITE_DISCHARGE)
     F_NEGATIVE, F_WEIGHT = int(Failure.NEGATIVE_DEPTH), int(Failure.NONPOSITIVE_WEIGHT)
@@ -296,18 +317,7 @@ def elementwise_kernels(dtype: str):
                 v = w[i]
             record_failure(i, code, v, clock, counter, fail_step, fail_code, fail_time, fail_value)
 
-    @wp.kernel(enable_backward=False, module="unique")
-    def pack_Hq(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), out: wp.array2d(dtype=T)):
-        i = wp.tid()
-        out[i, 0] = h[i] + Z[i]
-        out[i, 1] = q[i]
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def pack_Hu(h: wp.array(dtype=T), q: wp.array(dtype=T), Z: wp.array(dtype=T), h_dry: T, out: wp.array2d(dtype=T)):
-        # (H, u) for the reconstruction of variable "velocity" (u = 0 where dry)
-        i = wp.tid()
-        out[i, 0] = h[i] + Z[i]
-        out[i, 1] = velocity(h[i], q[i], h_dry)
+    pack_Hq, pack_Hu = pack_kernels(dtype, False)
 
     @wp.kernel(enable_backward=False, module="unique")
     def pack_slope(s2: wp.array2d(dtype=vec), out: wp.array(dtype=vec)):
