@@ -50,24 +50,37 @@ class GatherKernel:
 
     def __init__(self, kernel, ordered: bool, name: str, differentiable: bool = False):
         self.kernel, self.ordered, self.name, self.differentiable = kernel, ordered, name, differentiable
+        self._listed_build = None  # builds the twin that reads a neighbour list (forward kernels)
+        self._listed = None
+
+    def variant(self, listed: bool) -> "GatherKernel":
+        """This kernel, or its twin that iterates the grid's neighbour list (built and memoised on first use).
+        Differentiable kernels have no twin: they query the grid."""
+        if not listed or self._listed_build is None:
+            return self
+        if self._listed is None:
+            self._listed = self._listed_build()
+        return self._listed
 
     @property
     def module(self):
         return self.kernel.module
 
     def launch(self, grid, x, h, args, rows=None, device=None) -> None:
-        """Run the pass over particles rows = (first, last) (default: all of the grid's set). A differentiable
-        kernel runs as one plain launch, so that a ``wp.Tape`` records it (pre-packed split launches are not
-        recorded, and the adjoint's scatter into dL/dx_j is not thread-safe on the CPU)."""
+        """Run the pass over particles rows = (first, last) (default: all of the grid's set), through the grid's
+        neighbour list where it has one. A differentiable kernel runs as one plain launch, so that a ``wp.Tape``
+        records it (pre-packed split launches are not recorded, and the adjoint's scatter into dL/dx_j is not
+        thread-safe on the CPU)."""
         first, last = rows if rows is not None else (0, grid.n)
         if last <= first:
             return
+        kernel = self.variant(getattr(grid, "listed", False)).kernel
         dim = last - first if self.ordered else grid.n
         inputs = [grid.context, first, last, x, h, args]
         if self.differentiable:
-            wp.launch(self.kernel, dim=dim, inputs=inputs, device=device or grid.device)
+            wp.launch(kernel, dim=dim, inputs=inputs, device=device or grid.device)
         else:
-            launch_gather(self.kernel, dim, inputs, device or grid.device)
+            launch_gather(kernel, dim, inputs, device or grid.device)
 
 
 @wp.func
@@ -102,7 +115,7 @@ def neighbour_test_ad_func(dtype: str, periodic: tuple):
 
 
 def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t, init, pair, finish,
-                  candidate=None, differentiable: bool = False) -> GatherKernel:
+                  candidate=None, differentiable: bool = False, listed: bool = False) -> GatherKernel:
     """Build the neighbour loop of one pass (see the module docstring). Callers memoise their pass factories;
     each kernel gets its own content-addressed module (``module="unique"``), so a scene compiles what it runs.
 
@@ -110,7 +123,11 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     Warp's autodiff; the pass's init / pair / finish must then be written for it too (no stores into components
     of struct fields, vectors or matrices: Warp drops or doubles their adjoints). The neighbour set itself is not
     differentiated: the backward pass replays the pairs of the forward one (the smoothing kernels vanish with
-    their first derivatives at the support radius, so the result is differentiable across a change of pairs)."""
+    their first derivatives at the support radius, so the result is differentiable across a change of pairs).
+
+    listed: the candidates are the rows of the grid's neighbour list (a NeighbourGrid built with a skin), a row
+    that overflowed its capacity queries the grid; the same test, so the same pairs. A forward kernel builds its
+    listed twin on first use (:meth:`GatherKernel.variant`): a scene without a list never compiles it."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
@@ -120,29 +137,42 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     accept = candidate if filtered else _accept_all
 
     @wp.func
+    def visit(ctx: ctx_t, i: int, j: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T),
+              args: args_t, acc: Any):
+        # one candidate j of particle i: the filter, the neighbour test, then the pass's pair
+        if wp.static(filtered):
+            if not accept(args, i, j):
+                return acc
+        hj = h[j]
+        inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+        if not inside:
+            return acc
+        p = Pair()
+        p.i = i
+        p.j = j
+        p.x_ij = xij
+        p.r2 = r2
+        p.r = wp.sqrt(r2)
+        p.h_i = hi
+        p.h_j = hj
+        return pair(args, p, acc)
+
+    @wp.func
     def accumulate(ctx: ctx_t, i: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
         # init and the neighbour loop in a function that returns the accumulator (the backward kernel needs it:
         # Warp's adjoint does not re-run a dynamic loop of the kernel body before the adjoint of what follows it,
         # so a finish nonlinear in the accumulator would see its initial value; a function call is re-run whole;
         # the loop's own adjoint replays each pair and needs `pair` to pass the accumulator through linearly)
         acc = init(args, i)
+        if wp.static(listed):
+            c = ctx.count[i]
+            if c <= ctx.cap:
+                row = i * ctx.stride_i
+                for k in range(c):
+                    acc = visit(ctx, i, ctx.nbr[row + k * ctx.stride_k], xi, hi, x, h, args, acc)
+                return acc
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if wp.static(filtered):
-                if not accept(args, i, j):
-                    continue
-            hj = h[j]
-            inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
-            if not inside:
-                continue  # (not an if-block around the pair: the accumulator is then rebound unconditionally)
-            p = Pair()
-            p.i = i
-            p.j = j
-            p.x_ij = xij
-            p.r2 = r2
-            p.r = wp.sqrt(r2)
-            p.h_i = hi
-            p.h_j = hj
-            acc = pair(args, p, acc)
+            acc = visit(ctx, i, j, xi, hi, x, h, args, acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
@@ -155,10 +185,14 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
         acc = accumulate(ctx, i, xi, hi, x, h, args)
         finish(args, i, acc)
 
-    prefix = "gather_ad_" if differentiable else "gather_"
+    prefix = "gather_ad_" if differentiable else ("gather_listed_" if listed else "gather_")
     gather.__name__ = gather.__qualname__ = prefix + name
-    return GatherKernel(wp.kernel(gather, enable_backward=differentiable, module="unique"), ordered, name,
-                        differentiable)
+    out = GatherKernel(wp.kernel(gather, enable_backward=differentiable, module="unique"), ordered, name,
+                       differentiable)
+    if not differentiable and not listed:
+        out._listed_build = functools.partial(gather_kernel, name, dtype, periodic, ordered, args_t, init, pair,
+                                              finish, candidate, False, True)
+    return out
 
 
 # ------------------------------------------------------------------------------------------- pair lists

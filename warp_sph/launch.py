@@ -121,12 +121,14 @@ class StepPlan:
                 run_split(item)
 
 
-def load_kernels(kernels, device: str) -> float:
+def load_kernels(kernels, device: str, listed: bool = False) -> float:
     """Compile (or load from the cache) the modules of the given kernels on a device; returns the seconds it took.
-    None entries are skipped."""
+    None entries are skipped; listed: gather kernels as their neighbour-list twins (what a grid with a list runs)."""
     t0 = time.perf_counter()
     for k in kernels:
         if k is not None:
+            if listed and hasattr(k, "variant"):
+                k = k.variant(True)
             wp.load_module(k.module, device=device)
     return time.perf_counter() - t0
 

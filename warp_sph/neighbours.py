@@ -29,6 +29,8 @@ MAX_CELLS = 1 << 24  # caps grid memory (8 bytes per cell); coarser cells only a
 #: 2 CELL_DIVISIONS + 1 cells (a query must not wrap onto a cell twice). Read when a grid is built (bench/targets.py
 #: --cell-divisions); the pairs found never depend on it, only the candidates tested.
 CELL_DIVISIONS = 1
+#: neighbour list rows: capacity = this times the densest row at set-up, + 4 (a longer row queries the grid)
+LIST_CAPACITY_FACTOR = 1.5
 
 
 @functools.cache
@@ -44,15 +46,27 @@ def neighbour_context(dtype: str):
         box_len: vec  # periodic box lengths (used on periodic axes only)
         support: T  # R: pairs with r < R max(h_i, h_j) interact
         offset: int  # first thread index of this launch (CPU launches split over threads)
+        # the neighbour list (a grid built with skin > 0; see NeighbourGrid): slot k of particle i's candidates
+        # is nbr[i * stride_i + k * stride_k], count[i] of them (more than cap: the row overflowed, the loop
+        # queries the grid instead)
+        count: wp.array(dtype=wp.int32)
+        nbr: wp.array(dtype=wp.int32)
+        cap: int
+        stride_i: int
+        stride_k: int
 
     return NeighbourContext
+
+
+_CONTEXT_FIELDS = ("grid", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap", "stride_i",
+                   "stride_k")
 
 
 def with_offset(ctx, offset: int):
     """A copy of a NeighbourContext whose launch starts at thread `offset` (a piece of a split launch)."""
     c = type(ctx)()
-    c.grid, c.inv_cell, c.query_radius, c.box_len, c.support = (ctx.grid, ctx.inv_cell, ctx.query_radius,
-                                                                ctx.box_len, ctx.support)
+    for name in _CONTEXT_FIELDS:
+        setattr(c, name, getattr(ctx, name))
     c.offset = offset
     return c
 
@@ -131,13 +145,19 @@ class NeighbourGrid:
     """A HashGrid sized for one particle set and one search radius, with its loop context."""
 
     def __init__(self, positions_wp, dim: int, radius: float, support: float, box, periodic, dtype: str,
-                 device: str, extent=None):
+                 device: str, extent=None, skin: float = 0.0, capacity_factor: float = LIST_CAPACITY_FACTOR):
         self.dim = dim
         self.dtype = dtype
         self.device = device
         self.periodic = tuple(periodic)
         self.radius = float(radius)
+        self.skin = float(skin)
+        if not self.skin >= 0.0:
+            raise InputError(f"neighbour list skin {skin!r} must be >= 0 (a fraction of the search radius; 0: no "
+                             f"list)")
+        self.listed = self.skin > 0.0
         T, vec, _ = warp_types(dtype)
+        radius = self.radius * (1.0 + self.skin)  # the cells (and the periodic check) cover the list's radius
         n = positions_wp.shape[0]
         cell = np.ones(3)
         dims = [1, 1, 1]
@@ -181,17 +201,137 @@ class NeighbourGrid:
         ctx = neighbour_context(dtype)()
         ctx.grid = self.grid.id
         ctx.inv_cell = vec(*(1.0 / cell))
-        ctx.query_radius = T(max(radius / cell[a] for a in range(dim)))
+        ctx.query_radius = T(max(self.radius / cell[a] for a in range(dim)))
         ctx.box_len = vec(*lengths)
         ctx.support = T(support)
         self.context = ctx
         self.n = n
+        if self.listed:
+            self._make_list(positions_wp, T(max(radius / cell[a] for a in range(dim))), radius, capacity_factor)
 
-    def build(self, positions_wp) -> None:
-        """(Re)build the cell lists for the current positions (no host synchronisation)."""
+    # ------------------------------------------------------------------ the neighbour list (skin > 0)
+    #
+    # Every j with |x_i - x_j| < (1 + skin) r at the list's build, r = R h_max the search radius: while no particle
+    # has moved by more than skin r / 2 since, every pair with r_ij < r is in it. build() checks that on the device
+    # each step (minimum image) and refills the list only when it fails (a flag read by the fill kernel: no host
+    # synchronisation, nothing the host must know); CellOrder.apply() invalidates it (the slots move). The loop
+    # still tests r_ij < R max(h_i, h_j) for every listed j, so the pairs are those of the grid query; only their
+    # summation order differs (the list's order is the query's at the build). A row longer than the capacity
+    # (set from the densest row at set-up times capacity_factor) is not stored: that particle queries the grid
+    # (which is rebuilt every step), so the capacity only affects speed.
+
+    def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
+        T, vec, _ = warp_types(self.dtype)
+        n, device = self.n, self.device
+        self._list_k = list_kernels(self.dtype, self.periodic)
+        self._fill_query = fill_query_radius
+        self._list_r2 = T(list_radius * list_radius)
+        self._half_skin2 = T((0.5 * self.skin * self.radius) ** 2)
+        self._x_ref = wp.zeros(n, dtype=vec, device=device)
+        self._stale = wp.ones(1, dtype=wp.int32, device=device)
+        self.rebuilds = wp.zeros(1, dtype=wp.int32, device=device)  # list refills since set-up (device counter)
+        ctx = self.context
+        ctx.count = wp.zeros(n, dtype=wp.int32, device=device)
+        ctx.nbr = wp.zeros(1, dtype=wp.int32, device=device)
+        ctx.cap, ctx.stride_i, ctx.stride_k = 0, 0, 0
+        self._build_grid(positions_wp)
+        self._fill(positions_wp)  # counts only (cap 0), to size the rows
+        densest = int(ctx.count.numpy().max()) if n else 0
+        cap = max(1, int(math.ceil(capacity_factor * densest)) + 4)
+        ctx.cap = cap
+        ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
+        # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
+        ctx.stride_i, ctx.stride_k = (1, n) if wp.get_device(device).is_cuda else (cap, 1)
+        self._stale.fill_(1)
+        self._fill(positions_wp)
+        self._stale.zero_()
+        self.rebuilds.zero_()
+
+    def _fill(self, positions_wp) -> None:
+        check, fill, reset, invalidate = self._list_k
+        wp.launch(fill, dim=self.n, inputs=[self.context, positions_wp, self._fill_query, self._list_r2,
+                                            self._x_ref, self._stale], device=self.device)
+
+    def invalidate(self) -> None:
+        """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build."""
+        if self.listed:
+            wp.launch(self._list_k[3], dim=1, inputs=[self._stale], device=self.device)
+
+    def list_summary(self):
+        """The list's skin (fraction of the search radius), row capacity, refills since set-up and rows over
+        capacity now (these query the grid); None without a list. Reads the device."""
+        if not self.listed:
+            return None
+        count = self.context.count.numpy()
+        return {"skin": self.skin, "capacity": int(self.context.cap), "rebuilds": int(self.rebuilds.numpy()[0]),
+                "rows_over_capacity": int((count > self.context.cap).sum())}
+
+    def _build_grid(self, positions_wp) -> None:
         wp.launch(scale_points_kernel(self.dtype), dim=self.n,
                   inputs=[positions_wp, self.context.inv_cell, self._scaled], device=self.device)
         self.grid.build(self._scaled, 1.0)
+
+    def build(self, positions_wp) -> None:
+        """(Re)build the cell lists for the current positions, and with a skin refill the neighbour list where a
+        particle has moved by more than half of it (no host synchronisation)."""
+        self._build_grid(positions_wp)
+        if self.listed:
+            check, fill, reset, invalidate = self._list_k
+            wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
+                                                 self._stale], device=self.device)
+            self._fill(positions_wp)
+            wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
+
+
+@functools.cache
+def list_kernels(dtype: str, periodic: tuple):
+    """(check, fill, reset, invalidate): the neighbour list's device side (see NeighbourGrid). check raises the
+    stale flag where a particle has moved by more than half the skin since the list was filled (minimum image);
+    fill rewrites every row when the flag is up (and returns at once when it is not): the j != i within the
+    list radius, in query order, count[i] the row's length whether or not it fitted; reset lowers the flag and
+    counts the refill."""
+    T, vec, _ = warp_types(dtype)
+    ctx_t = neighbour_context(dtype)
+    separation = separation_func(dtype, periodic)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
+                   stale: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        d = separation(x[i], x_ref[i], box_len)
+        if wp.dot(d, d) > half_skin2:
+            stale[0] = 1
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def list_fill(ctx: ctx_t, x: wp.array(dtype=vec), query_radius: T, list_r2: T, x_ref: wp.array(dtype=vec),
+                  stale: wp.array(dtype=wp.int32)):
+        t = wp.tid()
+        if stale[0] == 0:
+            return
+        i = wp.hash_grid_point_id(ctx.grid, t)
+        xi = x[i]
+        k = int(0)
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), query_radius):
+            if j != i:
+                d = separation(xi, x[j], ctx.box_len)
+                if wp.dot(d, d) < list_r2:
+                    if k < ctx.cap:
+                        ctx.nbr[i * ctx.stride_i + k * ctx.stride_k] = j
+                    k += 1
+        ctx.count[i] = k
+        x_ref[i] = xi
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def list_reset(stale: wp.array(dtype=wp.int32), rebuilds: wp.array(dtype=wp.int32)):
+        if stale[0] != 0:
+            rebuilds[0] = rebuilds[0] + 1
+        stale[0] = 0
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def list_invalidate(stale: wp.array(dtype=wp.int32)):
+        stale[0] = 1
+
+    return list_check, list_fill, list_reset, list_invalidate
 
 
 # ------------------------------------------------------------------------------------ the cell order
@@ -287,6 +427,7 @@ class CellOrder:
             s = self._scratch[kind]
             wp.launch(permute_kernel(self.grid.dtype, kind), dim=self.n, inputs=[a, perm, s], device=self.device)
             wp.copy(a, s)
+        self.grid.invalidate()  # a neighbour list names slots: refill it at the next build
         self.sorts += 1
 
     def order_numpy(self) -> np.ndarray:

@@ -232,6 +232,12 @@ SPH_PARAMS = {
     "h_factor": Param(1.3, "smoothing length / dx", float, gt=0.0),
 }
 
+#: The neighbour-list option of the particle schemes that move their particles (wcsph, sph_ale)
+NEIGHBOUR_SKIN = Param(0.0, "neighbour list: every pass iterates a list of the j within (1 + skin) times the search "
+                            "radius, refilled on the device when a particle has moved by half the skin (same pairs, "
+                            "another summation order: round-off differences); 0: every pass queries the grid",
+                       float, low=0.0, high=2.0)
+
 #: Parameters of the core's run loop, for every time-stepped scheme (a scheme may change a default)
 LOOP_PARAMS = {
     "max_steps": Param(0, "stop after this many steps of this run (0: run to t_end)", int, low=0),
@@ -242,7 +248,7 @@ LOOP_PARAMS = {
 
 #: Parameters that are about running, not about the numbers: a restart may change them without a warning
 RUN_CONTROL = ("t_end", "max_steps", "output", "output_fields", "output_format", "output_dtype", "checkpoint",
-               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min")
+               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min", "neighbour_skin")
 #: Parameters a restart does not take from its checkpoint (the files of the first run are not replaced)
 NOT_INHERITED = ("output", "checkpoint", "restart", "progress")
 

@@ -52,7 +52,7 @@ Modules: :mod:`.riemann` (the 1-D solvers, numpy edge :func:`~.riemann.star_stat
 flux loop), :mod:`.solver` (the run state and right-hand side).
 """
 
-from warp_sph.simulation import Param, SchemeSpec
+from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
 
 from .passes import DISSIPATIONS, LIMITERS
 from .riemann import SOLVERS, star_state
@@ -85,6 +85,7 @@ SCHEME = SchemeSpec(
         "cfl": Param(0.25, "dt = cfl * min_i min(h/(c0+|u|), sqrt(h/|a|), 0.5 h^2/nu)", float, gt=0.0),
         "reorder_every": Param(100, "steps between physical sorts of the particle arrays by grid cell (0: never)",
                                int, low=0),
+        "neighbour_skin": NEIGHBOUR_SKIN,
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,
                                     lt=1.0),
         "fail_density_above": Param(2.0, "a fluid density above this multiple of rho0 fails the run", float,

@@ -332,7 +332,7 @@ class SPHALESolver(TankSolver):
                 "limiter": self.params["limiter"] if self.order == 2 else None,
                 "dissipation": self.params["dissipation"],
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})",
-                "periodic": list(self.periodic)}
+                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary()}
 
 
 def build(case, params: dict, ops: dict) -> SPHALESolver:

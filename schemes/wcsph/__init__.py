@@ -23,7 +23,7 @@ Modules: :mod:`.physics` (constants, EOS, pair terms, the term table), :mod:`.pa
 :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.simulation import Param, SchemeSpec
+from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
 
 from .passes import NO_SLIP_EXTRAPOLATIONS
 from .setup import WCSPHSetup, block, walls_around
@@ -49,6 +49,7 @@ SCHEME = SchemeSpec(
         "cfl": Param(0.25, "dt = cfl * min_i min(h/(c0+|u|), sqrt(h/|a|), 0.5 h^2/nu)", float, gt=0.0),
         "reorder_every": Param(100, "steps between physical sorts of the particle arrays by grid cell (rounded to "
                                     "whole diag_every chunks; 0: never)", int, low=0),
+        "neighbour_skin": NEIGHBOUR_SKIN,
         "allow_pairing": Param(False, "run an operator pairing the scheme would refuse (recorded in the result)",
                                bool),
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,

@@ -134,7 +134,7 @@ class TankSolver(Solver):
         self.dom_hi = vec(*(dhi + [big] * (3 - dim)))
         extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
         self.grid = NeighbourGrid(self.x, dim, K.support * h_max, K.support, box, periodic, self.dtype, self.device,
-                                  extent=extent)
+                                  extent=extent, skin=float(self.params.get("neighbour_skin", 0.0)))
 
     def _set_physics(self, alpha: float, delta: float) -> None:
         """The constants struct every kernel reads (artificial viscosity alpha and diffusion delta as the scheme
@@ -543,7 +543,7 @@ class WCSPHSolver(TankSolver):
                 "pairs": pairs, "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,
                 "c0": self.setup.c0, "allow_pairing": bool(self.params["allow_pairing"]),
                 "shifting_correction": self.shifting_correction,
-                "periodic": list(self.periodic)}
+                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary()}
 
 
 def build(case, params: dict, ops: dict) -> WCSPHSolver:

@@ -1,0 +1,102 @@
+"""The neighbour list (NeighbourGrid with a skin, scheme parameter neighbour_skin) changes which candidates a pass
+visits, never which pairs interact: the pair sets are compared with the grid query's exactly while the particles
+move (refills on the device when one has moved by half the skin), across a sort by cell (which invalidates the
+list), with rows over capacity (which query the grid), on a periodic set (minimum image in the staleness test);
+a run with a list agrees with one without to round-off (another summation order)."""
+
+import numpy as np
+import pytest
+import warp as wp
+from warp_sph.verify import make_set
+
+import warp_sph
+from warp_sph.errors import InputError
+from warp_sph.gather import pair_list
+from warp_sph.neighbours import CellOrder, NeighbourGrid
+
+from conftest import DEVICE
+
+SUPPORT = 2.0
+
+
+def _grids(p, skin, **kw):
+    x = np.zeros((p.n, 3))
+    x[:, :2] = p.positions
+    xw = wp.array(x, dtype=wp.vec3d, device=DEVICE)
+    hw = wp.array(p.h, dtype=wp.float64, device=DEVICE)
+    radius = SUPPORT * float(p.h.max())
+    ref = NeighbourGrid(xw, 2, radius, SUPPORT, p.box, p.periodic, "float64", DEVICE)
+    lst = NeighbourGrid(xw, 2, radius, SUPPORT, p.box, p.periodic, "float64", DEVICE, skin=skin, **kw)
+    return xw, hw, ref, lst, radius
+
+
+def _same_pairs(xw, hw, ref, lst):
+    ref.build(xw)
+    lst.build(xw)
+    a, b = pair_list(ref, xw, hw), pair_list(lst, xw, hw)
+    assert len(a[0]) > 0
+    return np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_the_list_has_the_grid_querys_pairs_while_particles_move_and_wrap():
+    p = make_set("jittered", 20, 2)  # periodic unit square
+    assert all(p.periodic)
+    xw, hw, ref, lst, radius = _grids(p, 0.2)
+    assert lst.listed and not ref.listed
+    rng = np.random.default_rng(5)
+    x = xw.numpy()
+    steps = 12
+    for _ in range(steps):
+        assert _same_pairs(xw, hw, ref, lst)
+        d = rng.standard_normal((p.n, 2))
+        d *= 0.04 * radius / np.linalg.norm(d, axis=1, keepdims=True)  # 0.04 R h: half the skin in ~3 steps
+        x[:, :2] = np.mod(x[:, :2] + d, 1.0)  # wrapped into the box: the staleness test takes the minimum image
+        xw.assign(x)
+    assert _same_pairs(xw, hw, ref, lst)
+    s = lst.list_summary()
+    assert 2 <= s["rebuilds"] <= steps - 2, s  # refilled when needed, reused in between
+    assert s["rows_over_capacity"] == 0 and ref.list_summary() is None
+
+
+def test_rows_over_capacity_query_the_grid():
+    p = make_set("jittered", 16, 2)
+    xw, hw, ref, lst, _ = _grids(p, 0.3, capacity_factor=0.3)
+    assert _same_pairs(xw, hw, ref, lst)
+    assert lst.list_summary()["rows_over_capacity"] > 0
+
+
+def test_a_sort_by_cell_invalidates_the_list():
+    p = make_set("jittered", 16, 2)
+    perm = np.random.default_rng(2).permutation(p.n)
+    p = warp_sph.Particles(p.positions[perm], p.volumes[perm], p.h[perm], box=p.box, periodic=p.periodic)
+    xw, hw, ref, lst, _ = _grids(p, 0.2)
+    assert _same_pairs(xw, hw, ref, lst)
+    CellOrder(lst, {"x": (xw, "vec"), "h": (hw, "scalar")}).apply(xw)  # slots permuted, no particle moved
+    assert _same_pairs(xw, hw, ref, lst)
+    assert lst.list_summary()["rebuilds"] == 1
+
+
+def test_refusals():
+    p = make_set("jittered", 8, 2)
+    with pytest.raises(InputError, match="skin"):
+        _grids(p, -0.1)
+    with pytest.raises(InputError, match="neighbour_skin"):
+        warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, neighbour_skin=3.0, device=DEVICE)
+
+
+def test_a_run_with_a_list_agrees_with_one_without():
+    # the classic pair without shifting (few passes to compile twice); sorts every chunk, so the list is
+    # invalidated by CellOrder in the run as well as refilled for displacement
+    kw = dict(dx=0.1, t_end=0.2, operators={"divergence": "classic", "pressure_gradient": "conservative"},
+              shifting=False, reorder_every=20, device=DEVICE)
+    a = warp_sph.simulate("dam_break", **kw)
+    b = warp_sph.simulate("dam_break", neighbour_skin=0.2, **kw)
+    assert a.status == b.status == "ok" and a.steps == b.steps
+    assert a.summary["neighbour_list"] is None
+    s = b.summary["neighbour_list"]
+    assert a.summary["cell_sorts"] <= s["rebuilds"] < b.steps, s
+    assert b.summary["pairs"] == a.summary["pairs"]
+    np.testing.assert_allclose(b.fields["x"], a.fields["x"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(b.fields["velocity"], a.fields["velocity"], rtol=0, atol=1e-9)
+    for k, v in a.errors.items():
+        assert abs(b.errors[k] - v) <= 1e-9 * max(1.0, abs(v)), k
