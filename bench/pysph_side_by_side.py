@@ -209,6 +209,8 @@ def main():
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--skins", type=float, nargs="+", default=[0.0, 0.15],
+                    help="warp-sph rows per neighbour_skin (0: every pass queries the grid; > 0: the neighbour list)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds allowed per PySPH subprocess")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a matched warp-sph parameter (e.g. diffusion=molteni, cfl=0.25)")
@@ -250,13 +252,14 @@ def main():
 
     os.environ["WARP_SPH_THREADS"] = "1"
     for dtype in args.dtypes:
-        t0 = time.perf_counter()
-        r = warp_sph.simulate("dam_break", dx=0.03, dtype=dtype, device="cpu", t_end=1.0, max_steps=2,
-                              operators=targets.PAIRING, **params)
-        first = time.perf_counter() - t0
-        compile_info[f"warp-sph {dtype}"] = dict(first_call_s=first, compile_s=r.compile_time_s)
-        print(f"  warp-sph {dtype}: first call (2 steps) {first:.2f} s, of which Warp compile or cache load "
-              f"{r.compile_time_s:.2f} s", flush=True)
+        for skin in args.skins:
+            t0 = time.perf_counter()
+            r = warp_sph.simulate("dam_break", dx=0.03, dtype=dtype, device="cpu", t_end=1.0, max_steps=2,
+                                  operators=targets.PAIRING, **dict(params, neighbour_skin=skin))
+            first = time.perf_counter() - t0
+            compile_info[f"warp-sph {dtype} skin {skin:g}"] = dict(first_call_s=first, compile_s=r.compile_time_s)
+            print(f"  warp-sph {dtype} skin {skin:g}: first call (2 steps) {first:.2f} s, of which Warp compile or "
+                  f"cache load {r.compile_time_s:.2f} s", flush=True)
     versions = {}
     if ok:
         t0 = time.perf_counter()
@@ -273,20 +276,21 @@ def main():
     print(f"\nmeasured runs, t_end = {args.t_end}, {args.repeats} repeats, alternating:", flush=True)
     for rep in range(args.repeats):
         for threads in args.threads:
-            jobs = [("warp-sph", d) for d in args.dtypes]
+            jobs = [("warp-sph", d, skin) for d in args.dtypes for skin in args.skins]
             if ok:
-                jobs.insert(0, ("PySPH", "float64"))
+                jobs.insert(0, ("PySPH", "float64", None))
             if rep % 2:
                 jobs.reverse()
-            for code, dtype in jobs:
+            for code, dtype, skin in jobs:
                 if code == "PySPH":
                     r = run_pysph(args.pysph_python, threads, args.t_end, workdir, args.timeout, args.omp_wait_policy)
                     r.pop("versions", None)
                 else:
-                    r = run_ours(threads, dtype, args.t_end, params)
-                results.setdefault((code, dtype, threads), []).append(r)
+                    r = run_ours(threads, dtype, args.t_end, dict(params, neighbour_skin=skin))
+                results.setdefault((code, dtype, skin, threads), []).append(r)
                 x = rates(r)
-                print(f"  rep {rep + 1} {code:8s} {dtype:7s} {threads} thr: {r['steps']:5d} steps to t = {r['t']:.4f}"
+                label = code if skin is None else f"{code} skin {skin:g}"
+                print(f"  rep {rep + 1} {label:17s} {dtype:7s} {threads} thr: {r['steps']:5d} steps to t = {r['t']:.4f}"
                       f" in {r['solve_s']:7.2f} s; {x['all']:.3e} p-steps/s with walls ({r['fluid']}+{r['walls']}),"
                       f" {x['fluid']:.3e} fluid; load {r['load']:.2f}; front x {r['front']:.3f} {r.get('status', '')}",
                       flush=True)
@@ -298,17 +302,18 @@ def main():
              f"{args.omp_wait_policy or 'unset'}" if ok else f"not run ({pysph_msg})"))
     print(f"best / median of {args.repeats}; rates in particle-steps/s; ratio = warp-sph / PySPH (same threads; "
           "for s per simulated s: PySPH / warp-sph, > 1 means warp-sph is faster)")
-    hdr = (f"{'code':8s} {'dtype':7s} {'thr':>3s} {'particles':>11s} {'steps':>6s} {'with walls':>21s} "
+    hdr = (f"{'code':8s} {'skin':>4s} {'dtype':7s} {'thr':>3s} {'particles':>11s} {'steps':>6s} {'with walls':>21s} "
            f"{'fluid only':>21s} {'s per sim. s':>15s} {'ratio (walls)':>14s} {'ratio (fluid)':>14s} "
            f"{'ratio (s/sim s)':>16s} {'load':>9s}")
     print(hdr)
     print("-" * len(hdr))
     table = []
     for threads in args.threads:
-        ref = summarise(results[("PySPH", "float64", threads)]) if ok else None
-        keys = ([("PySPH", "float64")] if ok else []) + [("warp-sph", d) for d in args.dtypes]
-        for code, dtype in keys:
-            runs = results[(code, dtype, threads)]
+        ref = summarise(results[("PySPH", "float64", None, threads)]) if ok else None
+        keys = ([("PySPH", "float64", None)] if ok else []) + [("warp-sph", d, k) for d in args.dtypes
+                                                                for k in args.skins]
+        for code, dtype, skin in keys:
+            runs = results[(code, dtype, skin, threads)]
             s = summarise(runs)
             r0 = runs[0]
             steps = sorted(r["steps"] for r in runs)
@@ -320,11 +325,12 @@ def main():
                 rtxt = [f"{ratio[k][0]:5.2f} / {ratio[k][1]:5.2f}" for k in ("all", "fluid", "per_sim_s")]
             else:
                 ratio, rtxt = None, ["—", "—", "—"]
-            print(f"{code:8s} {dtype:7s} {threads:3d} {r0['fluid']:5d}+{r0['walls']:<5d} {steps[len(steps) // 2]:6d} "
+            skin_txt = "—" if skin is None else f"{skin:g}"
+            print(f"{code:8s} {skin_txt:>4s} {dtype:7s} {threads:3d} {r0['fluid']:5d}+{r0['walls']:<5d} {steps[len(steps) // 2]:6d} "
                   f"{s['all'][0]:9.3e} / {s['all'][1]:9.3e} {s['fluid'][0]:9.3e} / {s['fluid'][1]:9.3e} "
                   f"{s['per_sim_s'][0]:6.2f} / {s['per_sim_s'][1]:6.2f} {rtxt[0]:>14s} {rtxt[1]:>14s} {rtxt[2]:>16s} "
                   f"{s['loads'][0]:4.1f}-{s['loads'][1]:<4.1f}")
-            table.append(dict(code=code, dtype=dtype, threads=threads, fluid=r0["fluid"], walls=r0["walls"],
+            table.append(dict(code=code, dtype=dtype, neighbour_skin=skin, threads=threads, fluid=r0["fluid"], walls=r0["walls"],
                               steps=steps, summary=s, ratio=ratio, runs=runs))
     print("compile / set-up, excluded from the rates: " + "; ".join(
         f"{k}: " + ", ".join(f"{a} {b:.2f} s" for a, b in v.items()) for k, v in compile_info.items()))

@@ -141,7 +141,6 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
     visc_weight = laplacian.weight_func(visc_op, kernel, dim, dtype)
     normalised = laminar and laplacian.laplacian_info(visc_op).normalised
     muscl = order == 2
-    D = dim
     half, two = T(0.5), T(2.0)
     Args = flux_args(dtype, laplacian.laplacian_info(visc_op).tensor)
 
