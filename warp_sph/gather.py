@@ -137,42 +137,55 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     accept = candidate if filtered else _accept_all
 
     @wp.func
-    def visit(ctx: ctx_t, i: int, j: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T),
-              args: args_t, acc: Any):
-        # one candidate j of particle i: the filter, the neighbour test, then the pass's pair
-        if wp.static(filtered):
-            if not accept(args, i, j):
-                return acc
-        hj = h[j]
-        inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
-        if not inside:
-            return acc
-        p = Pair()
-        p.i = i
-        p.j = j
-        p.x_ij = xij
-        p.r2 = r2
-        p.r = wp.sqrt(r2)
-        p.h_i = hi
-        p.h_j = hj
-        return pair(args, p, acc)
-
-    @wp.func
     def accumulate(ctx: ctx_t, i: int, xi: vec, hi: T, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
         # init and the neighbour loop in a function that returns the accumulator (the backward kernel needs it:
         # Warp's adjoint does not re-run a dynamic loop of the kernel body before the adjoint of what follows it,
         # so a finish nonlinear in the accumulator would see its initial value; a function call is re-run whole;
-        # the loop's own adjoint replays each pair and needs `pair` to pass the accumulator through linearly)
+        # the loop's own adjoint replays each pair and needs `pair` to pass the accumulator through linearly).
+        # The candidate's test and pair are written out in each loop, not called as a function per candidate:
+        # such a call copies the pass's argument struct per candidate where the compiler does not inline it
+        # (measured: a float64 dam break 33 % slower).
         acc = init(args, i)
         if wp.static(listed):
             c = ctx.count[i]
             if c <= ctx.cap:
                 row = i * ctx.stride_i
                 for k in range(c):
-                    acc = visit(ctx, i, ctx.nbr[row + k * ctx.stride_k], xi, hi, x, h, args, acc)
+                    j = ctx.nbr[row + k * ctx.stride_k]
+                    if wp.static(filtered):
+                        if not accept(args, i, j):
+                            continue
+                    hj = h[j]
+                    inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+                    if not inside:
+                        continue
+                    p = Pair()
+                    p.i = i
+                    p.j = j
+                    p.x_ij = xij
+                    p.r2 = r2
+                    p.r = wp.sqrt(r2)
+                    p.h_i = hi
+                    p.h_j = hj
+                    acc = pair(args, p, acc)
                 return acc
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            acc = visit(ctx, i, j, xi, hi, x, h, args, acc)
+            if wp.static(filtered):
+                if not accept(args, i, j):
+                    continue
+            hj = h[j]
+            inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+            if not inside:
+                continue  # (not an if-block around the pair: the accumulator is then rebound unconditionally)
+            p = Pair()
+            p.i = i
+            p.j = j
+            p.x_ij = xij
+            p.r2 = r2
+            p.r = wp.sqrt(r2)
+            p.h_i = hi
+            p.h_j = hj
+            acc = pair(args, p, acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):

@@ -204,6 +204,10 @@ class NeighbourGrid:
         ctx.query_radius = T(max(self.radius / cell[a] for a in range(dim)))
         ctx.box_len = vec(*lengths)
         ctx.support = T(support)
+        # no list: one-element placeholders (a struct's arrays must be arrays: a wp.Tape walks them for adjoints)
+        ctx.count = wp.zeros(1, dtype=wp.int32, device=device)
+        ctx.nbr = wp.zeros(1, dtype=wp.int32, device=device)
+        ctx.cap, ctx.stride_i, ctx.stride_k = 0, 0, 0
         self.context = ctx
         self.n = n
         if self.listed:
@@ -232,8 +236,6 @@ class NeighbourGrid:
         self.rebuilds = wp.zeros(1, dtype=wp.int32, device=device)  # list refills since set-up (device counter)
         ctx = self.context
         ctx.count = wp.zeros(n, dtype=wp.int32, device=device)
-        ctx.nbr = wp.zeros(1, dtype=wp.int32, device=device)
-        ctx.cap, ctx.stride_i, ctx.stride_k = 0, 0, 0
         self._build_grid(positions_wp)
         self._fill(positions_wp)  # counts only (cap 0), to size the rows
         densest = int(ctx.count.numpy().max()) if n else 0
