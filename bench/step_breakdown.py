@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from targets import _median_time  # noqa: E402  (the same timer as the targets)
 
 
-def breakdown(dx, dtype, pairing, repeats, threads):
+def breakdown(dx, dtype, pairing, repeats, threads, skin=0.0):
     import warp as wp
 
     import warp_sph
@@ -31,7 +31,7 @@ def breakdown(dx, dtype, pairing, repeats, threads):
     ops = {"classic": {"divergence": "classic", "pressure_gradient": "conservative"},
            "renormalised": {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}}[pairing]
     s = warp_sph.build_solver("dam_break", dx=dx, dtype=dtype, device="cpu", operators=ops, shifting=False,
-                              t_end=10.0)
+                              t_end=10.0, neighbour_skin=skin)
     d, n, nf = s.device, s.n, s.nf
     for _ in range(300):  # off the lattice (the clock runs: dt from the solver's own bound)
         s.step()
@@ -41,7 +41,14 @@ def breakdown(dx, dtype, pairing, repeats, threads):
         for k, v in saved.items():
             getattr(s, k).assign(v)
 
-    rows = [("hash grid build", lambda: s.grid.build(s.x)),
+    def refill():
+        s.grid.invalidate()
+        s.grid.build(s.x)
+
+    rows = [("hash grid build" + (" (+ list check)" if s.grid.listed else ""), lambda: s.grid.build(s.x))]
+    if s.grid.listed:
+        rows.append(("hash grid build + list refill", refill))
+    rows += [
             ("eos", lambda: wp.launch(s.eos, dim=nf, inputs=[s.phys, s.rho, s.p], device=d))]
     if s.wallk is not None:
         rows.append(("walls (pressure extrapolation)",
@@ -80,6 +87,7 @@ def main():
     ap.add_argument("--pairing", default="classic", choices=["classic", "renormalised"])
     ap.add_argument("--repeats", type=int, default=100)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--skin", type=float, default=0.0, help="neighbour_skin of the solver (0: no neighbour list)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     import platform
@@ -89,16 +97,17 @@ def main():
     import warp_sph
     warp_sph.config.init()
     if a.child:  # one thread count in this process: its rows as JSON on the last line
-        s, rows = breakdown(a.dx, a.dtype, a.pairing, a.repeats, a.threads[0])
+        s, rows = breakdown(a.dx, a.dtype, a.pairing, a.repeats, a.threads[0], a.skin)
         print(json.dumps({"rows": rows, "nf": s.nf, "n": s.n}))
         return
     res = {}
     for th in a.threads:  # each thread count in a fresh process (in one process the second count read ~40 % off)
         cmd = [sys.executable, os.path.abspath(__file__), "--child", "--threads", str(th), "--dx", str(a.dx),
-               "--dtype", a.dtype, "--pairing", a.pairing, "--repeats", str(a.repeats)]
+               "--dtype", a.dtype, "--pairing", a.pairing, "--repeats", str(a.repeats), "--skin", str(a.skin)]
         out = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines()[-1])
         res[th] = out["rows"]
-    print(f"dam break 2-D dx = {a.dx}, {a.dtype}, {a.pairing} pairing, shifting off: {out['nf']} fluid + "
+    print(f"dam break 2-D dx = {a.dx}, {a.dtype}, {a.pairing} pairing, shifting off, neighbour_skin {a.skin:g}: "
+          f"{out['nf']} fluid + "
           f"{out['n'] - out['nf']} wall particles; {platform.processor() or platform.machine()}, {os.cpu_count()} "
           f"logical CPUs; load {os.getloadavg()[0]:.2f}; median of {a.repeats} launches (ms)")
     names = [r[0] for r in res[a.threads[0]]]
