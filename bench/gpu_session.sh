@@ -6,6 +6,7 @@
 #   SUITE=all          the whole test suite (default: the GPU subset below)
 #   PYTEST_ARGS="-n 8 --dist loadfile"   extra pytest arguments (pytest-xdist is in the device image)
 #   TRIAL_S=seconds TRIAL_ARGS="--cell-divisions 2 ..."   a second targets.py run (targets_trial.txt / .json)
+#                      (e.g. TRIAL_ARGS="--skin 0.15 --no-plain --no-3d --operators classic": the neighbour list)
 #   SCALE_S=seconds SCALE_ARGS="..."                      bench/scale.py (scale.txt / .json / .png)
 #   TGV_S=seconds      taylor_green_3d at 64^3, wcsph then sph_ale (tgv3d_gpu.txt and docs/tgv3d/*-64.csv)
 #   ADJ_S=seconds      the differentiable paths on the GPU (adjoint_gpu.txt): bench/backward.py (operators, 2-D,

@@ -32,6 +32,8 @@ JSON_PATH = None
 #: the WCSPH pairing of the dam-break targets (--pairing): classic / conservative, the pairing of issue #7's and
 #: #14's figures and of TrixiParticles' WCSPH loop; None: the scheme's default
 PAIRING = {"divergence": "classic", "pressure_gradient": "conservative"}
+#: neighbour_skin of the dam-break runs (--skin; the plain-path baseline always queries the grid)
+SKIN = 0.0
 #: PySPH 1.0b2, dam_break_2d.py, dx = 0.03, as quoted in issue #7 (a loaded machine): NOT measured by this script,
 #: printed only with that label; bench/pysph_side_by_side.py measures PySPH beside warp-sph in the same run
 PYSPH_QUOTED = {1: 8.7e5, 2: 1.27e6}
@@ -219,8 +221,8 @@ def _dam_break(device, dx, steps, dtype, plain, t_end=10.0, params=None):
         if plain:
             os.environ["WARP_SPH_GRAPH"] = "0"
         # shifting off: the speed figures and the peers' runs (PySPH's example, TrixiParticles) have none
-        kw = dict(dx=dx, dtype=dtype, device=device, t_end=t_end, operators=PAIRING, **{"shifting": False,
-                                                                                          **(params or {})})
+        kw = dict(dx=dx, dtype=dtype, device=device, t_end=t_end, operators=PAIRING,
+                  **{"shifting": False, "neighbour_skin": 0.0 if plain else SKIN, **(params or {})})
         if steps:
             kw["max_steps"] = steps
         if plain:
@@ -316,7 +318,8 @@ def interaction_pass(rows, device, n, dtype, repeats=20):
     from warp_sph.gather import pair_counts
 
     m0 = _mem_current(device)
-    s = warp_sph.build_solver("dam_break", dx=math.sqrt(2.0 / n), dtype=dtype, device=device, operators=PAIRING)
+    s = warp_sph.build_solver("dam_break", dx=math.sqrt(2.0 / n), dtype=dtype, device=device, operators=PAIRING,
+                              neighbour_skin=SKIN)
     s.rates()
     m1 = _mem_current(device)
     total = s.x.shape[0]
@@ -373,12 +376,15 @@ def main():
     ap.add_argument("--cell-divisions", type=int, default=1, help="grid cells per search radius (1: 3 x 3 cells)")
     ap.add_argument("--pairing", default="classic/conservative",
                     help="WCSPH divergence/pressure_gradient of the dam-break targets, or 'default' (the scheme's)")
+    ap.add_argument("--skin", type=float, default=0.0,
+                    help="neighbour_skin of the dam-break runs (0: grid queries; the plain baseline always 0)")
     ap.add_argument("--no-plain", action="store_true", help="skip the plain-path dam-break baseline")
     ap.add_argument("--no-3d", action="store_true", help="skip the 3-D gradient pass")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    global JSON_PATH, PAIRING
+    global JSON_PATH, PAIRING, SKIN
     JSON_PATH = args.json
+    SKIN = args.skin
     if args.pairing == "default":
         PAIRING = None
     else:
@@ -396,7 +402,7 @@ def main():
 
     neighbours.CELL_DIVISIONS = args.cell_divisions
     print(f"warp {wp.__version__}, warp-sph {warp_sph.__version__}, {os.cpu_count()} CPU cores, "
-          f"{args.cell_divisions} cell(s) per search radius")
+          f"{args.cell_divisions} cell(s) per search radius, dam-break neighbour_skin {SKIN:g}")
     rows = []
     if "compile" in what:
         for case in ("dam_break", "taylor_green", "bump_shock"):
