@@ -10,6 +10,7 @@ import warp as wp
 from warp_sph.verify import make_set
 
 import warp_sph
+from warp_sph import launch
 from warp_sph.errors import InputError
 from warp_sph.gather import pair_list
 from warp_sph.neighbours import CellOrder, NeighbourGrid
@@ -38,7 +39,9 @@ def _same_pairs(xw, hw, ref, lst):
     return np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
-def test_the_list_has_the_grid_querys_pairs_while_particles_move_and_wrap():
+def test_the_list_has_the_grid_querys_pairs_while_particles_move_and_wrap(monkeypatch):
+    monkeypatch.setattr(launch, "SPLIT_MIN", 64)  # the refill and the pair passes split over threads, as in a run
+    monkeypatch.setenv("WARP_SPH_THREADS", "2")
     p = make_set("jittered", 20, 2)  # periodic unit square
     assert all(p.periodic)
     xw, hw, ref, lst, radius = _grids(p, 0.2)

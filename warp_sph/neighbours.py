@@ -250,9 +250,11 @@ class NeighbourGrid:
         self.rebuilds.zero_()
 
     def _fill(self, positions_wp) -> None:
+        from .launch import launch_gather  # (launch imports this module)
+
         check, fill, reset, invalidate = self._list_k
-        wp.launch(fill, dim=self.n, inputs=[self.context, positions_wp, self._fill_query, self._list_r2,
-                                            self._x_ref, self._stale], device=self.device)
+        launch_gather(fill, self.n, [self.context, positions_wp, self._fill_query, self._list_r2, self._x_ref,
+                                     self._stale], self.device)
 
     def invalidate(self) -> None:
         """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build."""
@@ -307,7 +309,7 @@ def list_kernels(dtype: str, periodic: tuple):
     @wp.kernel(enable_backward=False, module="unique")
     def list_fill(ctx: ctx_t, x: wp.array(dtype=vec), query_radius: T, list_r2: T, x_ref: wp.array(dtype=vec),
                   stale: wp.array(dtype=wp.int32)):
-        t = wp.tid()
+        t = wp.tid() + ctx.offset  # (a piece of a launch split over CPU threads starts at ctx.offset)
         if stale[0] == 0:
             return
         i = wp.hash_grid_point_id(ctx.grid, t)
