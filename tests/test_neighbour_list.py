@@ -83,6 +83,11 @@ def test_refusals():
     p = make_set("jittered", 8, 2)
     with pytest.raises(InputError, match="skin"):
         _grids(p, -0.1)
+    # a periodic box that holds the search radius but not the list's (1 + skin) times it
+    x = wp.array(np.zeros((4, 3)), dtype=wp.vec3d, device=DEVICE)
+    with pytest.raises(InputError, match=r"neighbour list's skin 0.2 \(2 R h_max \(1 \+ skin\) = 1.08\)"):
+        NeighbourGrid(x, 2, 0.45, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE, skin=0.2)
+    NeighbourGrid(x, 2, 0.45, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE)  # no list: fits
     with pytest.raises(InputError, match="neighbour_skin"):
         warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, neighbour_skin=3.0, device=DEVICE)
 

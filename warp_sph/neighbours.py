@@ -172,10 +172,12 @@ class NeighbourGrid:
             if self.periodic[a]:
                 L = float(box[a][1] - box[a][0])
                 if not L > 2.0 * radius:
+                    listed = f" with the neighbour list's skin {self.skin:g}" if self.listed else ""
                     raise InputError(
-                        f"periodic axis {a}: box length {L:.6g} must exceed twice the kernel support "
-                        f"(2 R h_max = {2 * radius:.6g}) for the minimum image to be unique; use a larger "
-                        f"box or a smaller h"
+                        f"periodic axis {a}: box length {L:.6g} must exceed twice the kernel support{listed} "
+                        f"(2 R h_max{' (1 + skin)' if self.listed else ''} = {2 * radius:.6g}) for the minimum "
+                        f"image to be unique; use a larger box or a smaller h"
+                        + (" or skin" if self.listed else "")
                     )
                 lengths[a] = L
                 dims[a] = max(1, int(math.floor(L / radius)))
