@@ -61,3 +61,27 @@ def test_dam_break_front_is_the_fluid_edge_on_the_floor():
     d = r.diagnostics
     assert np.all(d["front_floor_x"] <= d["front_x"])
     assert np.isfinite(r.errors["front_edge_error"]) and np.isfinite(r.errors["front_edge_error_ko"])
+    assert np.all(d["column_connected_y"] <= d["column_y"] + 0.5 * dx + 1e-12)
+    assert 1.0 < m["column_T1"] <= m["height_T1"] + 1e-12 and np.isnan(m["column_T3"])
+
+
+def test_the_connected_column_ignores_a_detached_drop():
+    # one particle of the wall column lifted 1 a above the column's top: the highest centre (column_y) follows it,
+    # the floor-connected top does not (it stops below the gap); lifted by 0.9 dx only (1.9 dx above the next
+    # particle down: less than the two-spacing gap), the column reaches it
+    dx = 0.1
+    s = warp_sph.build_solver("dam_break", dx=dx)
+    before = s.record()
+    x = s.x.numpy()
+    strip = np.flatnonzero(x[: s.nf, 0] < s.diag_col)
+    top = strip[np.argmax(x[strip, 1])]
+    y0 = x[top, 1]
+    assert abs(before["column_connected_y"] - (y0 + 0.5 * dx)) <= 0.5 * dx + 1e-12
+    x[top, 1] = y0 + 1.0
+    s.x.assign(x)
+    lifted = s.record()
+    assert lifted["column_y"] == y0 + 1.0
+    assert lifted["column_connected_y"] < y0 + 0.5 * dx + 1e-12
+    x[top, 1] = y0 + 0.9 * dx
+    s.x.assign(x)
+    assert s.record()["column_connected_y"] >= y0 + 0.9 * dx

@@ -23,7 +23,7 @@ from warp_sph.laplacian import laplacian_info, moment_args, moment_array, moment
 from warp_sph.neighbours import CellOrder
 from warp_sph.registry import operator_info
 from warp_sph.rowsum import RowSumSolver
-from warp_sph.timestep import DeviceClock, FailureRecord, blocks
+from warp_sph.timestep import DeviceClock, FailureRecord
 from warp_sph.types import warp_types
 
 from warp_sph_schemes.wcsph import elementwise as wcsph_elementwise
@@ -186,10 +186,7 @@ class SPHALESolver(TankSolver):
                                   device=device)
         self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
                                   device)
-        self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=device)
-        x0 = self.setup.fluid_x
-        self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
-        self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
+        self._diagnostic_arrays()
         self.rowsum = None
         if self.spec.needs_row_sum:
             self.rowsum = RowSumSolver(self.spec.name, self.kname, self.dim, self.periodic, self.dtype, self.grid,

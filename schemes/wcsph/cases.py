@@ -347,8 +347,10 @@ def _db_errors(res, p):
     points with T <= 3; front_edge_error: the fluid edge (the largest centre x among the particles on the floor,
     y < 2.5 dx above the first row, + dx/2: the edge of the fluid, not the centre of its last particle) against
     both of Martin & Moyce's n^2 = 2 series (9 points with T <= 3); front_edge_error_ko: the same against
-    Koshizuka & Oka (1996); measures front_T1..3 (edge) and height_T1..3 (the residual column height at the left
-    wall: the highest centre in the first column + dx/2), all / a, at T = 1, 2, 3, for a converged reference;
+    Koshizuka & Oka (1996); measures front_T1..3 (edge), height_T1..3 (the residual column height at the left
+    wall: the highest centre in the first column + dx/2; drops and particles detached above the column count) and
+    column_T1..3 (the same column's top connected to the floor: the upper edge of the last occupied dx/2 bin below
+    the first gap of two spacings), all / a, at T = 1, 2, 3, for a converged reference;
     penetrated: the fluid particles whose centres lie outside the tank's walls (x or y < 0 or > the tank size) at
     the end, a wall leak that the front and height measures do not show."""
     a, g, dx = float(p["a"]), float(p["g"]), float(p["dx"])
@@ -357,6 +359,7 @@ def _db_errors(res, p):
     Z = d["front_x"] / a
     edge = (d["front_floor_x"] + 0.5 * dx) / a
     height = (d["column_y"] + 0.5 * dx) / a
+    column = d["column_connected_y"] / a
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
@@ -366,6 +369,7 @@ def _db_errors(res, p):
         ok = T[-1] >= Tk
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")
         out[f"height_T{k}"] = float(np.interp(Tk, T, height)) if ok else float("nan")
+        out[f"column_T{k}"] = float(np.interp(Tk, T, column)) if ok else float("nan")
     return out
 
 
@@ -380,7 +384,8 @@ DAM_BREAK_PARAMS = {
     "nu": Param(0.0, "laminar viscosity", float, low=0.0),
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
-DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height") for k in (1, 2, 3))
+DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height", "column")
+                                                      for k in (1, 2, 3))
 
 
 DAM_BREAK = CaseSpec(

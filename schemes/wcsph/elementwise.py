@@ -124,6 +124,25 @@ def shift_correction_kernels(dtype: str, dim: int, periodic: tuple):
 
 
 @functools.cache
+def column_histogram_kernel(dtype: str):
+    """hist[b] += 1 for each fluid particle left of col_x, b = floor(y / bin) clamped to the histogram (integer
+    counts: the result does not depend on the order of the additions)."""
+    T, vec, _ = warp_types(dtype)
+    F = wp.float64
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def column_histogram(x: wp.array(dtype=vec), col_x: wp.float64, inv_bin: wp.float64,
+                         hist: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if F(x[i][0]) < col_x:
+            b = int(wp.floor(F(x[i][1]) * inv_bin))
+            b = wp.clamp(b, 0, hist.shape[0] - 1)
+            wp.atomic_add(hist, b, 1)
+
+    return column_histogram
+
+
+@functools.cache
 def diagnostics_kernel(dtype: str):
     """Per block of fluid particles, in float64: mass, sum m|u|^2, max |u|^2, min and max rho', momentum (3),
     max x (the front), max x of the particles below floor_y (the front on the floor: a splash ahead of it does not

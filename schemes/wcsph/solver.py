@@ -186,6 +186,35 @@ class TankSolver(Solver):
         if self.reorder_chunks and (counter // self.chunk) % self.reorder_chunks == 0:
             self.cells.apply(self.x)
 
+    def _diagnostic_arrays(self) -> None:
+        """The per-block partial sums of the diagnostics and the dam break's gauges: the floor rows and the wall
+        column of the initial fluid (its front on the floor and residual column height; harmless elsewhere), and
+        a histogram of the wall column's heights in bins of dx / 2 (the bottom-connected column height)."""
+        self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=self.device)
+        x0 = self.setup.fluid_x
+        self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
+        self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
+        self.col_bin = 0.5 * self.dx
+        top = float(x0[:, 1].max()) if self.dim > 1 else 0.0
+        self.col_hist = wp.zeros(int(top / self.col_bin) + 8, dtype=wp.int32, device=self.device)
+        self.col_hist_k = elementwise.column_histogram_kernel(self.dtype)
+
+    def _connected_column(self) -> float:
+        """The top of the fluid in the wall column that is connected to the floor: the upper edge of the last
+        occupied bin (dx / 2) below the first gap of at least two spacings (four empty bins), so that drops and
+        particles detached from the column above it do not count (the column's highest centre, column_y, does)."""
+        if self.dim < 2:
+            return float("nan")
+        self.col_hist.zero_()
+        wp.launch(self.col_hist_k, dim=self.nf, inputs=[self.x, self.diag_col, 1.0 / self.col_bin, self.col_hist],
+                  device=self.device)
+        occupied = np.flatnonzero(self.col_hist.numpy() > 0)
+        if occupied.size == 0:
+            return float("nan")
+        gaps = np.flatnonzero(np.diff(occupied) > 4)  # more than four bins between occupied ones: >= 2 dx empty
+        last = occupied[gaps[0]] if gaps.size else occupied[-1]
+        return float((last + 1) * self.col_bin)
+
     def capture_key(self):
         return tuple(self.phys.g)
 
@@ -214,6 +243,7 @@ class TankSolver(Solver):
         row["front_x"] = float(P[:, 8].max())
         row["front_floor_x"] = float(P[:, 9].max())
         row["column_y"] = float(P[:, 10].max())
+        row["column_connected_y"] = self._connected_column()
         self.extra_record(row)
         if self.rowsum is not None:  # the row residual max |rho_i| h_i the last step's iterations left
             row["row_sum_residual"] = self.rowsum.residual()
@@ -358,12 +388,7 @@ class WCSPHSolver(TankSolver):
             self.shift_flag = wp.zeros(n, dtype=wp.int32, device=device)
             self.shift_f = wp.zeros((n, K), dtype=T, device=device)
             self.shift_g = wp.zeros((n, K), dtype=vec, device=device)
-        self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=device)
-        x0 = self.setup.fluid_x
-        # the floor rows and the wall column of the initial fluid (the dam break's front on the floor and
-        # residual column height; harmless elsewhere)
-        self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
-        self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
+        self._diagnostic_arrays()
         self.rowsum = None
         if self.row_sum_op is not None:  # fluid rows with a complete support; walls and free-surface rows keep q = 0
             self.rowsum = RowSumSolver(self.row_sum_op, self.kname, self.dim, self.periodic, self.dtype, self.grid,
