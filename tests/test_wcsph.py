@@ -178,7 +178,12 @@ def test_float32_runs_end_at_t_end():
 
 
 @pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.3}),
-                                     ("taylor_green", {"dx": 1 / 16, "t_end": 0.1, "integrator": "rk4"})])
+                                     ("taylor_green", {"dx": 1 / 16, "t_end": 0.1, "integrator": "rk4"}),
+                                     # the neighbour list: rebuilt from its checkpointed reference positions
+                                     ("dam_break", {"dx": 0.1, "t_end": 0.3, "neighbour_skin": 0.2,
+                                                    "operators": {"divergence": "classic",
+                                                                  "pressure_gradient": "conservative"},
+                                                    "shifting": False})])
 def test_wcsph_restart_is_bit_identical(tmp_path, case, kw):
     full = warp_sph.simulate(case, **kw)
     ck = str(tmp_path / "ck.h5")

@@ -242,6 +242,9 @@ class NeighbourGrid:
         self._fill(positions_wp)  # counts only (cap 0), to size the rows
         densest = int(ctx.count.numpy().max()) if n else 0
         cap = max(1, int(math.ceil(capacity_factor * densest)) + 4)
+        if n * cap >= 2**31:
+            raise InputError(f"neighbour list: {n} particles x {cap} slots per row exceed the int32 indexing of the "
+                             f"list; run this size with neighbour_skin=0 (grid queries)")
         ctx.cap = cap
         ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
         # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
@@ -257,6 +260,23 @@ class NeighbourGrid:
         check, fill, reset, invalidate = self._list_k
         launch_gather(fill, self.n, [self.context, positions_wp, self._fill_query, self._list_r2, self._x_ref,
                                      self._stale], self.device)
+
+    def list_state(self) -> dict:
+        """The list's part of a run's state (checkpointed and kept with the last good state): the positions it was
+        filled at. Empty without a list."""
+        return {"neighbour_list_x_ref": self._x_ref} if self.listed else {}
+
+    def refill_at_reference(self) -> None:
+        """After a restore: the list as it was filled, rebuilt from its reference positions (the grid of those
+        positions, then a fill from them: the same rows in the same order as the run that wrote the state), so
+        that a restart continues bit for bit. The next build() rebuilds the grid at the current positions."""
+        if not self.listed:
+            return
+        check, fill, reset, invalidate = self._list_k
+        self._build_grid(self._x_ref)
+        wp.launch(invalidate, dim=1, inputs=[self._stale], device=self.device)
+        self._fill(self._x_ref)
+        self._stale.zero_()
 
     def invalidate(self) -> None:
         """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build."""

@@ -250,6 +250,8 @@ class RunLoop:
             if k not in ck["state"]:
                 if k == "order":
                     continue  # written before the slot order was kept: the set-up's order stands
+                if k == "neighbour_list_x_ref":
+                    continue  # written without a neighbour list: the list refills at the first build
                 raise InputError(f"checkpoint {p['restart']!r} has no {k!r} array: it was written by another "
                                  f"version of this scheme; rerun from the start")
             if ck["state"][k].shape[0] != a.shape[0]:

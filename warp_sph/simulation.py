@@ -248,7 +248,7 @@ LOOP_PARAMS = {
 
 #: Parameters that are about running, not about the numbers: a restart may change them without a warning
 RUN_CONTROL = ("t_end", "max_steps", "output", "output_fields", "output_format", "output_dtype", "checkpoint",
-               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min", "neighbour_skin")
+               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min")
 #: Parameters a restart does not take from its checkpoint (the files of the first run are not replaced)
 NOT_INHERITED = ("output", "checkpoint", "restart", "progress")
 

@@ -212,7 +212,7 @@ class SPHALESolver(TankSolver):
             arrays["row_sum_q"] = (self.rowsum.q, "vec")
         self.cells = CellOrder(self.grid, arrays, split=nf)
         self.state = {"x": self.x, "v": self.v, "rho_dev": self.rho, "w": self.w, "m": self.m, "P": self.P,
-                      "h": self.h, "bound": self.bound, "order": self.cells.order}
+                      "h": self.h, "bound": self.bound, "order": self.cells.order, **self.grid.list_state()}
         if self.rowsum is not None:
             self.state["row_sum_q"] = self.rowsum.q
         self.chunk = chunk = max(1, int(params["diag_every"]))
@@ -320,6 +320,7 @@ class SPHALESolver(TankSolver):
             + ["riemann fluxes"]
 
     def summary(self, res) -> dict:
+        self.grid.build(self.x)  # the pairs of the final positions
         pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
             if res.status == "ok" else -1
         return {"cell_sorts": self.cells.sorts, "dim": self.dim, "terms": list(self.terms),

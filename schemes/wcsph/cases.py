@@ -359,7 +359,9 @@ def _db_errors(res, p):
     Z = d["front_x"] / a
     edge = (d["front_floor_x"] + 0.5 * dx) / a
     height = (d["column_y"] + 0.5 * dx) / a
-    column = d["column_connected_y"] / a
+    column = np.asarray(d.get("column_connected_y", []), dtype=float) / a
+    if column.shape != T.shape:  # a restart from a checkpoint written before this measure: its rows lack it
+        column = np.full_like(T, np.nan)
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}

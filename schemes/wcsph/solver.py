@@ -179,7 +179,11 @@ class TankSolver(Solver):
             for name in self.phys_holders:
                 getattr(self, name).phys = self.phys
 
-    after_chunk = after_restore = set_gravity
+    after_chunk = set_gravity
+
+    def after_restore(self, t: float) -> None:
+        self.set_gravity(t)
+        self.grid.refill_at_reference()  # the neighbour list of the restored state (bit-identical restarts)
 
     def before_chunk(self, counter: int) -> None:
         # on absolute chunk numbers, so that a restart sorts where the uninterrupted run did
@@ -202,15 +206,16 @@ class TankSolver(Solver):
     def _connected_column(self) -> float:
         """The top of the fluid in the wall column that is connected to the floor: the upper edge of the last
         occupied bin (dx / 2) below the first gap of at least two spacings (four empty bins), so that drops and
-        particles detached from the column above it do not count (the column's highest centre, column_y, does)."""
+        particles detached from the column above it do not count (the column's highest centre, column_y, does).
+        NaN where the column's lowest particle is not on the floor (within the floor rows)."""
         if self.dim < 2:
             return float("nan")
         self.col_hist.zero_()
         wp.launch(self.col_hist_k, dim=self.nf, inputs=[self.x, self.diag_col, 1.0 / self.col_bin, self.col_hist],
                   device=self.device)
         occupied = np.flatnonzero(self.col_hist.numpy() > 0)
-        if occupied.size == 0:
-            return float("nan")
+        if occupied.size == 0 or occupied[0] * self.col_bin > self.diag_floor:
+            return float("nan")  # no fluid at the wall, or none on the floor there (no column to measure)
         gaps = np.flatnonzero(np.diff(occupied) > 4)  # more than four bins between occupied ones: >= 2 dx empty
         last = occupied[gaps[0]] if gaps.size else occupied[-1]
         return float((last + 1) * self.col_bin)
@@ -420,7 +425,7 @@ class WCSPHSolver(TankSolver):
                                            **({"wall_depth": (self.wall_depth, "scalar")} if linear_walls else {})},
                                split=nf)
         self.state = {"x": x, "v": v, "rho_dev": rho, "h": self.h, "m": self.m, "dv": self.dv, "drho": self.drho,
-                      "bound": self.bound, "order": self.cells.order}
+                      "bound": self.bound, "order": self.cells.order, **self.grid.list_state()}
         if self.rowsum is not None:  # the warm start of the next solve
             self.state["row_sum_q"] = self.rowsum.q
         if linear_walls:  # the wall depths, measured once (a restart keeps them)
@@ -561,6 +566,7 @@ class WCSPHSolver(TankSolver):
             + (["shift correction (taylor)"] if self.shift_corr else [])
 
     def summary(self, res) -> dict:
+        self.grid.build(self.x)  # the pairs of the final positions
         pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
             if res.status == "ok" else -1
         return {"cell_sorts": self.cells.sorts, "dim": self.dim, "terms": list(self.terms), "passes": self.passes(),
