@@ -249,17 +249,20 @@ class NeighbourGrid:
         ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
         # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
         ctx.stride_i, ctx.stride_k = (1, n) if wp.get_device(device).is_cuda else (cap, 1)
-        self._stale.fill_(1)
-        self._fill(positions_wp)
-        self._stale.zero_()
-        self.rebuilds.zero_()
+        self._fill_at(positions_wp)
 
     def _fill(self, positions_wp) -> None:
         from .launch import launch_gather  # (launch imports this module)
 
-        check, fill, reset, invalidate = self._list_k
-        launch_gather(fill, self.n, [self.context, positions_wp, self._fill_query, self._list_r2, self._x_ref,
-                                     self._stale], self.device)
+        launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
+                                                self._x_ref, self._stale], self.device)
+
+    def _fill_at(self, positions_wp) -> None:
+        """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
+        self._build_grid(positions_wp)
+        self.invalidate()
+        self._fill(positions_wp)
+        self._stale.zero_()
 
     def list_state(self) -> dict:
         """The list's part of a run's state (checkpointed and kept with the last good state): the positions it was
@@ -270,13 +273,8 @@ class NeighbourGrid:
         """After a restore: the list as it was filled, rebuilt from its reference positions (the grid of those
         positions, then a fill from them: the same rows in the same order as the run that wrote the state), so
         that a restart continues bit for bit. The next build() rebuilds the grid at the current positions."""
-        if not self.listed:
-            return
-        check, fill, reset, invalidate = self._list_k
-        self._build_grid(self._x_ref)
-        wp.launch(invalidate, dim=1, inputs=[self._stale], device=self.device)
-        self._fill(self._x_ref)
-        self._stale.zero_()
+        if self.listed:
+            self._fill_at(self._x_ref)
 
     def invalidate(self) -> None:
         """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build."""

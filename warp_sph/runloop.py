@@ -123,6 +123,11 @@ class Progress:
             self.stream.write("\n")
 
 
+#: state arrays a checkpoint may lack, and why a restart can do without them
+OPTIONAL_STATE = {"order": "written before the slot order was kept: the set-up's order stands",
+                  "neighbour_list_x_ref": "written without a neighbour list: the list refills at the first build"}
+
+
 class RunLoop:
     """Runs a solver to t_end (or max_steps) in chunks of diag_every steps, replaying each chunk as a recorded
     :class:`~warp_sph.launch.StepPlan` (one CUDA graph; CPU graphs with threaded gathers) unless WARP_SPH_GRAPH=0."""
@@ -248,10 +253,8 @@ class RunLoop:
         ck = run_io.read_checkpoint(p["restart"])
         for k, a in self.solver.state.items():
             if k not in ck["state"]:
-                if k == "order":
-                    continue  # written before the slot order was kept: the set-up's order stands
-                if k == "neighbour_list_x_ref":
-                    continue  # written without a neighbour list: the list refills at the first build
+                if k in OPTIONAL_STATE:
+                    continue
                 raise InputError(f"checkpoint {p['restart']!r} has no {k!r} array: it was written by another "
                                  f"version of this scheme; rerun from the start")
             if ck["state"][k].shape[0] != a.shape[0]:

@@ -16,7 +16,6 @@ import warp as wp
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
 from warp_sph.errors import InputError, check_choice, check_support
 from warp_sph.factory import correction_kernel, gradient_args, gradient_kernel
-from warp_sph.gather import pair_counts
 from warp_sph.integrators import StateVar, StateVector
 from warp_sph.kernels import get_kernel
 from warp_sph.laplacian import laplacian_info, moment_args, moment_array, moment_kernel
@@ -320,9 +319,7 @@ class SPHALESolver(TankSolver):
             + ["riemann fluxes"]
 
     def summary(self, res) -> dict:
-        self.grid.build(self.x)  # the pairs of the final positions
-        pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
-            if res.status == "ok" else -1
+        pairs = self.fluid_pairs(res)
         return {"cell_sorts": self.cells.sorts, "dim": self.dim, "terms": list(self.terms),
                 "case_terms_not_used": self.ignored, "passes": self.passes(), "pairs": pairs,
                 "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,

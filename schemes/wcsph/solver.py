@@ -220,6 +220,13 @@ class TankSolver(Solver):
         last = occupied[gaps[0]] if gaps.size else occupied[-1]
         return float((last + 1) * self.col_bin)
 
+    def fluid_pairs(self, res) -> int:
+        """Interacting pairs of the fluid particles at the final positions (-1 after a failure)."""
+        if res.status != "ok":
+            return -1
+        self.grid.build(self.x)
+        return int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum())
+
     def capture_key(self):
         return tuple(self.phys.g)
 
@@ -566,9 +573,7 @@ class WCSPHSolver(TankSolver):
             + (["shift correction (taylor)"] if self.shift_corr else [])
 
     def summary(self, res) -> dict:
-        self.grid.build(self.x)  # the pairs of the final positions
-        pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
-            if res.status == "ok" else -1
+        pairs = self.fluid_pairs(res)
         return {"cell_sorts": self.cells.sorts, "dim": self.dim, "terms": list(self.terms), "passes": self.passes(),
                 "term_references": {t: TERMS[t].reference for t in self.terms if TERMS[t].reference},
                 "pairs": pairs, "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,
