@@ -85,3 +85,29 @@ def test_the_connected_column_ignores_a_detached_drop():
     x[top, 1] = y0 + 0.9 * dx
     s.x.assign(x)
     assert s.record()["column_connected_y"] >= y0 + 0.9 * dx
+
+
+@pytest.mark.parametrize("dx, centre_count", [(0.1, 1.0), (0.03, 0.09 / 0.099)])
+def test_the_wall_depth_is_the_strip_volume_over_its_width(dx, centre_count):
+    """wall_depth: the fluid volume in the first tenth of the column's width, each particle's cell counted by its
+    fraction inside the strip, over the strip's width. At the start it is the column's height (its top centre +
+    dx/2), also where the strip is not a whole number of spacings (dx = 0.03: 0.099 a, 3.3 columns; counting
+    centres would give 3 columns: 9 % less); after particles move it is the same sum computed here from the fields."""
+    s = warp_sph.build_solver("dam_break", dx=dx)
+    x = s.x.numpy()[: s.nf]
+    V = s.m.numpy()[: s.nf] / (s.setup.rho0 + s.rho.numpy()[: s.nf])
+    width = x[:, 0].max() - x[:, 0].min() + dx
+    assert s.strip_x == pytest.approx(0.1 * width, rel=1e-12) and s.strip_area == pytest.approx(0.1 * width)
+
+    def strip_depth(x):
+        return np.sum(V * np.clip((s.strip_x - x[:, 0]) / dx + 0.5, 0.0, 1.0)) / s.strip_area
+
+    start = s.record()["wall_depth"]
+    assert start == pytest.approx(x[:, 1].max() + 0.5 * dx, rel=1e-12)
+    assert np.sum(V * (x[:, 0] < s.strip_x)) / s.strip_area == pytest.approx(centre_count * start, rel=1e-12)
+    rng = np.random.default_rng(3)
+    moved = x + rng.uniform(-0.4 * dx, 0.4 * dx, x.shape)
+    s.x.assign(np.concatenate([moved, s.x.numpy()[s.nf:]]))
+    depth = s.record()["wall_depth"]
+    assert depth == pytest.approx(strip_depth(moved), rel=1e-12)
+    assert depth != pytest.approx(start, rel=1e-6)  # the moved particles changed it

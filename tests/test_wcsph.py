@@ -71,6 +71,46 @@ def test_dam_break_front_and_long_run():
                           operators={"divergence": "classic", "pressure_gradient": "conservative"})
 
 
+def test_wall_artificial_viscosity_off_leaves_out_exactly_the_wall_pairs():
+    """wall_artificial_viscosity=false: the accelerations differ from the default by the fluid-wall pairs'
+    Monaghan term alone, -sum_w m_w Pi_iw gradW_iw (computed here in numpy from the pair list), to round-off; a
+    case without walls or without alpha refuses the option."""
+    from warp_sph.kernels import evaluate_kernel
+
+    def rates(**kw):
+        s = warp_sph.build_solver("dam_break", dx=0.1, **kw)
+        rng = np.random.default_rng(5)
+        v = s.v.numpy()
+        v[: s.nf, :2] = rng.normal(0.0, 1.0, (s.nf, 2))  # fluid moving in every direction: pairs approach walls
+        s.v.assign(v)
+        s.rates()
+        return s, s.dv.numpy()[: s.nf, :2].astype(np.float64)
+
+    s, on = rates()
+    s_off, off = rates(wall_artificial_viscosity=False)
+    assert "wall_pairs_inviscid" in s_off.terms and "wall_pairs_inviscid" not in s.terms
+    nf = s.nf
+    x, v, m = (s.x.numpy()[:, :2], s.v.numpy()[:, :2], s.m.numpy())
+    rho = s.rho.numpy() + s.setup.rho0
+    h, alpha, c0 = s.hval, s.setup.alpha, s.setup.c0
+    expected = np.zeros((nf, 2))
+    d = x[:nf, None, :] - x[None, nf:, :]  # x_i - x_w
+    r = np.linalg.norm(d, axis=2)
+    i, w = np.nonzero((r < 2 * h) & (r > 0))
+    _, _, _, fac = evaluate_kernel(s.kname, 2, r[i, w], np.full(len(i), h), over_r=True)
+    xij, vij = d[i, w], v[i] - v[nf + w]
+    vx = np.sum(vij * xij, axis=1)
+    term = np.where(vx < 0, 2 * m[nf + w] * alpha * c0 * h * vx * fac / ((r[i, w] ** 2 + 0.01 * h * h)
+                                                                        * (rho[i] + rho[nf + w])), 0.0)
+    np.add.at(expected, i, term[:, None] * xij)
+    assert np.count_nonzero(term) > 20  # a real test: many approaching wall pairs
+    np.testing.assert_allclose(on - off, expected, rtol=0, atol=1e-10 * np.abs(on).max())
+    with pytest.raises(InputError, match="wall_artificial_viscosity=false .* has no walls"):
+        warp_sph.simulate("taylor_green", dx=0.1, t_end=0.01, wall_artificial_viscosity=False)
+    with pytest.raises(InputError, match=r"has no artificial viscosity \(alpha = 0\)"):
+        warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, alpha=0.0, wall_artificial_viscosity=False)
+
+
 @pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])
 def test_momentum_conserved_in_a_periodic_box(integrator):
     # closed periodic box, no walls, no body force: the conservative pressure gradient and the Morris and Monaghan

@@ -74,6 +74,10 @@ SCHEME = SchemeSpec(
                                                 "them a renormalised pair lets particles through the walls unless "
                                                 "shifting keeps them regular: docs/validation.md §2.3", str,
                                         choices=WALL_PAIRS),
+        "wall_artificial_viscosity": Param(True, "Monaghan's artificial viscosity in the fluid-wall pairs too; at a "
+                                                 "free-slip wall it is a friction of order alpha c0 h that slows the "
+                                                 "dam-break front and falls with dx (docs/validation.md §2.3); "
+                                                 "false: fluid pairs only", bool),
         "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
                                              "taylor (the ALE correction f += grad f . d of u and rho', the "
                                              "renormalised gradient, off where the correction matrix falls back at "

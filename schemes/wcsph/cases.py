@@ -342,6 +342,12 @@ def _front_misfit(T, Z, ref, t_max):
     return float(np.max(np.abs(np.interp(ref[:, 0], T, Z) - ref[:, 1]) / ref[:, 1])) if len(ref) else float("nan")
 
 
+def _series(d, key, shape):
+    """A diagnostics series, NaN where a restart from a checkpoint written before the measure existed lacks it."""
+    values = np.asarray(d.get(key, []), dtype=float)
+    return values if values.shape == shape else np.full(shape, np.nan)
+
+
 def _db_errors(res, p):
     """front_error: the front as the largest particle centre x (PySPH's), against Martin & Moyce's a = 2.25 in
     points with T <= 3; front_edge_error: the fluid edge (the largest centre x among the particles on the floor,
@@ -350,7 +356,10 @@ def _db_errors(res, p):
     Koshizuka & Oka (1996); measures front_T1..3 (edge), height_T1..3 (the residual column height at the left
     wall: the highest centre in the first column + dx/2; drops and particles detached above the column count) and
     column_T1..3 (the same column's top connected to the floor: the upper edge of the last occupied dx/2 bin below
-    the first gap of two spacings), all / a, at T = 1, 2, 3, for a converged reference;
+    the first gap of two spacings) and depth_T1..3 (the water depth at the left wall: the fluid volume in the strip
+    x < 0.1 a over the strip's width, each particle counted with the fraction of its cell inside; the surface is
+    level at a free-slip wall, so this is the depth at the wall to O(0.01 a^2 h''), and it does not follow the
+    one column of particles that touches the wall), all / a, at T = 1, 2, 3, for a converged reference;
     penetrated: the fluid particles whose centres lie outside the tank's walls (x or y < 0 or > the tank size) at
     the end, a wall leak that the front and height measures do not show."""
     a, g, dx = float(p["a"]), float(p["g"]), float(p["dx"])
@@ -359,9 +368,7 @@ def _db_errors(res, p):
     Z = d["front_x"] / a
     edge = (d["front_floor_x"] + 0.5 * dx) / a
     height = (d["column_y"] + 0.5 * dx) / a
-    column = np.asarray(d.get("column_connected_y", []), dtype=float) / a
-    if column.shape != T.shape:  # a restart from a checkpoint written before this measure: its rows lack it
-        column = np.full_like(T, np.nan)
+    column, depth = (_series(d, key, T.shape) / a for key in ("column_connected_y", "wall_depth"))
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
@@ -372,6 +379,7 @@ def _db_errors(res, p):
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")
         out[f"height_T{k}"] = float(np.interp(Tk, T, height)) if ok else float("nan")
         out[f"column_T{k}"] = float(np.interp(Tk, T, column)) if ok else float("nan")
+        out[f"depth_T{k}"] = float(np.interp(Tk, T, depth)) if ok else float("nan")
     return out
 
 
@@ -386,7 +394,7 @@ DAM_BREAK_PARAMS = {
     "nu": Param(0.0, "laminar viscosity", float, low=0.0),
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
-DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height", "column")
+DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height", "column", "depth")
                                                       for k in (1, 2, 3))
 
 

@@ -146,15 +146,17 @@ def column_histogram_kernel(dtype: str):
 def diagnostics_kernel(dtype: str):
     """Per block of fluid particles, in float64: mass, sum m|u|^2, max |u|^2, min and max rho', momentum (3),
     max x (the front), max x of the particles below floor_y (the front on the floor: a splash ahead of it does not
-    count) and max y of the particles left of col_x (the column height at the left wall)."""
+    count), max y of the particles left of col_x (the column height at the left wall) and the fluid volume in
+    the strip x < strip_x (the water depth at the left wall): each particle's volume m / (rho0 + rho') counted
+    with the fraction of its cell [x - dx/2, x + dx/2] inside the strip, so that a lattice gives the exact area."""
     T, vec, _ = warp_types(dtype)
     F = wp.float64
     BLOCK = timestep.BLOCK
 
     @wp.kernel(enable_backward=False, module="unique")
     def diag_partial(nf: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T),
-                     m: wp.array(dtype=T), floor_y: wp.float64, col_x: wp.float64,
-                     out: wp.array2d(dtype=wp.float64)):
+                     m: wp.array(dtype=T), floor_y: wp.float64, col_x: wp.float64, rho0: wp.float64,
+                     strip_x: wp.float64, inv_dx: wp.float64, out: wp.array2d(dtype=wp.float64)):
         b = wp.tid()
         start = b * BLOCK
         end = wp.min(start + BLOCK, nf)
@@ -169,6 +171,7 @@ def diagnostics_kernel(dtype: str):
         front = F(-1.0e300)
         floor_front = F(-1.0e300)
         column = F(-1.0e300)
+        strip = F(0.0)
         for k in range(start, end):
             mk = F(m[k])
             vk = v[k]
@@ -192,6 +195,7 @@ def diagnostics_kernel(dtype: str):
                 floor_front = wp.max(floor_front, xk)
             if xk < col_x:
                 column = wp.max(column, yk)
+            strip += mk / (rho0 + rk) * wp.clamp((strip_x - xk) * inv_dx + F(0.5), F(0.0), F(1.0))
         out[b, 0] = mass
         out[b, 1] = ke
         out[b, 2] = vmax
@@ -203,5 +207,6 @@ def diagnostics_kernel(dtype: str):
         out[b, 8] = front
         out[b, 9] = floor_front
         out[b, 10] = column
+        out[b, 11] = strip
 
     return diag_partial

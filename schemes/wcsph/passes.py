@@ -79,6 +79,8 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     gravity = "gravity" in terms
     laminar = "laminar_viscosity" in terms
     artificial = "artificial_viscosity" in terms
+    # the artificial viscosity of the fluid pairs only (a free-slip wall then has no friction at all)
+    av_fluid_only = "wall_pairs_inviscid" in terms
     antuono = "diffusion_antuono" in terms
     diffusion = antuono or "diffusion_molteni" in terms
     walls = "walls" in terms
@@ -173,7 +175,12 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                 lam = visc_weight(q.x_ij, q.r2, q.r, q.h_i, q.h_j, s.n, nj)
                 s.acc = s.acc + laminar_viscosity(a.m[j], s.rho, rhoj, nu, lam, s.v - vv)
         if wp.static(artificial):
-            s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, s.v - vj)
+            if wp.static(av_fluid_only):
+                if j < a.nf:
+                    s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac,
+                                                         s.v - vj)
+            else:
+                s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, s.v - vj)
         if wp.static(diffusion):
             if j < a.nf:
                 grj = vec()

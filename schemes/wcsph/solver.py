@@ -43,6 +43,10 @@ SHIFTING_CORRECTIONS = ("none", "taylor")
 ROW_SUM_START_TOL = 1e-10
 #: wall pairs summed without the operators' correction matrices: none, the continuity sum's, or both sums'
 WALL_PAIRS = ("none", "divergence", "both")
+#: the wall strip of the dam break's water depth at the left wall, as a fraction of the initial fluid's width: at a
+#: free-slip wall the surface leaves the wall level (dh/dx = 0 there by symmetry), so the strip's mean depth is
+#: the depth at the wall to O(strip^2), and it sees several columns of particles, not the one that touches the wall
+WALL_STRIP = 0.1
 
 
 def check_operators(ops: dict, params: dict) -> None:
@@ -192,12 +196,19 @@ class TankSolver(Solver):
 
     def _diagnostic_arrays(self) -> None:
         """The per-block partial sums of the diagnostics and the dam break's gauges: the floor rows and the wall
-        column of the initial fluid (its front on the floor and residual column height; harmless elsewhere), and
-        a histogram of the wall column's heights in bins of dx / 2 (the bottom-connected column height)."""
-        self.diag_parts = wp.zeros((blocks(self.nf), 11), dtype=wp.float64, device=self.device)
+        column of the initial fluid (its front on the floor and residual column height; harmless elsewhere), a
+        histogram of the wall column's heights in bins of dx / 2 (the bottom-connected column height), and the
+        wall strip: the first WALL_STRIP of the initial fluid's width (x from its left edge), whose fluid volume
+        over its area in the other directions (its width times the fluid's extent in z) is the water depth at the
+        left wall."""
+        self.diag_parts = wp.zeros((blocks(self.nf), 12), dtype=wp.float64, device=self.device)
         x0 = self.setup.fluid_x
         self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
         self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
+        edge = float(x0[:, 0].min()) - 0.5 * self.dx
+        width = WALL_STRIP * (float(x0[:, 0].max()) + 0.5 * self.dx - edge)
+        self.strip_x = edge + width
+        self.strip_area = width * (float(np.ptp(x0[:, 2])) + self.dx if self.dim > 2 else 1.0)
         self.col_bin = 0.5 * self.dx
         top = float(x0[:, 1].max()) if self.dim > 1 else 0.0
         self.col_hist = wp.zeros(int(top / self.col_bin) + 8, dtype=wp.int32, device=self.device)
@@ -240,9 +251,10 @@ class TankSolver(Solver):
         """Add scheme-specific diagnostics to a row (default: nothing)."""
 
     def record(self) -> dict:
-        """Reduced on the device in float64 per block of particles; the host reads 11 numbers per block."""
+        """Reduced on the device in float64 per block of particles; the host reads 12 numbers per block."""
         wp.launch(self.diag_k, dim=self.diag_parts.shape[0], inputs=[self.nf, self.x, self.v, self.rho, self.m,
                                                                      self.diag_floor, self.diag_col,
+                                                                     self.setup.rho0, self.strip_x, 1.0 / self.dx,
                                                                      self.diag_parts], device=self.device)
         P = self.diag_parts.numpy()
         c = self.clock.clock.numpy()
@@ -256,6 +268,7 @@ class TankSolver(Solver):
         row["front_floor_x"] = float(P[:, 9].max())
         row["column_y"] = float(P[:, 10].max())
         row["column_connected_y"] = self._connected_column()
+        row["wall_depth"] = math.fsum(P[:, 11]) / self.strip_area
         self.extra_record(row)
         if self.rowsum is not None:  # the row residual max |rho_i| h_i the last step's iterations left
             row["row_sum_residual"] = self.rowsum.residual()
@@ -325,6 +338,13 @@ class WCSPHSolver(TankSolver):
         if wall != "none" and "walls" in terms:
             self.terms = terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
+        if not self.params.get("wall_artificial_viscosity", True):
+            if "walls" not in terms or "artificial_viscosity" not in terms:
+                raise InputError("wall_artificial_viscosity=false leaves the artificial viscosity out of the "
+                                 "fluid-wall pairs, but this case has " + ("no walls" if "walls" not in terms else
+                                                                           "no artificial viscosity (alpha = 0)")
+                                 + "; keep wall_artificial_viscosity=true")
+            self.terms = terms = terms + ("wall_pairs_inviscid",)
         self.inter = passes.interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name)
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
