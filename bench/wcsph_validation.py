@@ -37,7 +37,7 @@ TABLES = {
     "dam_break": ("dam_break", dict(t_end=8 / math.sqrt(2 * 9.81)), (0.1, 0.05, 0.03),
                   ("front_edge_error", "front_error", "front_edge_error_ko"),
                   ("T_end", "penetrated", "front_T1", "front_T2", "front_T3", "height_T1", "height_T2",
-                   "height_T3", "column_T1", "column_T2", "column_T3")),
+                   "height_T3", "column_T1", "column_T2", "column_T3", "depth_T1", "depth_T2", "depth_T3")),
 }
 
 if __name__ == "__main__":

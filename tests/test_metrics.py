@@ -111,3 +111,22 @@ def test_the_wall_depth_is_the_strip_volume_over_its_width(dx, centre_count):
     depth = s.record()["wall_depth"]
     assert depth == pytest.approx(strip_depth(moved), rel=1e-12)
     assert depth != pytest.approx(start, rel=1e-6)  # the moved particles changed it
+
+
+def test_viscous_dam_break_against_its_converged_reference():
+    """dam_break_viscous (Re = 313, alpha = 0, free-slip walls): its errors are the misfits of front_T / depth_T
+    against the reference, and at dx = a/20 they are within 3 % (measured 2.2 % and 1.4 %, classic pair; the
+    series a/25, a/50, a/100 falls to 0.3 % on the front, docs/validation.md §2.3); the physical constants that
+    define the reference are not parameters."""
+    from warp_sph_schemes.wcsph.cases import DB_VISCOUS_REFERENCE
+
+    r = warp_sph.simulate("dam_break_viscous", dx=0.05, neighbour_skin=0.15,
+                          operators={"divergence": "classic", "pressure_gradient": "conservative"})
+    assert r.status == "ok" and r.measures["T_end"] > 3.0 and r.measures["penetrated"] == 0
+    for q in ("front", "depth"):
+        got = np.array([r.measures[f"{q}_T{k}"] for k in (1, 2, 3)])
+        assert r.errors[f"{q}_ref_error"] == pytest.approx(np.max(np.abs(got / DB_VISCOUS_REFERENCE[q] - 1)))
+    assert r.errors["front_ref_error"] < 0.03 and r.errors["depth_ref_error"] < 0.03
+    assert "artificial_viscosity" not in r.summary["terms"] and "laminar_viscosity" in r.summary["terms"]
+    with pytest.raises(warp_sph.InputError, match="unknown parameter of case 'dam_break_viscous' 'nu'"):
+        warp_sph.simulate("dam_break_viscous", dx=0.05, nu=0.02)

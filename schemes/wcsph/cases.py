@@ -5,6 +5,7 @@ hydrostatic    tank with walls and (ramped) gravity: pressure_l2 against rho0 g 
 poiseuille     periodic channel between no-slip plates with a body force: velocity_l2 against the start-up series
 couette        periodic channel, upper plate sliding: velocity_l2 against the start-up series
 dam_break      column a x 2a in a closed tank: front_error against Martin & Moyce (T <= 3)
+dam_break_viscous  the same at Re = 313 (alpha = 0, nu = 0.01): front and wall depth against a converged run
 """
 
 import dataclasses
@@ -407,4 +408,41 @@ DAM_BREAK = CaseSpec(
     primary="front_edge_error",
     reference="Martin & Moyce (1952); PySPH dam_break_2d.py; docs/theory.md §5")
 
-CASES = [TAYLOR_GREEN, HYDROSTATIC, POISEUILLE, COUETTE, DAM_BREAK]
+#: the viscous dam break: the physical constants its reference was computed with (not parameters: another value
+#: is another flow), Re = sqrt(g a) a / nu = 313
+DB_VISCOUS = {"a": 1.0, "g": 9.81, "tank": 4.0, "c0": 10.0, "alpha": 0.0, "nu": 0.01}
+#: its converged reference (docs/validation.md §2.3, "The viscous dam break"): the fluid edge on the floor and the
+#: water depth at the left wall, / a, at T = 1, 2, 3; classic/conservative at dx = a / 100, shifting on, float64
+#: (`warp-sph run dam_break_viscous --dx 0.01 --divergence classic --pressure-gradient conservative --set
+#: neighbour_skin=0.15 --json`); the renormalised pair at the same dx differs by <= 0.5 % on every value
+DB_VISCOUS_REFERENCE = {"front": (1.5416, 2.6417, 4.0017), "depth": (1.7953, 1.3421, 0.9370)}
+
+
+def _dbv_setup(p):
+    return _db_setup({**p, **DB_VISCOUS})
+
+
+def _dbv_errors(res, p):
+    """front_ref_error / depth_ref_error: the largest relative misfit of the fluid edge on the floor / the water
+    depth at the wall (dam_break's front_T and depth_T) at T = 1, 2, 3 against the converged reference (NaN where
+    the run ends before T = 3); the dam break's measures beside them."""
+    m = _db_errors(res, {**p, **DB_VISCOUS})
+    out = {q: m[q] for q in DAM_BREAK_MEASURES}
+    for q in ("front", "depth"):
+        got = np.array([m[f"{q}_T{k}"] for k in range(1, 4)])
+        out[f"{q}_ref_error"] = float(np.max(np.abs(got / np.array(DB_VISCOUS_REFERENCE[q]) - 1.0)))
+    return out
+
+
+DAM_BREAK_VISCOUS = CaseSpec(
+    name="dam_break_viscous", scheme="wcsph",
+    summary="the dam break at a fixed viscosity (Re = 313, no artificial viscosity, free-slip walls): front and "
+            "water depth at the wall against a converged reference",
+    params={"dx": (0.02, "particle spacing"), "t_end": (0.69, "end time (T = t sqrt(2g/a) = 3.06)"),
+            "diffusion": DAM_BREAK_PARAMS["diffusion"], "shifting": DAM_BREAK_SHIFTING},
+    check=lambda p: _fits("dam_break_viscous", p["dx"], DB_VISCOUS["a"], "the column width a"),
+    setup=_dbv_setup, errors=_dbv_errors, error_names=("front_ref_error", "depth_ref_error"),
+    measure_names=DAM_BREAK_MEASURES, primary="front_ref_error",
+    reference="a converged run of this code (docs/validation.md §2.3); the dam break's geometry")
+
+CASES = [TAYLOR_GREEN, HYDROSTATIC, POISEUILLE, COUETTE, DAM_BREAK, DAM_BREAK_VISCOUS]
