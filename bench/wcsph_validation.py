@@ -7,7 +7,8 @@ its observed order, the measures, the wall time and the status.
     python bench/wcsph_validation.py --tables taylor_green --set c0=20
     python bench/wcsph_validation.py --tables taylor_green --resolutions 0.04 0.02   # other resolutions
 
-T = t sqrt(2 g / a) for the dam break (a = 1): t_end = 1.806 is T = 8.
+T = t sqrt(2 g / a) for the dam break (a = 1): t_end = 1.806 is T = 8. dam_break_viscous runs with the neighbour
+list (skin 0.15: the summation order only), its default end T = 3.06.
 """
 
 import math
@@ -38,6 +39,10 @@ TABLES = {
                   ("front_edge_error", "front_error", "front_edge_error_ko"),
                   ("T_end", "penetrated", "front_T1", "front_T2", "front_T3", "height_T1", "height_T2",
                    "height_T3", "column_T1", "column_T2", "column_T3", "depth_T1", "depth_T2", "depth_T3")),
+    # the converged reference of issue 11 (docs/validation.md §2.3): Re = 313, alpha = 0, to T = 3.06
+    "dam_break_viscous": ("dam_break_viscous", dict(neighbour_skin=0.15), (0.04, 0.02, 0.01),
+                          ("front_ref_error", "depth_ref_error"),
+                          ("penetrated", "front_T1", "front_T2", "front_T3", "depth_T1", "depth_T2", "depth_T3")),
 }
 
 if __name__ == "__main__":
