@@ -177,3 +177,44 @@ def test_refusals(given, words):
 def test_refuses_a_case_of_another_scheme():
     with pytest.raises(InputError, match="case 'stoker' is a case of scheme 'shallow_water'"):
         sph_ale.build_solver("stoker")
+
+
+def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall():
+    """wall_mirror=normal: a fluid row sliding along the floor at t = 0 (uniform u, fluid pressure 0, the walls'
+    pressure from the gravity term) meets no Riemann jump at the wall pairs, so the floor's force on the bottom row
+    has no component along the floor (the floor lattice and its pressures are symmetric about the row's middle
+    particles); the pair-direction mirror (wall_mirror=pair) gives a friction against the motion. For a velocity
+    into the floor both mirrors are the same reflection (identical rates away from the left wall, along which
+    that velocity slides). auto picks normal for the dam break; refused at no-slip walls and where the case
+    gives no normals."""
+    def rates(mirror, u):
+        s = sph_ale.build_solver("dam_break", dx=0.1, shifting=False, wall_mirror=mirror, device="cpu")
+        v = s.v.numpy()
+        v[: s.nf, :2] = u
+        s.v.assign(v)
+        s.P.assign(v * s.m.numpy()[:, None])
+        s.rates()
+        x = s.x.numpy()[: s.nf]
+        # the bottom row's middle, whose wall neighbours (to 0.26 a) see the full column (their pressure varies
+        # along the floor near the corner and past the column's edge)
+        row = np.flatnonzero((x[:, 1] < 0.1) & (x[:, 0] > 0.4) & (x[:, 0] < 0.6))
+        return s, s.dP.numpy()[: s.nf][row, :2].astype(np.float64), s.dP.numpy()[: s.nf, :2].astype(np.float64)
+
+    s_n, along_n, _ = rates("normal", (1.0, 0.0))
+    _, along_p, _ = rates("pair", (1.0, 0.0))
+    assert s_n.wall_mirror == "normal" and len(along_n) == 2
+    scale = np.abs(along_n[:, 1]).max()  # the floor's normal force (its pressure) on the row
+    assert scale > 0
+    np.testing.assert_allclose(along_n[:, 0], 0.0, atol=1e-12 * scale)
+    assert np.all(along_p[:, 0] < -1e-3 * scale)  # the pair mirror: a friction against u
+    s, _, into_n = rates("normal", (0.0, -1.0))
+    _, _, into_p = rates("pair", (0.0, -1.0))
+    floor_only = s.x.numpy()[: s.nf, 0] > 0.3  # beyond the left wall's reach (that wall sees u along it)
+    np.testing.assert_allclose(into_n[floor_only], into_p[floor_only], rtol=0, atol=1e-12 * np.abs(into_p).max())
+    assert not np.allclose(into_n[~floor_only], into_p[~floor_only])  # along the left wall they differ
+    assert sph_ale.build_solver("dam_break", dx=0.1, device="cpu").wall_mirror == "normal"
+    assert sph_ale.build_solver("poiseuille", dx=0.1, device="cpu").wall_mirror == "pair"
+    with pytest.raises(InputError, match="wall_mirror=normal .* has no-slip walls"):
+        sph_ale.build_solver("poiseuille", dx=0.1, wall_mirror="normal", device="cpu")
+    with pytest.raises(InputError, match="gives no wall normals"):
+        sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, wall_mirror="normal", device="cpu")

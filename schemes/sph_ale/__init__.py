@@ -54,7 +54,7 @@ flux loop), :mod:`.solver` (the run state and right-hand side).
 
 from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
 
-from .passes import DISSIPATIONS, LIMITERS
+from .passes import DISSIPATIONS, LIMITERS, WALL_MIRRORS
 from .riemann import SOLVERS, star_state
 from .solver import SPHALESolver, build, check_operators
 
@@ -80,6 +80,11 @@ SCHEME = SchemeSpec(
         "dissipation": Param("limited", "pressure dissipation p* - p_bar kept in the momentum flux: full, limited "
                                         "(none in expansion, Zhang et al. 2017) or mass (none: mass flux only)",
                              str, choices=DISSIPATIONS),
+        "wall_mirror": Param("auto", "the wall pair's mirrored state: pair (the velocity along the pair direction "
+                                     "reflected: a Riemann friction of order rho0 c0 |u| along a free-slip wall), "
+                                     "normal (reflected across the wall's normal: free-slip walls of a case that "
+                                     "gives normals) or auto (normal where it applies, else pair): docs/sph-ale.md",
+                             str, choices=("auto",) + tuple(WALL_MIRRORS)),
         "integrator": Param("predictor_corrector", "predictor_corrector (midpoint), rk4, ssp_rk2 or euler", str,
                             choices=SPHALESolver.integrators),
         "cfl": Param(0.25, "dt = cfl * min_i min(h/(c0+|u|), sqrt(h/|a|), 0.5 h^2/nu)", float, gt=0.0),

@@ -20,6 +20,7 @@ import functools
 import warp as wp
 
 from warp_sph import factory, laplacian
+from warp_sph.errors import check_choice
 from warp_sph.gather import gather_kernel, pair_geometry
 from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
@@ -87,6 +88,16 @@ def dissipation_funcs(dtype: str) -> dict:
 DISSIPATIONS = ("full", "limited", "mass")
 
 
+#: the wall pair's mirrored state (`wall_mirror`), by name
+WALL_MIRRORS = {
+    "pair": "the velocity's component along the pair direction reflected in the wall's frame: u_R.e = 2 u_w.e - "
+            "u_L.e (a velocity along the wall meets a jump on oblique pairs: a Riemann friction of order rho0 c0 "
+            "|u| at a free-slip wall)",
+    "normal": "the velocity reflected across the wall's normal n_w: u_R = u_L - 2 ((u_L - u_w).n_w) n_w (free-slip "
+              "walls of a case that gives normals; no jump for a velocity along the wall)",
+}
+
+
 @functools.cache
 def flux_args(dtype: str, tensor: bool = False):
     T, vec, mat = warp_types(dtype)
@@ -105,6 +116,7 @@ def flux_args(dtype: str, tensor: bool = False):
         q: wp.array(dtype=vec)  # row-sum correction (operators that read it)
         lap_n: wp.array(dtype=M)
         wall_v: wp.array(dtype=vec)  # no-slip viscous velocity of the walls
+        wall_n: wp.array(dtype=vec)  # the walls' unit normals into the fluid (wall_mirror = normal)
         slope: wp.array2d(dtype=vec)  # MUSCL gradients of (p, u_x, u_y, u_z) (order 2)
         h: wp.array(dtype=T)
         dm: wp.array(dtype=T)
@@ -120,9 +132,16 @@ def flux_args(dtype: str, tensor: bool = False):
 
 @functools.cache
 def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tuple, terms: tuple, riemann: str,
-                order: int, limiter: str, dissipation: str, visc_op: str, shifting: bool = False):
+                order: int, limiter: str, dissipation: str, visc_op: str, shifting: bool = False,
+                wall_mirror: str = "pair"):
     """The fused pair loop of the fluid particles (ordered by cell): the mass, momentum and volume rates, the
-    transport velocity and the per-particle dt bound min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu))."""
+    transport velocity and the per-particle dt bound min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu)).
+
+    wall_mirror (one of :data:`WALL_MIRRORS`): the wall pair's mirrored state reflects the velocity along the pair
+    direction (pair) or across the wall's normal (normal: u_R = u_L - 2 ((u_L - u_w).n_w) n_w, so that a velocity
+    along the wall meets no jump and no Riemann dissipation)."""
+    check_choice("wall_mirror", wall_mirror, tuple(WALL_MIRRORS))
+    across_normal = wall_mirror == "normal"
     T, vec, mat = warp_types(dtype)
     spec = operator_info(operator)
     inputs = factory.inputs_for(spec, dtype)
@@ -209,7 +228,11 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
         if is_wall:
             # the mirrored state: normal velocity reflected in the wall's frame, the wall's extrapolated pressure
             uLn = wp.dot(s.v, nv)
-            us, ps, ds = star(a.phys, s.d, uLn, s.p, dj, two * wp.dot(vj, nv) - uLn, pj)
+            uRn = two * wp.dot(vj, nv) - uLn
+            if wp.static(across_normal):
+                nw = a.wall_n[j]
+                uRn = wp.dot(s.v - (two * wp.dot(s.v - vj, nw)) * nw, nv)
+            us, ps, ds = star(a.phys, s.d, uLn, s.p, dj, uRn, pj)
             s.mom = s.mom + (two * wj * ps) * A
         else:
             uL = s.v

@@ -124,6 +124,8 @@ class SPHALESolver(TankSolver):
         self.h = arr(hs)
         self.p = wp.zeros(n, dtype=T, device=device)
         self.wall_v = wp.zeros(n, dtype=vec, device=device)
+        normals = np.zeros((n, dim)) if setup.wall_n is None else np.concatenate([np.zeros((nf, dim)), setup.wall_n])
+        self.wall_n = arr(pad(normals), vec)
         self.case_terms = setup.terms()
         self.terms = tuple(t for t in self.case_terms if t not in NOT_USED)
         self.ignored = {t: NOT_USED[t] for t in self.case_terms if t in NOT_USED}
@@ -136,8 +138,20 @@ class SPHALESolver(TankSolver):
         params, kname, dim, dtype, periodic, terms, spec = self.params, self.kname, self.dim, self.dtype, \
             self.periodic, self.terms, self.spec
         visc = laplacian_info(self.operators["viscosity"])
+        mirror = params["wall_mirror"]
+        free_slip_normals = self.setup.wall_n is not None and "walls" in terms and "no_slip" not in terms
+        if mirror == "auto":
+            mirror = "normal" if free_slip_normals else "pair"
+        self.wall_mirror = mirror
+        if mirror == "normal" and not free_slip_normals:
+            raise InputError("wall_mirror=normal reflects the velocity across the walls' normals at free-slip walls, "
+                             "but this case " + ("has no walls" if "walls" not in terms else
+                                                 "has no-slip walls" if "no_slip" in terms else
+                                                 "gives no wall normals (WCSPHSetup(wall_n=...))")
+                             + "; use wall_mirror=pair")
         self.fluxk = passes.flux_kernel(spec.name, kname, dim, dtype, periodic, terms, params["riemann"], self.order,
-                                        params["limiter"], params["dissipation"], visc.name, self.setup.shifting)
+                                        params["limiter"], params["dissipation"], visc.name, self.setup.shifting,
+                                        mirror)
         # delta+ shifting as a transport velocity (quasi-Lagrangian ALE): the wcsph shifting pass with the time scale
         # tau = 0.25 h / c0 in place of dt, du = dx_shift / tau (its 0.2 dx cap per tau: |du| <= 0.8 dx c0 / h)
         self.shiftk = wcsph_passes.shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
@@ -205,7 +219,7 @@ class SPHALESolver(TankSolver):
             StateVar("P", self.P, self.dP, "fields", nf, "vec")])
         arrays = {"x": (self.x, "vec"), "v": (self.v, "vec"), "rho": (self.rho, "scalar"), "w": (self.w, "scalar"),
                   "m": (self.m, "scalar"), "P": (self.P, "vec"), "h": (self.h, "scalar"), "p": (self.p, "scalar"),
-                  "wall_v": (self.wall_v, "vec"), "dm": (self.dm, "scalar"), "dP": (self.dP, "vec"),
+                  "wall_v": (self.wall_v, "vec"), "wall_n": (self.wall_n, "vec"), "dm": (self.dm, "scalar"), "dP": (self.dP, "vec"),
                   "dw": (self.dw, "scalar"), "transport": (self.transport, "vec"), "bound": (self.bound, "scalar")}
         if self.rowsum is not None:
             arrays["row_sum_q"] = (self.rowsum.q, "vec")
@@ -224,6 +238,7 @@ class SPHALESolver(TankSolver):
         a.nf, a.phys, a.w, a.v, a.rho, a.p = self.nf, self.phys, self.w, self.v, self.rho, self.p
         a.grad_h, a.B, a.lap_n, a.wall_v, a.slope, a.h = self.grad_h, self.B_op, self.lap_n, self.wall_v, \
             self.slope, self.h
+        a.wall_n = self.wall_n
         a.q = self.rowsum.q if self.rowsum is not None else self.no_vec
         a.dm, a.dP, a.dw, a.transport, a.dt_bound = self.dm, self.dP, self.dw, self.transport, self.bound
         a.shift, a.inv_tau = self.shift, T(1.0 / self.tau)
@@ -325,7 +340,7 @@ class SPHALESolver(TankSolver):
                 "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,
                 "c0": self.setup.c0, "riemann": self.params["riemann"], "order": self.order,
                 "limiter": self.params["limiter"] if self.order == 2 else None,
-                "dissipation": self.params["dissipation"],
+                "dissipation": self.params["dissipation"], "wall_mirror": self.wall_mirror,
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})",
                 "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary()}
 

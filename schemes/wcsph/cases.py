@@ -14,7 +14,7 @@ import numpy as np
 
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
-from .setup import WCSPHSetup, block, walls_around
+from .setup import WCSPHSetup, block, wall_normals, walls_around
 
 DIFFUSION = ("none", "molteni", "antuono")
 
@@ -333,7 +333,8 @@ def _db_setup(p):
     shifting = bool(p.get("shifting", False))  # dam_break_3d has no such parameter
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, gravity=[0.0, -g],
                       nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False,
-                      wall_clamp=True, reference={"a": a, "g": g}, shifting=shifting, free_surface=shifting)
+                      wall_clamp=True, reference={"a": a, "g": g}, shifting=shifting, free_surface=shifting,
+                      wall_n=wall_normals(walls, [0.0, 0.0], [tank, tank]))
 
 
 def _front_misfit(T, Z, ref, t_max):

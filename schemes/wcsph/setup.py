@@ -12,13 +12,15 @@ class WCSPHSetup:
     def __init__(self, dim, fluid_x, fluid_v, rho0, dx, wall_x=None, wall_v=None, box=None, periodic=None,
                  gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
                  no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
-                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False):
+                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False, wall_n=None):
         self.dim = int(dim)
         self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
         self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
         self.wall_x = (np.zeros((0, self.dim)) if wall_x is None else
                        np.asarray(wall_x, dtype=np.float64).reshape(-1, self.dim))
         self.wall_v = np.zeros_like(self.wall_x) if wall_v is None else np.asarray(wall_v, dtype=np.float64)
+        # the walls' unit normals into the fluid (None: the case gives none; see wall_normals)
+        self.wall_n = None if wall_n is None else np.asarray(wall_n, dtype=np.float64).reshape(-1, self.dim)
         self.rho0, self.dx = float(rho0), float(dx)
         self.fluid_rho = (np.full(len(self.fluid_x), self.rho0) if fluid_rho is None else
                           np.asarray(fluid_rho, dtype=np.float64))
@@ -66,6 +68,14 @@ def block(lo, hi, dx, dim):
     axes = [np.arange(lo[a] + 0.5 * dx, hi[a] - 1e-9 * dx, dx) for a in range(dim)]
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in mesh], axis=1)
+
+
+def wall_normals(walls, lo, hi):
+    """Unit normals of wall particles outside the box [lo, hi]: towards the box's nearest point (perpendicular to a
+    face beside it, diagonal in a corner block)."""
+    walls = np.asarray(walls, dtype=np.float64)
+    d = np.clip(walls, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)) - walls
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 def walls_around(lo, hi, dx, layers, dim, sides):
