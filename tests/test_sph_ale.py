@@ -216,5 +216,21 @@ def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall():
     assert sph_ale.build_solver("poiseuille", dx=0.1, device="cpu").wall_mirror == "pair"
     with pytest.raises(InputError, match="wall_mirror=normal .* has no-slip walls"):
         sph_ale.build_solver("poiseuille", dx=0.1, wall_mirror="normal", device="cpu")
-    with pytest.raises(InputError, match="gives no wall normals"):
-        sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, wall_mirror="normal", device="cpu")
+    assert sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, device="cpu").wall_mirror == "normal"
+    with pytest.raises(InputError, match="has no walls"):
+        sph_ale.build_solver("taylor_green", dx=0.1, wall_mirror="normal", device="cpu")
+    base = warp_sph.get_case("dam_break")
+
+    def without_normals(p):
+        setup = base.setup(p)
+        setup.wall_n = None
+        return setup
+
+    import dataclasses
+    warp_sph.register_case(dataclasses.replace(base, name="test_dam_break_no_normals", setup=without_normals))
+    try:
+        assert sph_ale.build_solver("test_dam_break_no_normals", dx=0.1, device="cpu").wall_mirror == "pair"
+        with pytest.raises(InputError, match="gives no wall normals"):
+            sph_ale.build_solver("test_dam_break_no_normals", dx=0.1, wall_mirror="normal", device="cpu")
+    finally:
+        warp_sph.unregister_case("test_dam_break_no_normals")

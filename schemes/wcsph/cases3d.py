@@ -26,7 +26,7 @@ from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
 from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, _db_errors, _fits,
                     _hs_errors, _jitter, vortex_params)
-from .setup import WCSPHSetup, block, walls_around
+from .setup import WCSPHSetup, block, wall_normals, walls_around
 
 #: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
 #: Methods (case C3.5), every 0.05 from t = 0 to 19.95, columns t, K*, eps* = -dK*/dt*, enstrophy (provenance and
@@ -253,7 +253,8 @@ def _db3_setup(p):
     return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, box=box,
                       periodic=(False, False, True), gravity=[0.0, -g, 0.0], nu=float(p["nu"]),
                       alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False, wall_clamp=True,
-                      reference={"a": a, "g": g, "w": W})
+                      reference={"a": a, "g": g, "w": W},
+                      wall_n=wall_normals(walls, [0.0, 0.0, -np.inf], [tank, tank, np.inf]))
 
 
 DAM_BREAK_3D = CaseSpec(
