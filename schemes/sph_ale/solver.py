@@ -219,8 +219,9 @@ class SPHALESolver(TankSolver):
             StateVar("P", self.P, self.dP, "fields", nf, "vec")])
         arrays = {"x": (self.x, "vec"), "v": (self.v, "vec"), "rho": (self.rho, "scalar"), "w": (self.w, "scalar"),
                   "m": (self.m, "scalar"), "P": (self.P, "vec"), "h": (self.h, "scalar"), "p": (self.p, "scalar"),
-                  "wall_v": (self.wall_v, "vec"), "wall_n": (self.wall_n, "vec"), "dm": (self.dm, "scalar"), "dP": (self.dP, "vec"),
-                  "dw": (self.dw, "scalar"), "transport": (self.transport, "vec"), "bound": (self.bound, "scalar")}
+                  "wall_v": (self.wall_v, "vec"), "wall_n": (self.wall_n, "vec"), "dm": (self.dm, "scalar"),
+                  "dP": (self.dP, "vec"), "dw": (self.dw, "scalar"), "transport": (self.transport, "vec"),
+                  "bound": (self.bound, "scalar")}
         if self.rowsum is not None:
             arrays["row_sum_q"] = (self.rowsum.q, "vec")
         self.cells = CellOrder(self.grid, arrays, split=nf)
