@@ -234,3 +234,19 @@ def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall():
             sph_ale.build_solver("test_dam_break_no_normals", dx=0.1, wall_mirror="normal", device="cpu")
     finally:
         warp_sph.unregister_case("test_dam_break_no_normals")
+
+
+@pytest.mark.parametrize("skin", [0.0, 0.15])
+def test_restart_with_the_normal_mirror_is_bit_identical(tmp_path, skin):
+    """The wall normals follow the walls through the cell sorts; a restart rebuilds them in the restored order
+    (a mutant that keeps the set-up order gives other numbers after the first sort), and the neighbour list at its
+    restored reference positions."""
+    kw = dict(dx=0.1, t_end=0.12, reorder_every=20, diag_every=10, device="cpu", neighbour_skin=skin)
+    full = sph_ale.simulate("dam_break", **kw)
+    ck = str(tmp_path / "ck.h5")
+    part = sph_ale.simulate("dam_break", checkpoint=ck, max_steps=150, **kw)
+    assert part.steps == 150 and part.time < full.time and full.summary["cell_sorts"] >= 3
+    rest = warp_sph.simulate("dam_break", restart=ck, max_steps=0)
+    assert rest.steps == full.steps and rest.time == full.time
+    for k in ("x", "velocity", "density"):
+        assert np.array_equal(rest.fields[k], full.fields[k]), k
