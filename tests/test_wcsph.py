@@ -71,10 +71,11 @@ def test_dam_break_front_and_long_run():
                           operators={"divergence": "classic", "pressure_gradient": "conservative"})
 
 
-def test_wall_artificial_viscosity_off_leaves_out_exactly_the_wall_pairs():
-    """wall_artificial_viscosity=false: the accelerations differ from the default by the fluid-wall pairs'
-    Monaghan term alone, -sum_w m_w Pi_iw gradW_iw (computed here in numpy from the pair list), to round-off; a
-    case without walls or without alpha refuses the option."""
+def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs():
+    """wall_artificial_viscosity: the accelerations of none / normal differ from full's by the fluid-wall pairs'
+    Monaghan term alone, -sum_w m_w Pi_iw gradW_iw (computed here in numpy from the pair list) with the wall's
+    velocity (full) or the velocity mirrored across the wall's normal, u_i - u_ghost = 2 ((u_i - u_w).n_w) n_w
+    (normal), to round-off; refused where there is no friction to take off."""
     from warp_sph.kernels import evaluate_kernel
 
     def rates(**kw):
@@ -86,29 +87,55 @@ def test_wall_artificial_viscosity_off_leaves_out_exactly_the_wall_pairs():
         s.rates()
         return s, s.dv.numpy()[: s.nf, :2].astype(np.float64)
 
-    s, on = rates()
-    s_off, off = rates(wall_artificial_viscosity=False)
-    assert "wall_pairs_inviscid" in s_off.terms and "wall_pairs_inviscid" not in s.terms
+    s, full = rates()
+    s_none, none = rates(wall_artificial_viscosity="none")
+    s_normal, normal = rates(wall_artificial_viscosity="normal")
+    assert "wall_pairs_inviscid" in s_none.terms and "wall_pairs_av_normal" in s_normal.terms
+    assert not {"wall_pairs_inviscid", "wall_pairs_av_normal"} & set(s.terms)
     nf = s.nf
-    x, v, m = (s.x.numpy()[:, :2], s.v.numpy()[:, :2], s.m.numpy())
+    x, v, m, n_w = s.x.numpy()[:, :2], s.v.numpy()[:, :2], s.m.numpy(), s.wall_n.numpy()[:, :2]
     rho = s.rho.numpy() + s.setup.rho0
     h, alpha, c0 = s.hval, s.setup.alpha, s.setup.c0
-    expected = np.zeros((nf, 2))
     d = x[:nf, None, :] - x[None, nf:, :]  # x_i - x_w
     r = np.linalg.norm(d, axis=2)
     i, w = np.nonzero((r < 2 * h) & (r > 0))
     _, _, _, fac = evaluate_kernel(s.kname, 2, r[i, w], np.full(len(i), h), over_r=True)
-    xij, vij = d[i, w], v[i] - v[nf + w]
-    vx = np.sum(vij * xij, axis=1)
-    term = np.where(vx < 0, 2 * m[nf + w] * alpha * c0 * h * vx * fac / ((r[i, w] ** 2 + 0.01 * h * h)
-                                                                        * (rho[i] + rho[nf + w])), 0.0)
-    np.add.at(expected, i, term[:, None] * xij)
-    assert np.count_nonzero(term) > 20  # a real test: many approaching wall pairs
-    np.testing.assert_allclose(on - off, expected, rtol=0, atol=1e-10 * np.abs(on).max())
-    with pytest.raises(InputError, match="wall_artificial_viscosity=false .* has no walls"):
-        warp_sph.simulate("taylor_green", dx=0.1, t_end=0.01, wall_artificial_viscosity=False)
-    with pytest.raises(InputError, match=r"has no artificial viscosity \(alpha = 0\)"):
-        warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, alpha=0.0, wall_artificial_viscosity=False)
+    xij = d[i, w]
+
+    def wall_term(vij):
+        vx = np.sum(vij * xij, axis=1)
+        term = np.where(vx < 0, 2 * m[nf + w] * alpha * c0 * h * vx * fac / ((r[i, w] ** 2 + 0.01 * h * h)
+                                                                            * (rho[i] + rho[nf + w])), 0.0)
+        out = np.zeros((nf, 2))
+        np.add.at(out, i, term[:, None] * xij)
+        return out, np.count_nonzero(term)
+
+    vij = v[i] - v[nf + w]
+    with_wall, count = wall_term(vij)
+    mirrored, count_n = wall_term(2 * np.sum(vij * n_w[nf + w], axis=1)[:, None] * n_w[nf + w])
+    assert count > 20 and count_n > 10  # a real test: many approaching wall pairs
+    tol = 1e-10 * np.abs(full).max()
+    np.testing.assert_allclose(full - none, with_wall, rtol=0, atol=tol)
+    np.testing.assert_allclose(normal - none, mirrored, rtol=0, atol=tol)
+    assert np.abs(mirrored - with_wall).max() > 1e3 * tol  # the mirror changes the wall term
+    for case, kw, why in [("taylor_green", {}, "has no walls"), ("dam_break", {"alpha": 0.0}, r"\(alpha = 0\)"),
+                          ("hydrostatic", {"alpha": 0.1}, "no-slip walls")]:
+        with pytest.raises(InputError, match=f"wall_artificial_viscosity=none takes .* {why}"):
+            warp_sph.simulate(case, dx=0.1, t_end=0.01, wall_artificial_viscosity="none", **kw)
+    base = warp_sph.get_case("dam_break")
+
+    def without_normals(p):
+        setup = base.setup(p)
+        setup.wall_n = None
+        return setup
+
+    import dataclasses
+    warp_sph.register_case(dataclasses.replace(base, name="test_dam_break_no_normals_wcsph", setup=without_normals))
+    try:
+        with pytest.raises(InputError, match="walls without normals"):
+            warp_sph.build_solver("test_dam_break_no_normals_wcsph", dx=0.1, wall_artificial_viscosity="normal")
+    finally:
+        warp_sph.unregister_case("test_dam_break_no_normals_wcsph")
 
 
 @pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])

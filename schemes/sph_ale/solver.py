@@ -124,9 +124,7 @@ class SPHALESolver(TankSolver):
         self.h = arr(hs)
         self.p = wp.zeros(n, dtype=T, device=device)
         self.wall_v = wp.zeros(n, dtype=vec, device=device)
-        normals = np.zeros((n, dim)) if setup.wall_n is None else np.concatenate([np.zeros((nf, dim)), setup.wall_n])
-        self.normals = pad(normals)  # in the set-up's order; the device copy follows the cell sorts
-        self.wall_n = arr(self.normals, vec)
+        self._wall_normals(pad)
         self.case_terms = setup.terms()
         self.terms = tuple(t for t in self.case_terms if t not in NOT_USED)
         self.ignored = {t: NOT_USED[t] for t in self.case_terms if t in NOT_USED}
@@ -308,9 +306,7 @@ class SPHALESolver(TankSolver):
     phys_holders = ("flux_args", "wall_args")
 
     def after_restore(self, t: float) -> None:
-        super().after_restore(t)  # gravity, and the neighbour list rebuilt at its restored reference positions
-        # the wall normals are set-up data, not state: put them in the restored slot order
-        self.wall_n.assign(self.normals[self.cells.order.numpy()].astype(numpy_dtype(self.dtype)))
+        super().after_restore(t)  # gravity, the neighbour list and the wall normals of the restored order
         self.after_update()
 
     def extra_record(self, row: dict) -> None:

@@ -27,7 +27,8 @@ from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
 
 from .passes import NO_SLIP_EXTRAPOLATIONS
 from .setup import WCSPHSetup, block, walls_around
-from .solver import SHIFTING_CORRECTIONS, WALL_PAIRS, WCSPHSolver, build, check_operators
+from .solver import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_PAIRS, WCSPHSolver, build, \
+    check_operators
 
 SCHEME = SchemeSpec(
     name="wcsph",
@@ -74,10 +75,13 @@ SCHEME = SchemeSpec(
                                                 "them a renormalised pair lets particles through the walls unless "
                                                 "shifting keeps them regular: docs/validation.md §2.3", str,
                                         choices=WALL_PAIRS),
-        "wall_artificial_viscosity": Param(True, "Monaghan's artificial viscosity in the fluid-wall pairs too; at a "
-                                                 "free-slip wall it is a friction of order alpha c0 h that slows the "
-                                                 "dam-break front and falls with dx (docs/validation.md §2.3); "
-                                                 "false: fluid pairs only", bool),
+        "wall_artificial_viscosity": Param("full", "Monaghan's artificial viscosity in the fluid-wall pairs: full "
+                                                   "(the wall's velocity: at a free-slip wall a friction of order "
+                                                   "alpha c0 h that slows the dam-break front and falls with dx, "
+                                                   "docs/validation.md §2.3), normal (the velocity mirrored across "
+                                                   "the wall's normal: the approach resisted, no friction; walls with "
+                                                   "normals) or none (fluid pairs only)", str,
+                                           choices=WALL_ARTIFICIAL_VISCOSITY),
         "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
                                              "taylor (the ALE correction f += grad f . d of u and rho', the "
                                              "renormalised gradient, off where the correction matrix falls back at "

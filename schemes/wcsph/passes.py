@@ -42,6 +42,7 @@ def interaction_args(dtype: str, tensor: bool = False):
         q: wp.array(dtype=vec)  # row-sum correction (operators that read it)
         lap_n: wp.array(dtype=M)  # particle moments of a normalised viscosity Laplacian (fluid rows)
         wall_v: wp.array(dtype=vec)
+        wall_n: wp.array(dtype=vec)  # the walls' unit normals into the fluid (wall_artificial_viscosity = normal)
         grad_rho: wp.array(dtype=vec)
         dv: wp.array(dtype=vec)
         drho: wp.array(dtype=T)
@@ -79,8 +80,10 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     gravity = "gravity" in terms
     laminar = "laminar_viscosity" in terms
     artificial = "artificial_viscosity" in terms
-    # the artificial viscosity of the fluid pairs only (a free-slip wall then has no friction at all)
+    # the artificial viscosity of the fluid pairs only (a free-slip wall then has no friction at all), or at the
+    # walls with the velocity mirrored across the wall's normal (the normal approach resisted, no friction along it)
     av_fluid_only = "wall_pairs_inviscid" in terms
+    av_wall_normal = "wall_pairs_av_normal" in terms
     antuono = "diffusion_antuono" in terms
     diffusion = antuono or "diffusion_molteni" in terms
     walls = "walls" in terms
@@ -179,6 +182,12 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                 if j < a.nf:
                     s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac,
                                                          s.v - vj)
+            elif wp.static(av_wall_normal):
+                vij = s.v - vj
+                if j >= a.nf:  # u_i - u_ghost with u_ghost = u_i - 2 ((u_i - u_w).n_w) n_w
+                    nw = a.wall_n[j]
+                    vij = (T(2.0) * wp.dot(vij, nw)) * nw
+                s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, vij)
             else:
                 s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, s.v - vj)
         if wp.static(diffusion):

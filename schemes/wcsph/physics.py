@@ -37,6 +37,8 @@ TERMS = {t.name: t for t in (
     Term("artificial_viscosity", "-m_j Pi_ij gradW_ij for approaching pairs", "Monaghan (1992), ARAA 30:543"),
     Term("wall_pairs_inviscid", "the artificial viscosity left out of the fluid-wall pairs (a friction of order "
          "alpha c0 h at a free-slip wall otherwise)", "docs/validation.md §2.3"),
+    Term("wall_pairs_av_normal", "the artificial viscosity of the fluid-wall pairs with the wall's ghost velocity "
+         "mirrored across its normal (the approach resisted, no friction along the wall)", "docs/validation.md §2.3"),
     Term("diffusion_molteni", "delta h c0 sum_j V_j 2 (rho_j - rho_i) (x_j - x_i).gradW_ij / r^2",
          "Molteni & Colagrossi (2009), CPC 180:861"),
     Term("diffusion_antuono", "the Molteni term minus the renormalised density gradient's linear part "

@@ -43,6 +43,9 @@ SHIFTING_CORRECTIONS = ("none", "taylor")
 ROW_SUM_START_TOL = 1e-10
 #: wall pairs summed without the operators' correction matrices: none, the continuity sum's, or both sums'
 WALL_PAIRS = ("none", "divergence", "both")
+#: the artificial viscosity in the fluid-wall pairs (`wall_artificial_viscosity`), and the term each option adds
+WALL_ARTIFICIAL_VISCOSITY = ("full", "normal", "none")
+WALL_AV_TERMS = {"normal": "wall_pairs_av_normal", "none": "wall_pairs_inviscid"}
 #: the wall strip of the dam break's water depth at the left wall, as a fraction of the initial fluid's width: at a
 #: free-slip wall the surface leaves the wall level (dh/dx = 0 there by symmetry), so the strip's mean depth is
 #: the depth at the wall to O(strip^2), and it sees several columns of particles, not the one that touches the wall
@@ -188,6 +191,17 @@ class TankSolver(Solver):
     def after_restore(self, t: float) -> None:
         self.set_gravity(t)
         self.grid.refill_at_reference()  # the neighbour list of the restored state (bit-identical restarts)
+        # the wall normals are set-up data, not state: put them in the restored slot order
+        self.wall_n.assign(self.normals[self.cells.order.numpy()].astype(numpy_dtype(self.dtype)))
+
+    def _wall_normals(self, pad) -> None:
+        """The walls' unit normals the case gives (zero rows for the fluid, and everywhere where it gives none),
+        kept in the set-up's order (self.normals) and on the device (self.wall_n, which follows the cell sorts)."""
+        setup, nf, dim = self.setup, self.nf, self.dim
+        normals = np.zeros((self.n, dim)) if setup.wall_n is None else \
+            np.concatenate([np.zeros((nf, dim)), setup.wall_n])
+        self.normals = pad(normals)
+        self.wall_n = wp.array(self.normals.astype(numpy_dtype(self.dtype)), dtype=self.vec, device=self.device)
 
     def before_chunk(self, counter: int) -> None:
         # on absolute chunk numbers, so that a restart sorts where the uninterrupted run did
@@ -322,6 +336,7 @@ class WCSPHSolver(TankSolver):
         self.h_cap = 1.25 * float(hs.max())  # the grid covers R h_cap; h_i is kept below it
         self.p = wp.zeros(n, dtype=T, device=device)
         self.wall_v = wp.zeros(n, dtype=vec, device=device)
+        self._wall_normals(pad)
         self.wall_depth = wp.full(n, -1.0, dtype=T, device=device)  # the linear no-slip extrapolation's depths
         self.terms = setup.terms()
         self._domain(xs, K, self.h_cap if setup.variable_h else hval)
@@ -338,13 +353,17 @@ class WCSPHSolver(TankSolver):
         if wall != "none" and "walls" in terms:
             self.terms = terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
-        if not self.params.get("wall_artificial_viscosity", True):
-            if "walls" not in terms or "artificial_viscosity" not in terms:
-                raise InputError("wall_artificial_viscosity=false leaves the artificial viscosity out of the "
-                                 "fluid-wall pairs, but this case has " + ("no walls" if "walls" not in terms else
-                                                                           "no artificial viscosity (alpha = 0)")
-                                 + "; keep wall_artificial_viscosity=true")
-            self.terms = terms = terms + ("wall_pairs_inviscid",)
+        wall_av = self.params.get("wall_artificial_viscosity", "full")
+        check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
+        if wall_av != "full":
+            if "walls" not in terms or "artificial_viscosity" not in terms or "no_slip" in terms \
+                    or (wall_av == "normal" and self.setup.wall_n is None):
+                why = ("no walls" if "walls" not in terms else "no artificial viscosity (alpha = 0)"
+                       if "artificial_viscosity" not in terms else "no-slip walls (their friction is real)"
+                       if "no_slip" in terms else "walls without normals (WCSPHSetup(wall_n=...))")
+                raise InputError(f"wall_artificial_viscosity={wall_av} takes the artificial viscosity's friction "
+                                 f"off free-slip walls, but this case has {why}; keep wall_artificial_viscosity=full")
+            self.terms = terms = terms + (WALL_AV_TERMS[wall_av],)
         self.inter = passes.interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name)
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
@@ -446,7 +465,8 @@ class WCSPHSolver(TankSolver):
         # cell: fluid first, then the walls, each in cell order
         self.cells = CellOrder(self.grid, {"x": (x, "vec"), "v": (v, "vec"), "rho": (rho, "scalar"),
                                            "m": (self.m, "scalar"), "h": (self.h, "scalar"), "p": (self.p, "scalar"),
-                                           "wall_v": (self.wall_v, "vec"), "dv": (self.dv, "vec"),
+                                           "wall_v": (self.wall_v, "vec"), "wall_n": (self.wall_n, "vec"),
+                                           "dv": (self.dv, "vec"),
                                            "drho": (self.drho, "scalar"), "bound": (self.bound, "scalar"),
                                            **({"row_sum_q": (self.rowsum.q, "vec")} if self.rowsum else {}),
                                            **({"wall_depth": (self.wall_depth, "scalar")} if linear_walls else {})},
@@ -466,7 +486,8 @@ class WCSPHSolver(TankSolver):
         tensor = laplacian_info(self.operators["viscosity"]).tensor
         a = self.inter_args = passes.interaction_args(self.dtype, tensor)()
         a.nf, a.phys, a.v, a.rho, a.m, a.p, a.h = self.nf, self.phys, self.v, self.rho, self.m, self.p, self.h
-        a.grad_h, a.B, a.wall_v, a.grad_rho = self.grad_h, self.B_op, self.wall_v, self.grad_rho
+        a.grad_h, a.B, a.wall_v, a.wall_n, a.grad_rho = self.grad_h, self.B_op, self.wall_v, self.wall_n, \
+            self.grad_rho
         a.q = self.rowsum.q if self.rowsum is not None else self.no_vec
         a.lap_n = self.lap_n
         if self.momk is not None:
