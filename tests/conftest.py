@@ -87,3 +87,21 @@ def cpu_compiler():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def dam_break_without_normals():
+    """The name of a registered copy of the dam break whose set-up gives no wall normals (unregistered after)."""
+    import dataclasses
+
+    base = warp_sph.get_case("dam_break")
+
+    def setup(p):
+        out = base.setup(p)
+        out.wall_n = None
+        return out
+
+    name = "test_dam_break_without_normals"
+    warp_sph.register_case(dataclasses.replace(base, name=name, setup=setup))
+    yield name
+    warp_sph.unregister_case(name)

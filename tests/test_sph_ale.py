@@ -179,7 +179,7 @@ def test_refuses_a_case_of_another_scheme():
         sph_ale.build_solver("stoker")
 
 
-def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall():
+def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall(dam_break_without_normals):
     """wall_mirror=normal: a fluid row sliding along the floor at t = 0 (uniform u, fluid pressure 0, the walls'
     pressure from the gravity term) meets no Riemann jump at the wall pairs, so the floor's force on the bottom row
     has no component along the floor (the floor lattice and its pressures are symmetric about the row's middle
@@ -219,21 +219,9 @@ def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall():
     assert sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, device="cpu").wall_mirror == "normal"
     with pytest.raises(InputError, match="has no walls"):
         sph_ale.build_solver("taylor_green", dx=0.1, wall_mirror="normal", device="cpu")
-    base = warp_sph.get_case("dam_break")
-
-    def without_normals(p):
-        setup = base.setup(p)
-        setup.wall_n = None
-        return setup
-
-    import dataclasses
-    warp_sph.register_case(dataclasses.replace(base, name="test_dam_break_no_normals", setup=without_normals))
-    try:
-        assert sph_ale.build_solver("test_dam_break_no_normals", dx=0.1, device="cpu").wall_mirror == "pair"
-        with pytest.raises(InputError, match="gives no wall normals"):
-            sph_ale.build_solver("test_dam_break_no_normals", dx=0.1, wall_mirror="normal", device="cpu")
-    finally:
-        warp_sph.unregister_case("test_dam_break_no_normals")
+    assert sph_ale.build_solver(dam_break_without_normals, dx=0.1, device="cpu").wall_mirror == "pair"
+    with pytest.raises(InputError, match="gives no wall normals"):
+        sph_ale.build_solver(dam_break_without_normals, dx=0.1, wall_mirror="normal", device="cpu")
 
 
 @pytest.mark.parametrize("skin", [0.0, 0.15])

@@ -71,7 +71,7 @@ def test_dam_break_front_and_long_run():
                           operators={"divergence": "classic", "pressure_gradient": "conservative"})
 
 
-def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs():
+def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs(dam_break_without_normals):
     """wall_artificial_viscosity: the accelerations of none / normal differ from full's by the fluid-wall pairs'
     Monaghan term alone, -sum_w m_w Pi_iw gradW_iw (computed here in numpy from the pair list) with the wall's
     velocity (full) or the velocity mirrored across the wall's normal, u_i - u_ghost = 2 ((u_i - u_w).n_w) n_w
@@ -122,20 +122,8 @@ def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs():
                           ("hydrostatic", {"alpha": 0.1}, "no-slip walls")]:
         with pytest.raises(InputError, match=f"wall_artificial_viscosity=none takes .* {why}"):
             warp_sph.simulate(case, dx=0.1, t_end=0.01, wall_artificial_viscosity="none", **kw)
-    base = warp_sph.get_case("dam_break")
-
-    def without_normals(p):
-        setup = base.setup(p)
-        setup.wall_n = None
-        return setup
-
-    import dataclasses
-    warp_sph.register_case(dataclasses.replace(base, name="test_dam_break_no_normals_wcsph", setup=without_normals))
-    try:
-        with pytest.raises(InputError, match="walls without normals"):
-            warp_sph.build_solver("test_dam_break_no_normals_wcsph", dx=0.1, wall_artificial_viscosity="normal")
-    finally:
-        warp_sph.unregister_case("test_dam_break_no_normals_wcsph")
+    with pytest.raises(InputError, match="walls without normals"):
+        warp_sph.build_solver(dam_break_without_normals, dx=0.1, wall_artificial_viscosity="normal")
 
 
 @pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])
