@@ -488,7 +488,7 @@ class WCSPHAdjoint:
                 else s.grad_rho
             a = passes.interaction_args(s.dtype)()
             a.nf, a.phys, a.v, a.rho, a.m, a.p, a.h = nf, self.phys, v, rho, self.m, p, h
-            a.grad_h, a.B, a.wall_v, a.grad_rho = grad_h, B_op, s.wall_v, grad_rho
+            a.grad_h, a.B, a.wall_v, a.wall_n, a.grad_rho = grad_h, B_op, s.wall_v, s.wall_n, grad_rho
             a.q, a.lap_n, a.par = s.no_vec, lap_n, par
             a.dv, a.drho = self._zeros(n, self.vec), self._zeros(n)
             a.dt_bound = wp.zeros(n, dtype=T, device=dev)
