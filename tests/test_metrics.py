@@ -115,9 +115,9 @@ def test_the_wall_depth_is_the_strip_volume_over_its_width(dx, centre_count):
 
 def test_viscous_dam_break_against_its_converged_reference():
     """dam_break_viscous (Re = 313, alpha = 0, free-slip walls): its errors are the misfits of front_T / depth_T
-    against the reference, and at dx = a/20 they are within 3 % (measured 2.2 % and 1.4 %, classic pair; the
-    series a/25, a/50, a/100 falls to 0.3 % on the front, docs/validation.md §2.3); the physical constants that
-    define the reference are not parameters."""
+    against the reference, and at dx = a/20 they are within 3 % (measured 2.0 % and 1.35 %, classic pair; the
+    series a/25, a/50, a/100 falls to 0.2 %, docs/validation.md §2.3); the physical constants that define the
+    reference are not parameters."""
     from warp_sph_schemes.wcsph.cases import DB_VISCOUS_REFERENCE
 
     r = warp_sph.simulate("dam_break_viscous", dx=0.05, neighbour_skin=0.15,

@@ -413,10 +413,11 @@ DAM_BREAK = CaseSpec(
 #: is another flow), Re = sqrt(g a) a / nu = 313
 DB_VISCOUS = {"a": 1.0, "g": 9.81, "tank": 4.0, "c0": 10.0, "alpha": 0.0, "nu": 0.01}
 #: its converged reference (docs/validation.md §2.3, "The viscous dam break"): the fluid edge on the floor and the
-#: water depth at the left wall, / a, at T = 1, 2, 3; classic/conservative at dx = a / 100, shifting on, float64
-#: (`warp-sph run dam_break_viscous --dx 0.01 --divergence classic --pressure-gradient conservative --set
-#: neighbour_skin=0.15 --json`); the renormalised pair at the same dx differs by <= 0.5 % on every value
-DB_VISCOUS_REFERENCE = {"front": (1.5416, 2.6417, 4.0017), "depth": (1.7953, 1.3421, 0.9370)}
+#: water depth at the left wall, / a, at T = 1, 2, 3; classic/conservative at dx = a / 200, shifting on, float64
+#: (`warp-sph run dam_break_viscous --dx 0.005 --divergence classic --pressure-gradient conservative --set
+#: neighbour_skin=0.15 --json`, 90 min on one CPU core); it differs from dx = a / 100 by <= 0.21 % on every value
+#: and from the renormalised pair at a / 100 by <= 0.33 %
+DB_VISCOUS_REFERENCE = {"front": (1.5384, 2.6466, 4.0003), "depth": (1.7945, 1.3398, 0.9362)}
 
 
 def _dbv_setup(p):
