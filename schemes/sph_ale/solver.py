@@ -138,16 +138,13 @@ class SPHALESolver(TankSolver):
             self.periodic, self.terms, self.spec
         visc = laplacian_info(self.operators["viscosity"])
         mirror = params["wall_mirror"]
-        free_slip_normals = self.setup.wall_n is not None and "walls" in terms and "no_slip" not in terms
+        why = self._not_free_slip(terms, normals=True)
         if mirror == "auto":
-            mirror = "normal" if free_slip_normals else "pair"
+            mirror = "pair" if why else "normal"
         self.wall_mirror = mirror
-        if mirror == "normal" and not free_slip_normals:
-            raise InputError("wall_mirror=normal reflects the velocity across the walls' normals at free-slip walls, "
-                             "but this case " + ("has no walls" if "walls" not in terms else
-                                                 "has no-slip walls" if "no_slip" in terms else
-                                                 "gives no wall normals (WCSPHSetup(wall_n=...))")
-                             + "; use wall_mirror=pair")
+        if mirror == "normal" and why:
+            raise InputError(f"wall_mirror=normal reflects the velocity across the walls' normals at free-slip walls, "
+                             f"but this case {why}; use wall_mirror=pair")
         self.fluxk = passes.flux_kernel(spec.name, kname, dim, dtype, periodic, terms, params["riemann"], self.order,
                                         params["limiter"], params["dissipation"], visc.name, self.setup.shifting,
                                         mirror)

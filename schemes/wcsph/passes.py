@@ -178,18 +178,17 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                 lam = visc_weight(q.x_ij, q.r2, q.r, q.h_i, q.h_j, s.n, nj)
                 s.acc = s.acc + laminar_viscosity(a.m[j], s.rho, rhoj, nu, lam, s.v - vv)
         if wp.static(artificial):
-            if wp.static(av_fluid_only):
-                if j < a.nf:
-                    s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac,
-                                                         s.v - vj)
-            elif wp.static(av_wall_normal):
-                vij = s.v - vj
-                if j >= a.nf:  # u_i - u_ghost with u_ghost = u_i - 2 ((u_i - u_w).n_w) n_w
-                    nw = a.wall_n[j]
-                    vij = (T(2.0) * wp.dot(vij, nw)) * nw
+            vij = s.v - vj
+            use_av = True
+            if wp.static(av_fluid_only or av_wall_normal):
+                if j >= a.nf:
+                    if wp.static(av_fluid_only):
+                        use_av = False
+                    else:  # u_i - u_ghost with u_ghost = u_i - 2 ((u_i - u_w).n_w) n_w
+                        nw = a.wall_n[j]
+                        vij = (T(2.0) * wp.dot(vij, nw)) * nw
+            if use_av:
                 s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, vij)
-            else:
-                s.acc = s.acc + artificial_viscosity(a.m[j], s.rho, rhoj, alpha, c0, q.x_ij, q.r2, hij, fac, s.v - vj)
         if wp.static(diffusion):
             if j < a.nf:
                 grj = vec()

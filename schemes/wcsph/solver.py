@@ -194,6 +194,17 @@ class TankSolver(Solver):
         # the wall normals are set-up data, not state: put them in the restored slot order
         self.wall_n.assign(self.normals[self.cells.order.numpy()].astype(numpy_dtype(self.dtype)))
 
+    def _not_free_slip(self, terms, normals: bool) -> str:
+        """Why this case's walls are not free-slip walls (with the normals the case gives, where asked): the
+        reason, for a refusal, or '' where they are."""
+        if "walls" not in terms:
+            return "has no walls"
+        if "no_slip" in terms:
+            return "has no-slip walls (their friction is the viscous term's, and real)"
+        if normals and self.setup.wall_n is None:
+            return "has walls without normals (it gives no wall normals: WCSPHSetup(wall_n=...))"
+        return ""
+
     def _wall_normals(self, pad) -> None:
         """The walls' unit normals the case gives (zero rows for the fluid, and everywhere where it gives none),
         kept in the set-up's order (self.normals) and on the device (self.wall_n, which follows the cell sorts)."""
@@ -356,13 +367,11 @@ class WCSPHSolver(TankSolver):
         wall_av = self.params.get("wall_artificial_viscosity", "full")
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
         if wall_av != "full":
-            if "walls" not in terms or "artificial_viscosity" not in terms or "no_slip" in terms \
-                    or (wall_av == "normal" and self.setup.wall_n is None):
-                why = ("no walls" if "walls" not in terms else "no artificial viscosity (alpha = 0)"
-                       if "artificial_viscosity" not in terms else "no-slip walls (their friction is real)"
-                       if "no_slip" in terms else "walls without normals (WCSPHSetup(wall_n=...))")
+            why = self._not_free_slip(terms, normals=wall_av == "normal") or \
+                ("has no artificial viscosity (alpha = 0)" if "artificial_viscosity" not in terms else "")
+            if why:
                 raise InputError(f"wall_artificial_viscosity={wall_av} takes the artificial viscosity's friction "
-                                 f"off free-slip walls, but this case has {why}; keep wall_artificial_viscosity=full")
+                                 f"off free-slip walls, but this case {why}; keep wall_artificial_viscosity=full")
             self.terms = terms = terms + (WALL_AV_TERMS[wall_av],)
         self.inter = passes.interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name)
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
