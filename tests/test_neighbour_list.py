@@ -61,11 +61,21 @@ def test_the_list_has_the_grid_querys_pairs_while_particles_move_and_wrap(monkey
     assert s["rows_over_capacity"] == 0 and ref.list_summary() is None
 
 
-def test_rows_over_capacity_query_the_grid():
+def test_rows_over_capacity_query_the_grid_while_particles_move():
+    # on the CPU the grid is rebuilt only with the list: between refills its points are up to skin r / 2 from
+    # where they are, and a row over capacity must still find every pair (the query reaches that much farther)
     p = make_set("jittered", 16, 2)
-    xw, hw, ref, lst, _ = _grids(p, 0.3, capacity_factor=0.3)
-    assert _same_pairs(xw, hw, ref, lst)
-    assert lst.list_summary()["rows_over_capacity"] > 0
+    xw, hw, ref, lst, radius = _grids(p, 0.3, capacity_factor=0.3)
+    rng = np.random.default_rng(7)
+    x = xw.numpy()
+    for _ in range(10):
+        assert _same_pairs(xw, hw, ref, lst)
+        assert lst.list_summary()["rows_over_capacity"] > 0
+        d = rng.standard_normal((p.n, 2))
+        d *= 0.06 * radius / np.linalg.norm(d, axis=1, keepdims=True)  # half the skin (0.15 R h) in ~3 steps
+        x[:, :2] = np.mod(x[:, :2] + d, 1.0)
+        xw.assign(x)
+    assert 2 <= lst.list_summary()["rebuilds"] <= 8
 
 
 def test_a_sort_by_cell_invalidates_the_list():

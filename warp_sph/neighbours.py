@@ -203,7 +203,10 @@ class NeighbourGrid:
         ctx = neighbour_context(dtype)()
         ctx.grid = self.grid.id
         ctx.inv_cell = vec(*(1.0 / cell))
-        ctx.query_radius = T(max(self.radius / cell[a] for a in range(dim)))
+        # with a list the grid is rebuilt only with the list (below): its points may then have moved by up to
+        # skin r / 2 since, so a query (a row over the list's capacity) reaches that much farther
+        reach = self.radius * (1.0 + 0.5 * self.skin)
+        ctx.query_radius = T(max(reach / cell[a] for a in range(dim)))
         ctx.box_len = vec(*lengths)
         ctx.support = T(support)
         # no list: one-element placeholders (a struct's arrays must be arrays: a wp.Tape walks them for adjoints)
@@ -223,8 +226,12 @@ class NeighbourGrid:
     # synchronisation, nothing the host must know); CellOrder.apply() invalidates it (the slots move). The loop
     # still tests r_ij < R max(h_i, h_j) for every listed j, so the pairs are those of the grid query; only their
     # summation order differs (the list's order is the query's at the build). A row longer than the capacity
-    # (set from the densest row at set-up times capacity_factor) is not stored: that particle queries the grid
-    # (which is rebuilt every step), so the capacity only affects speed.
+    # (set from the densest row at set-up times capacity_factor) is not stored: that particle queries the grid,
+    # so the capacity only affects speed. On the CPU the grid itself is rebuilt only with the list (a conditional
+    # node of the recorded step, wp.capture_if: the hash grid's build is ~15 % of a listed step): between refills
+    # its points are where the list was filled, within skin r / 2 of where they are, and its queries reach that
+    # much farther (query_radius). On CUDA it is rebuilt every step (conditional graph nodes need CUDA 12.4 and
+    # have not been measured on a GPU here).
 
     def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
         T, vec, _ = warp_types(self.dtype)
@@ -272,7 +279,8 @@ class NeighbourGrid:
     def refill_at_reference(self) -> None:
         """After a restore: the list as it was filled, rebuilt from its reference positions (the grid of those
         positions, then a fill from them: the same rows in the same order as the run that wrote the state), so
-        that a restart continues bit for bit. The next build() rebuilds the grid at the current positions."""
+        that a restart continues bit for bit (the grid, too, is the one the run had: built where the list was
+        filled)."""
         if self.listed:
             self._fill_at(self._x_ref)
 
@@ -296,15 +304,21 @@ class NeighbourGrid:
         self.grid.build(self._scaled, 1.0)
 
     def build(self, positions_wp) -> None:
-        """(Re)build the cell lists for the current positions, and with a skin refill the neighbour list where a
-        particle has moved by more than half of it (no host synchronisation)."""
-        self._build_grid(positions_wp)
-        if self.listed:
-            check, fill, reset, invalidate = self._list_k
-            wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
-                                                 self._stale], device=self.device)
-            self._fill(positions_wp)
-            wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
+        """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list (and on the
+        CPU rebuild the grid only then) where a particle has moved by more than half of it (no host
+        synchronisation)."""
+        if not self.listed:
+            self._build_grid(positions_wp)
+            return
+        check, fill, reset, invalidate = self._list_k
+        wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
+                                             self._stale], device=self.device)
+        if wp.get_device(self.device).is_cuda:
+            self._build_grid(positions_wp)
+        else:  # recorded as a conditional node of the step's plan; run at once (a flag read) when eager
+            wp.capture_if(self._stale, on_true=lambda: self._build_grid(positions_wp))
+        self._fill(positions_wp)
+        wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
 
 
 @functools.cache
