@@ -4,6 +4,7 @@ plain path: bit-identical where only the schedule changes, to round-off where th
 
 import numpy as np
 import pytest
+import warp as wp
 from warp_sph.verify import make_set
 
 import warp_sph
@@ -11,6 +12,11 @@ from warp_sph import launch
 from warp_sph.neighbours import CellOrder, NeighbourGrid
 
 from conftest import DEVICE
+
+
+@wp.kernel(enable_backward=False)
+def _add_one(a: wp.array(dtype=wp.int32)):
+    a[0] = a[0] + 1
 
 
 @pytest.fixture
@@ -64,6 +70,11 @@ def test_sorted_evaluator_equals_unsorted_one(dim):
 @pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}),
                                      ("stoker", {"dx": 0.06, "order": 2, "lagrangian": True}),
                                      ("dam_break", {"dx": 0.1, "t_end": 0.1}),
+                                     # the neighbour list: refills (grid and fill) skipped by the plan's flag reads
+                                     ("dam_break", {"dx": 0.1, "t_end": 0.2, "neighbour_skin": 0.2, "shifting": False,
+                                                    "reorder_every": 20, "operators": {
+                                                        "divergence": "classic",
+                                                        "pressure_gradient": "conservative"}}),
                                      ("taylor_green", {"dx": 1 / 16, "t_end": 0.05, "integrator": "rk4"})])
 def test_step_plan_is_bit_identical_to_eager_launches(monkeypatch, small_split, case, kw, threads):
     # chunks of steps recorded once and replayed (CPU graphs, threaded gathers in between) give the same bits as
@@ -78,6 +89,45 @@ def test_step_plan_is_bit_identical_to_eager_launches(monkeypatch, small_split, 
     assert plan.steps == eager.steps and plan.time == eager.time
     for k in eager.fields:
         assert np.array_equal(plan.fields[k], eager.fields[k]), k
+
+
+def test_when_skips_on_a_lowered_flag_eagerly_and_in_a_replayed_plan(cpu_compiler):
+    flag = wp.zeros(1, dtype=wp.int32, device="cpu")
+    out = wp.zeros(1, dtype=wp.int32, device="cpu")
+
+    def bump():
+        wp.launch(_add_one, dim=1, inputs=[out], device="cpu")
+
+    launch.when(flag, bump)
+    assert out.numpy()[0] == 0
+    flag.fill_(1)
+    launch.when(flag, bump)
+    assert out.numpy()[0] == 1
+    plan = launch.StepPlan("cpu").record(lambda: (wp.launch(_add_one, dim=1, inputs=[out], device="cpu"),
+                                                  launch.when(flag, bump)))
+    assert out.numpy()[0] == 1  # recording runs nothing
+    plan.replay()
+    assert out.numpy()[0] == 3
+    flag.zero_()  # the flag is read at each replay, not when recording
+    plan.replay()
+    assert out.numpy()[0] == 4
+
+
+def test_a_split_launch_raises_its_pool_threads_error():
+    class Failing:
+        def launch(self):
+            raise RuntimeError("piece 2 failed")
+
+    class Fine:
+        ran = 0
+
+        def launch(self):
+            Fine.ran += 1
+
+    with pytest.raises(RuntimeError, match="piece 2 failed"):
+        launch.run_split([Fine(), Failing()])
+    launch.run_split([Fine(), Fine(), Fine()])  # the pool is usable after the error
+    assert Fine.ran == 4
 
 
 def test_sorting_wcsph_keeps_the_setup_order_and_the_physics():

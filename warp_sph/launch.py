@@ -9,7 +9,7 @@ launches, so threads and graph replay combine; on CUDA the whole recording is on
 
 from __future__ import annotations
 
-import concurrent.futures
+import ctypes
 import glob
 import os
 import threading
@@ -19,11 +19,12 @@ import warp as wp
 
 from .neighbours import with_offset
 
-_POOL = None
 _LOADED: set = set()
+_WORKERS: list = []  # the pool threads of run_split (started on first use, kept for the process)
+_SPLIT_LOCK = threading.Lock()  # one split at a time uses the pool; another thread meanwhile runs its own serially
 _REC = threading.local()  # the StepPlan this thread is recording, if any
 
-#: below this many particles a launch is not worth splitting (a hand-off to a pool thread costs ~20-50 us)
+#: below this many particles a launch is not worth splitting (a hand-off to a pool thread costs ~20 us)
 SPLIT_MIN = 1024
 
 
@@ -35,24 +36,74 @@ def cpu_threads() -> int:
         return 1
 
 
-def _pool(nthreads: int):
-    global _POOL
-    if _POOL is None or _POOL._max_workers != nthreads - 1:
-        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, nthreads - 1), thread_name_prefix="warp_sph")
-    return _POOL
+class _Worker:
+    """A pool thread that runs one pre-packed launch per hand-off. Two plain locks are the hand-off (go: the
+    caller releases it with the launch in the slot; done: the worker releases it when the launch returned): ~20 us
+    per split on this machine against ~40-70 us through a ThreadPoolExecutor's queue and futures. It waits on a
+    lock, it does not spin (a spinning pool is what collapses when the cores are shared)."""
+
+    def __init__(self):
+        self.go, self.done = threading.Lock(), threading.Lock()
+        self.go.acquire()
+        self.done.acquire()
+        self.cmd, self.error = None, None
+        threading.Thread(target=self._loop, daemon=True, name=f"warp_sph-{len(_WORKERS) + 1}").start()
+
+    def _loop(self) -> None:
+        while True:
+            self.go.acquire()
+            try:
+                self.cmd.launch()
+            except BaseException as exc:  # handed to the caller, which raises it
+                self.error = exc
+            self.done.release()
 
 
 def run_split(cmds: list) -> None:
     """Run pre-packed launches (``wp.Launch``) of disjoint index ranges at once: the calling thread runs the
-    first, pool threads the others."""
-    if len(cmds) == 1:
-        cmds[0].launch()
+    first, pool threads the others (serially on the calling thread while another thread's split holds the pool)."""
+    if len(cmds) == 1 or not _SPLIT_LOCK.acquire(blocking=False):
+        for c in cmds:
+            c.launch()
         return
-    pool = _pool(len(cmds))
-    futures = [pool.submit(c.launch) for c in cmds[1:]]
-    cmds[0].launch()
-    for fu in futures:
-        fu.result()
+    try:
+        while len(_WORKERS) < len(cmds) - 1:
+            _WORKERS.append(_Worker())
+        workers = _WORKERS[: len(cmds) - 1]
+        for w, c in zip(workers, cmds[1:]):
+            w.cmd = c
+            w.go.release()
+        cmds[0].launch()
+        for w in workers:
+            w.done.acquire()
+        errors = [w.error for w in workers if w.error is not None]
+        for w in workers:
+            w.cmd, w.error = None, None
+        if errors:
+            raise errors[0]
+    finally:
+        _SPLIT_LOCK.release()
+
+
+def when(flag, fn) -> None:
+    """Run ``fn`` (launches only) where the int32 device flag ``flag[0]`` is set, skipped where it is 0 — on the
+    CPU; on CUDA it always runs, so ``fn`` must be right whatever the flag says (its kernels gate themselves; the
+    skip is for speed only). While a :class:`StepPlan` records, ``fn`` becomes a sub-plan that the replay runs
+    after reading the flag (a memory read on the CPU: launches there are synchronous). CUDA graphs could take a
+    conditional node (wp.capture_if, CUDA 12.4+); not measured on a GPU yet, so not used."""
+    if not flag.device.is_cpu:
+        fn()
+        return
+    plan = getattr(_REC, "plan", None)
+    if plan is None:
+        if _flag_set(flag):
+            fn()
+        return
+    plan.add_when(flag, fn)
+
+
+def _flag_set(flag) -> bool:
+    return ctypes.c_int32.from_address(flag.ptr).value != 0
 
 
 def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
@@ -98,13 +149,14 @@ class StepPlan:
                 fn()
             self.items = [("graph", cap.graph)]
             return self
+        outer = getattr(_REC, "plan", None)  # a sub-plan (add_when) records inside its plan's recording
         _REC.plan = self
         wp.capture_begin(device=self.device)
         try:
             fn()
         finally:
             graph = wp.capture_end(device=self.device)
-            _REC.plan = None
+            _REC.plan = outer
         self.items.append(("graph", graph))
         return self
 
@@ -113,12 +165,19 @@ class StepPlan:
         self.items.append(("split", cmds))
         wp.capture_begin(device=self.device)
 
+    def add_when(self, flag, fn) -> None:
+        self.items.append(("graph", wp.capture_end(device=self.device)))
+        self.items.append(("when", (flag, StepPlan(self.device).record(fn))))
+        wp.capture_begin(device=self.device)
+
     def replay(self) -> None:
         for kind, item in self.items:
             if kind == "graph":
                 wp.capture_launch(item)
-            else:
+            elif kind == "split":
                 run_split(item)
+            elif _flag_set(item[0]):
+                item[1].replay()
 
 
 def load_kernels(kernels, device: str, listed: bool = False) -> float:

@@ -227,11 +227,12 @@ class NeighbourGrid:
     # still tests r_ij < R max(h_i, h_j) for every listed j, so the pairs are those of the grid query; only their
     # summation order differs (the list's order is the query's at the build). A row longer than the capacity
     # (set from the densest row at set-up times capacity_factor) is not stored: that particle queries the grid,
-    # so the capacity only affects speed. On the CPU the grid itself is rebuilt only with the list (a conditional
-    # node of the recorded step, wp.capture_if: the hash grid's build is ~15 % of a listed step): between refills
-    # its points are where the list was filled, within skin r / 2 of where they are, and its queries reach that
-    # much farther (query_radius). On CUDA it is rebuilt every step (conditional graph nodes need CUDA 12.4 and
-    # have not been measured on a GPU here).
+    # so the capacity only affects speed. On the CPU the grid itself is rebuilt only with the list, grid and fill
+    # skipped together while the flag is down (launch.when: a sub-plan of the recorded step that its replay runs
+    # after reading the flag; the grid's build was ~15 % of a listed step, the idle fill's hand-off to a second
+    # thread another ~5 %): between refills the grid's points are where the list was filled, within skin r / 2 of
+    # where they are, and its queries reach that much farther (query_radius). On CUDA both run every step (the
+    # fill returns at once when the flag is down).
 
     def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
         T, vec, _ = warp_types(self.dtype)
@@ -260,6 +261,7 @@ class NeighbourGrid:
 
     def _fill(self, positions_wp) -> None:
         from .launch import launch_gather  # (launch imports this module)
+
 
         launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
                                                 self._x_ref, self._stale], self.device)
@@ -313,12 +315,14 @@ class NeighbourGrid:
         check, fill, reset, invalidate = self._list_k
         wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
                                              self._stale], device=self.device)
-        if wp.get_device(self.device).is_cuda:
-            self._build_grid(positions_wp)
-        else:  # recorded as a conditional node of the step's plan; run at once (a flag read) when eager
-            wp.capture_if(self._stale, on_true=lambda: self._build_grid(positions_wp))
-        self._fill(positions_wp)
+        from .launch import when
+
+        when(self._stale, lambda: self._refill(positions_wp))  # on the CPU only when stale (the fill gates itself)
         wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
+
+    def _refill(self, positions_wp) -> None:
+        self._build_grid(positions_wp)
+        self._fill(positions_wp)
 
 
 @functools.cache
