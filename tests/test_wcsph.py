@@ -382,13 +382,40 @@ def test_eos_keeps_small_pressures_in_float32():
     assert np.max(np.abs(naive_p / want - 1.0)) > 0.5  # what storing rho itself gives at these deviations
 
 
+@pytest.mark.parametrize("gamma", [7.0, 1.0, 7.5])
+def test_the_eos_kernel_the_solvers_launch_is_the_tait_law_to_round_off(gamma):
+    # integer gamma: the binomial polynomial x sum_k C(gamma, k) x^(k-1); other gamma: B expm1(gamma log1p(x)).
+    # float64 against numpy's expm1/log1p from rho'/rho0 = -0.5 to 1 and down to 1e-12 (no cancellation at small x)
+    import warp as wp
+
+    from warp_sph_schemes.wcsph import elementwise
+    from warp_sph_schemes.wcsph.physics import physics_struct
+
+    dev = warp_sph.config.resolve_device(None)
+    from warp_sph_schemes.wcsph.physics import tait_func
+
+    k = elementwise.eos_kernel("float64", gamma)
+    assert tait_func("float64", gamma).key.endswith("tait_polynomial") == (gamma != 7.5)
+    rho0, c0, p_bg = 1000.0, 30.0, 0.0
+    phys = physics_struct("float64")()
+    phys.rho0, phys.gamma, phys.p_bg, phys.tait_B = rho0, gamma, p_bg, rho0 * c0**2 / gamma
+    x = np.concatenate([-np.logspace(-12, np.log10(0.5), 60), np.logspace(-12, 0, 60)])
+    rd = wp.array(rho0 * x, dtype=wp.float64, device=dev)
+    p = wp.zeros(len(x), dtype=wp.float64, device=dev)
+    wp.launch(k, dim=len(x), inputs=[phys, rd, p], device=dev)
+    want = phys.tait_B * np.expm1(gamma * np.log1p(rd.numpy() / rho0))
+    assert np.max(np.abs((p.numpy() - p_bg) / want - 1.0)) < 4e-15
+
+
 def test_renormalised_pair_survives_the_impact_with_the_surface_fallback():
-    # dx = 0.1 a: without the free-surface fallback of the correction (surface_lambda = 0) the renormalised pair
-    # blows up at T = 1.6 (density); with Marrone's indicator lambda_min(M) < 0.6 -> B = I it runs through the
+    # without the free-surface fallback of the correction (surface_lambda = 0) the renormalised pair blows up
+    # (density) at t = 1.04-1.33 at dx 0.08 a, float64 and float32, before and after the polynomial EOS changed
+    # the round-off; at dx 0.09-0.1 a whether it does is the round-off's (after that change one of the four runs
+    # at 0.09 and the float64 one at 0.1 ran to T = 8), so the test takes 0.08. With Marrone's indicator lambda_min(M) < 0.6 -> B = I it runs through the
     # impact on the far wall to T = 8 (measured front error 3.5 %), and the hydrostatic tank to t = 30 (it failed
     # at t = 11)
     T8 = 8 / np.sqrt(2 * 9.81)
-    bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.1, t_end=T8, surface_lambda=0.0)
+    bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.08, t_end=T8, surface_lambda=0.0)
     assert bad.status == "failed" and bad.failure["field"] == "density"
     # the same run with the fallback (surface_lambda 0.6, the default pair): test_dam_break_front_and_long_run
     r = warp_sph.simulate("hydrostatic", operators=RENORMALISED_PAIR, dx=0.1, t_end=30.0)

@@ -119,17 +119,22 @@ class StateVector:
     def _launch(self, k, v, inputs) -> None:
         wp.launch(k, dim=v.rows, inputs=inputs, device=self.device)
 
-    def save(self) -> None:
-        """U0 <- U."""
+    def save(self, groups=("positions", "fields")) -> None:
+        """U0 <- U (for the variables of the given groups)."""
         for v in self.vars:
+            if v.group not in groups:
+                continue
             if v.saved is None:
                 v.saved = wp.zeros_like(v.array)
             self._launch(v.kernels[3], v, [v.array, v.saved])
 
     def step_from(self, positions=("saved", 0.0), fields=("saved", 0.0)) -> None:
-        """U <- U_base + c dt L per group, (base, c) with base "saved" or "current"; positions first."""
+        """U <- U_base + c dt L per group, (base, c) with base "saved" or "current"; positions first. ("current", 0)
+        leaves a variable as it is and launches nothing, but for periodic positions (it wraps them)."""
         for v in self.vars:
             base, c = positions if v.group == "positions" else fields
+            if base == "current" and c == 0.0 and not (v.group == "positions" and any(v.periodic)):
+                continue
             src = v.saved if base == "saved" else v.array
             self._launch(v.kernels[0], v, [self.clock.clock, self.T(c), src, v.rate, v.lo, v.L, v.array])
 
@@ -182,8 +187,8 @@ class PositionVerlet(Integrator):
     def step(self, s) -> None:
         U = s.state_vector
         s.choose_dt()  # from the rates of the last evaluation
-        U.save()
-        U.step_from(positions=("saved", 0.5), fields=("saved", 0.5))
+        U.save(groups=("fields",))  # the positions never restart from U0 (the first half step is from U^n itself)
+        U.step_from(positions=("current", 0.5), fields=("current", 0.5))
         s.after_update()
         s.rates()
         U.step_from(positions=("current", 0.0), fields=("saved", 1.0))

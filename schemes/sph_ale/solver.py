@@ -156,7 +156,8 @@ class SPHALESolver(TankSolver):
             if self.setup.shifting and self.setup.free_surface else None  # the band without the shift's normal part
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
             if visc.normalised and "laminar_viscosity" in terms else None
-        (self.eos, _, _, self.copy_vec, _, self.health) = wcsph_elementwise.elementwise_kernels(dtype, dim, periodic)
+        (_, _, self.copy_vec, _, self.health) = wcsph_elementwise.elementwise_kernels(dtype, dim, periodic)
+        self.eos = wcsph_elementwise.eos_kernel(dtype, self.setup.gamma)
         self.derive, self.pack = passes.elementwise_kernels(dtype)
         self.wallk = wcsph_passes.wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if self.nw else None
         rec = operator_info(self.operators["reconstruction"])

@@ -44,7 +44,7 @@ from warp_sph.registry import operator_info
 from warp_sph.types import warp_types
 
 from . import passes
-from .physics import log1p_func, expm1_func, physics_struct
+from .physics import physics_struct, tait_func
 from .solver import AUX_GRADIENT
 
 #: par = [nu, alpha, c0, delta, tait_B]: the scalar parameters a run is differentiated with respect to (B = rho0
@@ -112,18 +112,18 @@ def state_ad_kernels(dtype: str, kind: str, periodic: tuple = ()):
 
 
 @functools.cache
-def elementwise_ad_kernels(dtype: str, periodic: tuple):
-    """(eos, volume, shift): p = B expm1(gamma log1p(rho'/rho0)) + p_bg with B = par[4] (the forward EOS), V = m /
+def elementwise_ad_kernels(dtype: str, periodic: tuple, gamma: float):
+    """(eos, volume, shift): p = B tait(rho') + p_bg with B = par[4] (the forward EOS, physics.tait_func), V = m /
     (rho0 + rho'), x' = wrap(x + d) into new arrays."""
     T, vec, _ = warp_types(dtype)
     P = physics_struct(dtype)
-    log1p, expm1 = log1p_func(dtype), expm1_func(dtype)
+    tait = tait_func(dtype, gamma)
     wrap = wrap_ad_func(dtype, tuple(periodic))
 
     @wp.kernel(enable_backward=True, module="unique")
     def eos(phys: P, par: wp.array(dtype=T), rho: wp.array(dtype=T), p: wp.array(dtype=T)):
         i = wp.tid()
-        p[i] = par[4] * expm1(phys.gamma * log1p(rho[i] / phys.rho0)) + phys.p_bg
+        p[i] = par[4] * tait(phys, rho[i]) + phys.p_bg
 
     @wp.kernel(enable_backward=True, module="unique")
     def volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), rho0: T, out: wp.array(dtype=T)):
@@ -202,8 +202,8 @@ class _Stepper:
 
     # -------------------------------------------------------------- the state vector's side
 
-    def save(self):
-        self.saved = dict(self.cur)
+    def save(self, groups=("positions", "fields")):
+        self.saved = dict(self.cur)  # (rebinding: every group costs nothing)
 
     def step_from(self, positions=("saved", 0.0), fields=("saved", 0.0)):
         m, T = self.m, self.m.T
@@ -288,7 +288,7 @@ class WCSPHAdjoint:
         self.grho = aux() if s.grho is not None else None
         self.shiftk = passes.shifting_kernel(kname, dim, dtype, periodic, False, differentiable=True) \
             if s.shiftk is not None else None
-        self.k_eos, self.k_volume, self.k_shift = elementwise_ad_kernels(dtype, periodic)
+        self.k_eos, self.k_volume, self.k_shift = elementwise_ad_kernels(dtype, periodic, s.setup.gamma)
         self.k_pos = state_ad_kernels(dtype, "vec", periodic)
         self.k_vec = state_ad_kernels(dtype, "vec")
         self.k_scal = state_ad_kernels(dtype, "scalar")

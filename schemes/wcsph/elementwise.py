@@ -11,24 +11,33 @@ from warp_sph.integrators import wrap_func
 from warp_sph.timestep import Failure
 from warp_sph.types import warp_types
 
-from .physics import density_funcs, physics_struct
+from .physics import physics_struct, tait_func
 
 
 @functools.cache
-def elementwise_kernels(dtype: str, dim: int, periodic: tuple):
-    """(eos, h_from_volume, volume, copy_vec, shift_positions, health)."""
-    T, vec, _ = warp_types(dtype)
+def eos_kernel(dtype: str, gamma: float):
+    """p_i = B tait(rho_i) + p_bg over the density deviations (physics.tait_func: the polynomial for an integer
+    gamma, expm1 / log1p otherwise)."""
+    T = warp_types(dtype)[0]
     P = physics_struct(dtype)
-    record_failure = timestep.failure_recorder(dtype)
-    pressure = density_funcs(dtype)[0]
-    wrap = wrap_func(dtype, periodic)
-    NONFINITE_X, NONFINITE_V = int(Failure.NONFINITE_POSITION), int(Failure.NONFINITE_VELOCITY)
-    DENSITY, LEFT = int(Failure.DENSITY_BOUNDS), int(Failure.LEFT_DOMAIN)
+    tait = tait_func(dtype, gamma)
 
     @wp.kernel(enable_backward=False, module="unique")
     def eos(phys: P, rho: wp.array(dtype=T), p: wp.array(dtype=T)):
         i = wp.tid()
-        p[i] = pressure(phys, rho[i])  # rho holds rho - rho0
+        p[i] = phys.tait_B * tait(phys, rho[i]) + phys.p_bg  # rho holds rho - rho0
+
+    return eos
+
+
+@functools.cache
+def elementwise_kernels(dtype: str, dim: int, periodic: tuple):
+    """(h_from_volume, volume, copy_vec, shift_positions, health); the EOS is eos_kernel(dtype, gamma)."""
+    T, vec, _ = warp_types(dtype)
+    record_failure = timestep.failure_recorder(dtype)
+    wrap = wrap_func(dtype, periodic)
+    NONFINITE_X, NONFINITE_V = int(Failure.NONFINITE_POSITION), int(Failure.NONFINITE_VELOCITY)
+    DENSITY, LEFT = int(Failure.DENSITY_BOUNDS), int(Failure.LEFT_DOMAIN)
 
     @wp.kernel(enable_backward=False, module="unique")
     def h_from_volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), rho0: T, hf: T, h_cap: T, h: wp.array(dtype=T)):
@@ -59,26 +68,35 @@ def elementwise_kernels(dtype: str, dim: int, periodic: tuple):
         # non-finite position or velocity, density outside the bounds (rho_lo + 1, rho_hi + 1) rho0 (the run's
         # fail_density_below / _above: [0.5, 2] by default), a particle beyond the domain bounds
         i = wp.tid()
-        if fail_step[i] == 0:
-            code = int(0)
-            val = rho0 + rho[i]
-            if not (wp.isfinite(x[i][0]) and wp.isfinite(x[i][1]) and wp.isfinite(x[i][2])):
-                code = NONFINITE_X
-                val = x[i][0]
-            elif not (wp.isfinite(v[i][0]) and wp.isfinite(v[i][1]) and wp.isfinite(v[i][2])):
-                code = NONFINITE_V
-                val = v[i][0]
-            elif not (rho[i] > rho_lo * rho0 and rho[i] < rho_hi * rho0):  # rho holds rho - rho0
-                code = DENSITY
-            else:
-                xi = x[i]
-                for a in range(3):
-                    if xi[a] < dom_lo[a] or xi[a] > dom_hi[a]:
-                        code = LEFT
-                        val = xi[a]
-            record_failure(i, code, val, clock, counter, fail_step, fail_code, fail_time, fail_value)
+        if fail_step[i] != 0:
+            return
+        xi = x[i]
+        vi = v[i]
+        # the healthy particle's path, without branches: a non-finite component makes the sum non-finite, and a
+        # NaN fails every comparison (the detailed checks below then name what failed)
+        s = xi[0] + xi[1] + xi[2] + vi[0] + vi[1] + vi[2]
+        inside = xi[0] >= dom_lo[0] and xi[1] >= dom_lo[1] and xi[2] >= dom_lo[2] and xi[0] <= dom_hi[0] \
+            and xi[1] <= dom_hi[1] and xi[2] <= dom_hi[2]
+        if wp.isfinite(s) and rho[i] > rho_lo * rho0 and rho[i] < rho_hi * rho0 and inside:
+            return
+        code = int(0)
+        val = rho0 + rho[i]
+        if not (wp.isfinite(xi[0]) and wp.isfinite(xi[1]) and wp.isfinite(xi[2])):
+            code = NONFINITE_X
+            val = xi[0]
+        elif not (wp.isfinite(vi[0]) and wp.isfinite(vi[1]) and wp.isfinite(vi[2])):
+            code = NONFINITE_V
+            val = vi[0]
+        elif not (rho[i] > rho_lo * rho0 and rho[i] < rho_hi * rho0):  # rho holds rho - rho0
+            code = DENSITY
+        else:
+            for a in range(3):
+                if xi[a] < dom_lo[a] or xi[a] > dom_hi[a]:
+                    code = LEFT
+                    val = xi[a]
+        record_failure(i, code, val, clock, counter, fail_step, fail_code, fail_time, fail_value)
 
-    return eos, h_from_volume, volume, copy_vec, shift_positions, health
+    return h_from_volume, volume, copy_vec, shift_positions, health
 
 
 @functools.cache

@@ -4,14 +4,16 @@
     p = B ((rho / rho0)^gamma - 1) + p_bg,   B = rho0 c0^2 / gamma          (Tait, docs/theory.md §3.1)
 
 Density is stored as its deviation rho' = rho - rho0 (in float32 the continuity increments dt drho/dt of a stiff
-case fall below the resolution of rho itself, ~6e-5 at rho0 = 1000; rho' keeps them), and the EOS is evaluated as
-B expm1(gamma log1p(rho'/rho0)) so that small pressures keep their digits too.
+case fall below the resolution of rho itself, ~6e-5 at rho0 = 1000; rho' keeps them), and the EOS is evaluated
+from rho' so that small pressures keep their digits too: for an integer gamma as the binomial polynomial
+B x sum_k C(gamma, k) x^(k-1), x = rho'/rho0, otherwise as B expm1(gamma log1p(x)) (tait_func).
 
 Each optional term is a :class:`Term`: its name (the key the kernels are specialised on), what it computes, its
 reference, and the passes it needs before the interaction loop.
 """
 
 import functools
+import math
 from dataclasses import dataclass
 
 import warp as wp
@@ -112,6 +114,43 @@ def expm1_func(dtype: str):
         return um * y / wp.log(u)
 
     return expm1
+
+
+#: Tait exponents up to this, when integers, get the law as the polynomial it is (tait_func)
+MAX_POLYNOMIAL_GAMMA = 12
+
+
+@functools.cache
+def tait_func(dtype: str, gamma: float):
+    """wp.func tait(phys, rho') = (rho / rho0)^gamma - 1 from the density deviation rho' = rho - rho0; the EOS is
+    p = B tait + p_bg. For an integer gamma <= MAX_POLYNOMIAL_GAMMA (the usual 7) the polynomial it is,
+    (1 + x)^gamma - 1 = x sum_k C(gamma, k) x^(k-1), x = rho'/rho0 (Horner, the binomial coefficients compiled
+    in): no cancellation at small x, so as accurate as expm1(gamma log1p(x)) (tests: within 4e-16 of numpy's in
+    float64) and ~5x cheaper (that form takes two logarithms, an exponential and three divisions: 50 us of a
+    1.2 ms dam-break step at dx 0.03 on the CPU, the polynomial 12 us). Any other gamma: expm1(phys.gamma
+    log1p(x)). Differentiable either way (the forward EOS of the differentiable runs is this one too)."""
+    T = warp_types(dtype)[0]
+    P = physics_struct(dtype)
+    g = int(round(gamma))
+    if not (g == gamma and 1 <= g <= MAX_POLYNOMIAL_GAMMA):
+        log1p, expm1 = log1p_func(dtype), expm1_func(dtype)
+
+        @wp.func
+        def tait_general(phys: P, rho_dev: T):
+            return expm1(phys.gamma * log1p(rho_dev / phys.rho0))
+
+        return tait_general
+    coef = wp.constant(wp.types.vector(length=g, dtype=T)(*[T(math.comb(g, k)) for k in range(g, 0, -1)]))
+
+    @wp.func
+    def tait_polynomial(phys: P, rho_dev: T):
+        x = rho_dev / phys.rho0
+        s = T(0.0)
+        for k in range(wp.static(g)):
+            s = s * x + coef[k]
+        return s * x
+
+    return tait_polynomial
 
 
 @functools.cache

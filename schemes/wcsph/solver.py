@@ -377,8 +377,9 @@ class WCSPHSolver(TankSolver):
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
             if visc.normalised and "laminar_viscosity" in terms else None
-        (self.eos, self.h_kernel, self.volume_kernel, self.copy_vec, self.shift_positions,
+        (self.h_kernel, self.volume_kernel, self.copy_vec, self.shift_positions,
          self.health) = elementwise.elementwise_kernels(dtype, dim, periodic)
+        self.eos = elementwise.eos_kernel(dtype, self.setup.gamma)
         # the Taylor (ALE) correction of the shifted fields: only where the case shifts and the option is on
         taylor = self.setup.shifting and self.params.get("shifting_correction", "none") == "taylor"
         self.shifting_correction = "taylor" if taylor else "none"
