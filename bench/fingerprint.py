@@ -35,6 +35,7 @@ RUNS = [
     ("poiseuille", {}, dict(dx=0.05, t_end=0.02)),
     ("couette", {}, dict(dx=0.05, t_end=0.02)),
     ("dam_break", {}, dict(dx=0.1, t_end=0.2)),
+    ("dam_break", {}, dict(dx=0.1, t_end=0.2, neighbour_skin=0.15)),  # the neighbour list (wall rows restricted)
     ("dam_break", {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"},
      dict(dx=0.1, t_end=0.1)),
     ("lake_at_rest", {}, dict(dx=0.25, t_end=1.0, jitter=0.3, h_variation=0.3)),

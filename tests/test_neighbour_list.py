@@ -118,3 +118,31 @@ def test_a_run_with_a_list_agrees_with_one_without():
     np.testing.assert_allclose(b.fields["velocity"], a.fields["velocity"], rtol=0, atol=1e-9)
     for k, v in a.errors.items():
         assert abs(b.errors[k] - v) <= 1e-9 * max(1.0, abs(v)), k
+
+
+def test_wall_rows_with_only_fluid_neighbours_change_no_bit(monkeypatch):
+    # the listed dam break keeps only the fluid neighbours in the wall rows (only the wall pass reads them, and
+    # only those): the same bits as with complete wall rows, far fewer listed candidates
+    kw = dict(dx=0.1, t_end=0.1, operators={"divergence": "classic", "pressure_gradient": "conservative"},
+              shifting=False, neighbour_skin=0.2, device=DEVICE)
+    s = warp_sph.build_solver("dam_break", **kw)
+    assert s.grid.row_split == s.nf < s.n
+    count = s.grid.context.count.numpy()
+    assert count[s.nf:].mean() < 0.5 * count[: s.nf].mean()
+    a = warp_sph.simulate("dam_break", **kw)
+    monkeypatch.setattr(NeighbourGrid, "restrict_rows", lambda self, split: None)
+    b = warp_sph.simulate("dam_break", **kw)
+    assert a.steps == b.steps
+    for k in a.fields:
+        assert np.array_equal(a.fields[k], b.fields[k]), k
+
+
+def test_a_pass_over_truncated_rows_is_refused():
+    p = make_set("jittered", 12, 2)
+    xw, hw, ref, lst, _ = _grids(p, 0.2)
+    lst.restrict_rows(p.n // 2)
+    lst.build(xw)
+    with pytest.raises(RuntimeError, match=r"rows 0\.\.144 of a neighbour list whose rows from 72 keep only"):
+        pair_list(lst, xw, hw)
+    lst.restrict_rows(p.n)  # back to complete rows: the same pairs as the grid's
+    assert _same_pairs(xw, hw, ref, lst)

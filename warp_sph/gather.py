@@ -52,6 +52,9 @@ class GatherKernel:
         self.kernel, self.ordered, self.name, self.differentiable = kernel, ordered, name, differentiable
         self._listed_build = None  # builds the twin that reads a neighbour list (forward kernels)
         self._listed = None
+        #: its candidate filter drops every j at or above the grid's row split (the wall pass's fluid-only filter):
+        #: it may run over rows whose list keeps only those neighbours (NeighbourGrid.restrict_rows)
+        self.below_split_only = False
 
     def variant(self, listed: bool) -> "GatherKernel":
         """This kernel, or its twin that iterates the grid's neighbour list (built and memoised on first use).
@@ -74,6 +77,11 @@ class GatherKernel:
         first, last = rows if rows is not None else (0, grid.n)
         if last <= first:
             return
+        split = getattr(grid, "row_split", grid.n)
+        if last > split and not self.below_split_only:
+            raise RuntimeError(f"pass {self.name!r} runs over rows {first}..{last} of a neighbour list whose rows "
+                               f"from {split} keep only the particles below {split} (restrict_rows); only a pass "
+                               f"whose candidates are those (below_split_only) may read them")
         kernel = self.variant(getattr(grid, "listed", False)).kernel
         dim = last - first if self.ordered else grid.n
         inputs = [grid.context, first, last, x, h, args]
@@ -239,13 +247,14 @@ def _pair_list_pass(dtype: str, periodic: tuple, fill: bool):
     return gather_kernel("pair_list" if fill else "pair_count", dtype, periodic, False, Args, init, pair, finish), Args
 
 
-def pair_counts(grid, x, h):
-    """Per particle, the number of interacting neighbours (a Warp int32 array in the set's order)."""
+def pair_counts(grid, x, h, rows=None):
+    """Per particle, the number of interacting neighbours (a Warp int32 array in the set's order); rows = (first,
+    last): those rows only (the others 0)."""
     k, Args = _pair_list_pass(grid.dtype, grid.periodic, False)
     count = wp.zeros(grid.n, dtype=wp.int32, device=grid.device)
     a = Args()
     a.offset, a.out = count, count
-    k.launch(grid, x, h, a)
+    k.launch(grid, x, h, a, rows)
     return count
 
 

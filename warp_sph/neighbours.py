@@ -215,6 +215,7 @@ class NeighbourGrid:
         ctx.cap, ctx.stride_i, ctx.stride_k = 0, 0, 0
         self.context = ctx
         self.n = n
+        self.row_split = n  # rows at or above it list only the particles below it (restrict_rows; n: none)
         if self.listed:
             self._make_list(positions_wp, T(max(radius / cell[a] for a in range(dim))), radius, capacity_factor)
 
@@ -264,7 +265,7 @@ class NeighbourGrid:
 
 
         launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
-                                                self._x_ref, self._stale], self.device)
+                                                self._x_ref, self._stale, self.row_split], self.device)
 
     def _fill_at(self, positions_wp) -> None:
         """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
@@ -272,6 +273,16 @@ class NeighbourGrid:
         self.invalidate()
         self._fill(positions_wp)
         self._stale.zero_()
+
+    def restrict_rows(self, split: int) -> None:
+        """With a list: the rows of the particles at or above ``split`` keep only the neighbours below it (a
+        solver's walls, sorted behind the fluid, whose rows only the wall pass reads, and only for their fluid
+        neighbours: most wall rows are then empty). A pass over those rows must say it reads only such
+        neighbours (GatherKernel.below_split_only; others are refused at launch). The list is refilled at the next
+        build. Without a list: nothing (grid queries find every neighbour)."""
+        if self.listed and int(split) != self.row_split:
+            self.row_split = int(split)
+            self.invalidate()
 
     def list_state(self) -> dict:
         """The list's part of a run's state (checkpointed and kept with the last good state): the positions it was
@@ -346,15 +357,16 @@ def list_kernels(dtype: str, periodic: tuple):
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_fill(ctx: ctx_t, x: wp.array(dtype=vec), query_radius: T, list_r2: T, x_ref: wp.array(dtype=vec),
-                  stale: wp.array(dtype=wp.int32)):
+                  stale: wp.array(dtype=wp.int32), split: int):
         t = wp.tid() + ctx.offset  # (a piece of a launch split over CPU threads starts at ctx.offset)
         if stale[0] == 0:
             return
         i = wp.hash_grid_point_id(ctx.grid, t)
         xi = x[i]
         k = int(0)
+        own = i >= split  # such a row keeps only the j below the split
         for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), query_radius):
-            if j != i:
+            if j != i and not (own and j >= split):
                 d = separation(xi, x[j], ctx.box_len)
                 if wp.dot(d, d) < list_r2:
                     if k < ctx.cap:

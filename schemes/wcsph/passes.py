@@ -328,7 +328,10 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
         if a.phys.wall_clamp != 0:
             pw = wp.max(pw, a.phys.p_bg)
         a.p[i] = pw
-        a.rho[i] = density_deviation(a.phys, pw)
+        if pw == a.phys.p_bg:  # (no fluid neighbour, or clamped: the inverse EOS of p_bg is 0 exactly; most walls)
+            a.rho[i] = T(0.0)
+        else:
+            a.rho[i] = density_deviation(a.phys, pw)
         if wp.static(free_slip_ghost):
             a.wall_v[i] = vt
         elif wp.static(not linear):
@@ -346,8 +349,10 @@ def wall_kernel(kernel: str, dim: int, dtype: str, periodic: tuple, gravity: boo
                     beta = wp.min(dw / db, T(LINEAR_BETA_MAX))
             a.wall_v[i] = a.v[i] - beta * (vt - a.v[i])
 
-    return gather_kernel("wcsph_walls" + ("_free_slip_ghost" if free_slip_ghost else ""), dtype, periodic, True, Args,
-                         init, pair, finish, candidate=fluid_only)
+    k = gather_kernel("wcsph_walls" + ("_free_slip_ghost" if free_slip_ghost else ""), dtype, periodic, True, Args,
+                      init, pair, finish, candidate=fluid_only)
+    k.below_split_only = True  # (the split of the wall rows is the fluid count, a.nf)
+    return k
 
 
 # ------------------------------------------------------------------------------------------------ shifting

@@ -205,6 +205,15 @@ class TankSolver(Solver):
             return "has walls without normals (it gives no wall normals: WCSPHSetup(wall_n=...))"
         return ""
 
+    def _restrict_wall_rows(self, *passes_over_walls) -> None:
+        """The neighbour list's wall rows keep only their fluid neighbours where no pass but the wall pass (which
+        reads only those) runs over them: most wall rows are then empty and the wall pass costs little. The walls
+        sit behind the fluid in slot order (CellOrder's split); a pass over wall rows that is not declared to read
+        only fluid neighbours is refused at its launch (GatherKernel.below_split_only), so a pass left out of
+        ``passes_over_walls`` cannot read a truncated row."""
+        if self.nw and not any(k is not None for k in passes_over_walls):
+            self.grid.restrict_rows(self.nf)
+
     def _wall_normals(self, pad) -> None:
         """The walls' unit normals the case gives (zero rows for the fluid, and everywhere where it gives none),
         kept in the set-up's order (self.normals) and on the device (self.wall_n, which follows the cell sorts)."""
@@ -261,7 +270,7 @@ class TankSolver(Solver):
         if res.status != "ok":
             return -1
         self.grid.build(self.x)
-        return int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum())
+        return int(pair_counts(self.grid, self.x, self.h, (0, self.nf)).numpy().astype(np.int64).sum())
 
     def capture_key(self):
         return tuple(self.phys.g)
@@ -314,6 +323,7 @@ class WCSPHSolver(TankSolver):
         self._physics()
         self._passes()
         self._work_arrays()
+        self._restrict_wall_rows(self.corr if self.n_corr > self.nf else None, self.ghk, self.corr_op)
         self._integration()
         self._args()
         self.load([self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.grho,
