@@ -130,6 +130,26 @@ def test_a_split_launch_raises_its_pool_threads_error():
     assert Fine.ran == 4
 
 
+def test_a_plans_split_launch_keeps_what_measures_faster(monkeypatch):
+    import threading
+    import time
+
+    class Piece:
+        def __init__(self, pool_cost):
+            self.pool_cost, self.runs = pool_cost, 0
+
+        def launch(self):  # costs 2 ms, or pool_cost on a pool thread (a slow hand-off, a busy core)
+            self.runs += 1
+            time.sleep(self.pool_cost if threading.current_thread().name.startswith("warp_sph") else 0.002)
+
+    monkeypatch.setattr(launch.TunedSplit, "TRIALS", 3)
+    for pool_cost, want in ((0.002, True), (0.012, False)):  # split: 2 ms against 4 serial / 12 against 4
+        tuner, cmds = launch.TunedSplit(), [Piece(pool_cost), Piece(pool_cost)]
+        for _ in range(8):
+            tuner.run(cmds)
+        assert tuner.split is want and cmds[1].runs == 8
+
+
 def test_sorting_wcsph_keeps_the_setup_order_and_the_physics():
     # 60 steps of the Taylor-Green vortex, sorted every chunk or never: fields come back in the set-up's
     # particle order and agree to round-off growth

@@ -4,7 +4,9 @@ Warp runs a CPU launch on one thread. A gather kernel writes only its own partic
 can be cut into contiguous pieces run at once on several threads (the GIL is released while a CPU kernel runs):
 results are bit-identical to one launch. A :class:`StepPlan` records a chunk of steps once and replays it: on the
 CPU, each run of ordinary launches becomes a captured graph and each split gather its pre-packed per-thread
-launches, so threads and graph replay combine; on CUDA the whole recording is one CUDA graph.
+launches, so threads and graph replay combine (each split site measuring whether splitting pays:
+:class:`TunedSplit`), and :func:`when` a sub-plan run only where a device flag is set; on CUDA the whole
+recording is one CUDA graph.
 """
 
 from __future__ import annotations
@@ -85,6 +87,47 @@ def run_split(cmds: list) -> None:
         _SPLIT_LOCK.release()
 
 
+class TunedSplit:
+    """Whether a split launch of a recorded plan pays, measured: a hand-off to a pool thread costs 20-60 us (more
+    when its core has been idle), and a pass of little work per row (the wall pass over mostly empty rows, a
+    refill whose work sits in one half of the range) can run slower split than on one thread. One per launch
+    site of a plan (the same kernel over the same range, whichever step of the chunk): for TRIALS runs each it
+    alternates split and serial (the same pieces one after the other on the calling thread: the same bits),
+    then keeps the faster by the median; it measures again every RETUNE runs (the work per row changes as a flow
+    evolves, and so does the machine's load)."""
+
+    TRIALS = 9
+    RETUNE = 1000
+
+    def __init__(self):
+        self.split = True
+        self.runs = 0
+        self.times = ([], [])  # (serial, split) seconds of this round's trials
+
+    def run(self, cmds: list) -> None:
+        k = self.runs % self.RETUNE
+        self.runs += 1
+        if k >= 2 * self.TRIALS:
+            _run(cmds, self.split)
+            return
+        split = bool(k % 2)
+        t = time.perf_counter()
+        _run(cmds, split)
+        self.times[split].append(time.perf_counter() - t)
+        if k == 2 * self.TRIALS - 1:
+            serial, threaded = (sorted(ts)[len(ts) // 2] for ts in self.times)
+            self.split = threaded < serial
+            self.times = ([], [])
+
+
+def _run(cmds: list, split: bool) -> None:
+    if split:
+        run_split(cmds)
+    else:
+        for c in cmds:
+            c.launch()
+
+
 def when(flag, fn) -> None:
     """Run ``fn`` (launches only) where the int32 device flag ``flag[0]`` is set, skipped where it is 0 — on the
     CPU; on CUDA it always runs, so ``fn`` must be right whatever the flag says (its kernels gate themselves; the
@@ -125,7 +168,7 @@ def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
             for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
     plan = getattr(_REC, "plan", None)
     if plan is not None:
-        plan.add_gather(cmds)
+        plan.add_gather(cmds, (id(kernel), dim, nthreads))
     else:
         run_split(cmds)
 
@@ -142,6 +185,7 @@ class StepPlan:
         self.device = str(device)
         self.cpu = self.device.startswith("cpu")
         self.items: list = []
+        self.tuners: dict = {}  # launch site -> TunedSplit (shared by the steps of the chunk, and by sub-plans)
 
     def record(self, fn) -> "StepPlan":
         if not self.cpu:
@@ -160,14 +204,17 @@ class StepPlan:
         self.items.append(("graph", graph))
         return self
 
-    def add_gather(self, cmds: list) -> None:
+    def add_gather(self, cmds: list, site=None) -> None:
         self.items.append(("graph", wp.capture_end(device=self.device)))
-        self.items.append(("split", cmds))
+        tuner = self.tuners.setdefault(site, TunedSplit()) if site is not None else TunedSplit()
+        self.items.append(("split", (tuner, cmds)))
         wp.capture_begin(device=self.device)
 
     def add_when(self, flag, fn) -> None:
         self.items.append(("graph", wp.capture_end(device=self.device)))
-        self.items.append(("when", (flag, StepPlan(self.device).record(fn))))
+        sub = StepPlan(self.device)
+        sub.tuners = self.tuners
+        self.items.append(("when", (flag, sub.record(fn))))
         wp.capture_begin(device=self.device)
 
     def replay(self) -> None:
@@ -175,7 +222,7 @@ class StepPlan:
             if kind == "graph":
                 wp.capture_launch(item)
             elif kind == "split":
-                run_split(item)
+                item[0].run(item[1])
             elif _flag_set(item[0]):
                 item[1].replay()
 
