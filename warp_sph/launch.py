@@ -149,10 +149,23 @@ def _flag_set(flag) -> bool:
     return ctypes.c_int32.from_address(flag.ptr).value != 0
 
 
-def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
+class _Pieces:
+    """Several pre-packed launches one thread runs one after the other (an interleaved split's share)."""
+
+    def __init__(self, cmds: list):
+        self.cmds = cmds
+        self.kernel = cmds[0].kernel
+
+    def launch(self) -> None:
+        for c in self.cmds:
+            c.launch()
+
+
+def launch_gather(kernel, dim: int, inputs: list, device: str, interleave: int = 1) -> None:
     """Launch a gather kernel whose first input is a NeighbourContext over `dim` threads. On the CPU the range is
-    split into contiguous pieces run on several threads; while a :class:`StepPlan` records, the pieces are packed
-    once and replayed by the plan. On CUDA: one launch."""
+    split into contiguous pieces run on several threads (``interleave`` > 1: nthreads x interleave pieces dealt
+    round-robin, for a pass whose work is concentrated in part of its range); while a :class:`StepPlan` records,
+    the pieces are packed once and replayed by the plan. On CUDA: one launch."""
     nthreads = cpu_threads() if str(device).startswith("cpu") else 1
     if nthreads <= 1 or dim < SPLIT_MIN:
         wp.launch(kernel, dim=dim, inputs=inputs, device=device)  # captured, if a plan or graph records
@@ -162,13 +175,17 @@ def launch_gather(kernel, dim: int, inputs: list, device: str) -> None:
         wp.load_module(kernel.module, device=device)
         _LOADED.add(key)
     ctx = inputs[0]
-    bounds = [dim * k // nthreads for k in range(nthreads + 1)]
-    cmds = [wp.launch(kernel, dim=hi - lo, inputs=[with_offset(ctx, ctx.offset + lo)] + list(inputs[1:]),
-                      device=device, record_cmd=True)
-            for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+    npieces = nthreads * max(1, int(interleave))
+    bounds = [dim * k // npieces for k in range(npieces + 1)]
+    pieces = [wp.launch(kernel, dim=hi - lo, inputs=[with_offset(ctx, ctx.offset + lo)] + list(inputs[1:]),
+                        device=device, record_cmd=True) if hi > lo else None
+              for lo, hi in zip(bounds[:-1], bounds[1:])]
+    cmds = [p for p in pieces if p is not None] if npieces == nthreads else \
+        [_Pieces(share) for share in ([p for p in pieces[t::nthreads] if p is not None] for t in range(nthreads))
+         if share]
     plan = getattr(_REC, "plan", None)
     if plan is not None:
-        plan.add_gather(cmds, (id(kernel), dim, nthreads))
+        plan.add_gather(cmds, (id(kernel), dim, npieces))
     else:
         run_split(cmds)
 

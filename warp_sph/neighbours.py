@@ -29,6 +29,9 @@ MAX_CELLS = 1 << 24  # caps grid memory (8 bytes per cell); coarser cells only a
 #: 2 CELL_DIVISIONS + 1 cells (a query must not wrap onto a cell twice). Read when a grid is built (bench/targets.py
 #: --cell-divisions); the pairs found never depend on it, only the candidates tested.
 CELL_DIVISIONS = 1
+#: the list's fill split over CPU threads in this many pieces per thread, dealt round-robin (its work is where
+#: the fluid is in the grid's point order: two contiguous halves took 0.98 and 0.52 ms in the dam break)
+FILL_INTERLEAVE = 4
 #: neighbour list rows: capacity = this times the densest row at set-up, + 4 (a longer row queries the grid)
 LIST_CAPACITY_FACTOR = 1.5
 
@@ -264,8 +267,10 @@ class NeighbourGrid:
         from .launch import launch_gather  # (launch imports this module)
 
 
+        # interleaved pieces: the fill's work (the fluid's rows) sits in part of the grid's point order
         launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
-                                                self._x_ref, self._stale, self.row_split], self.device)
+                                                self._x_ref, self._stale, self.row_split], self.device,
+                      interleave=FILL_INTERLEAVE)
 
     def _fill_at(self, positions_wp) -> None:
         """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
