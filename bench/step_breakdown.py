@@ -45,7 +45,9 @@ def breakdown(dx, dtype, pairing, repeats, threads, skin=0.0):
         s.grid.invalidate()
         s.grid.build(s.x)
 
-    rows = [("hash grid build" + (" (+ list check)" if s.grid.listed else ""), lambda: s.grid.build(s.x))]
+    # with a list, build() is the staleness check, the grid and the fill only when stale (on the CPU)
+    rows = [("list check (grid + fill only when stale)" if s.grid.listed else "hash grid build",
+             lambda: s.grid.build(s.x))]
     if s.grid.listed:
         rows.append(("hash grid build + list refill", refill))
     rows += [
