@@ -130,6 +130,36 @@ def test_a_split_launch_raises_its_pool_threads_error():
     assert Fine.ran == 4
 
 
+class _Count:
+    def __init__(self):
+        self.runs = 0
+
+    def launch(self):
+        self.runs += 1
+
+
+def _split_in_child(queue):
+    cmds = [_Count(), _Count()]
+    launch.run_split(cmds)
+    queue.put([c.runs for c in cmds])
+
+
+def test_a_forked_child_splits_with_its_own_pool_threads():
+    # the parent's pool threads do not exist in a forked child: it starts its own (a child of a process that had
+    # split a launch used to wait for them forever)
+    import multiprocessing
+
+    launch.run_split([_Count(), _Count()])  # the parent's pool is up
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_split_in_child, args=(queue,), daemon=True)
+    child.start()
+    child.join(timeout=60)
+    if child.exitcode is None:
+        child.kill()
+    assert child.exitcode == 0 and queue.get(timeout=5) == [1, 1]
+
+
 def test_a_plans_split_launch_keeps_what_measures_faster(monkeypatch):
     import threading
     import time

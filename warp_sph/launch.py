@@ -61,6 +61,16 @@ class _Worker:
             self.done.release()
 
 
+def _forget_workers_in_child() -> None:
+    # a forked child has none of the parent's threads: its copies of the workers would never answer
+    global _SPLIT_LOCK
+    _WORKERS.clear()
+    _SPLIT_LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_workers_in_child)
+
+
 def run_split(cmds: list) -> None:
     """Run pre-packed launches (``wp.Launch``) of disjoint index ranges at once: the calling thread runs the
     first, pool threads the others (serially on the calling thread while another thread's split holds the pool)."""
