@@ -126,8 +126,10 @@ def test_a_split_launch_raises_its_pool_threads_error():
 
     with pytest.raises(RuntimeError, match="piece 2 failed"):
         launch.run_split([Fine(), Failing()])
-    launch.run_split([Fine(), Fine(), Fine()])  # the pool is usable after the error
-    assert Fine.ran == 4
+    with pytest.raises(RuntimeError, match="piece 2 failed"):  # the calling thread's piece fails
+        launch.run_split([Failing(), Fine()])
+    launch.run_split([Fine(), Fine(), Fine()])  # the pool is usable after the errors
+    assert Fine.ran == 5
 
 
 class _Count:

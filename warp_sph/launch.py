@@ -85,9 +85,11 @@ def run_split(cmds: list) -> None:
         for w, c in zip(workers, cmds[1:]):
             w.cmd = c
             w.go.release()
-        cmds[0].launch()
-        for w in workers:
-            w.done.acquire()
+        try:
+            cmds[0].launch()
+        finally:  # (the pool threads' pieces end before anything else is handed to them)
+            for w in workers:
+                w.done.acquire()
         errors = [w.error for w in workers if w.error is not None]
         for w in workers:
             w.cmd, w.error = None, None

@@ -266,7 +266,6 @@ class NeighbourGrid:
     def _fill(self, positions_wp) -> None:
         from .launch import launch_gather  # (launch imports this module)
 
-
         # interleaved pieces: the fill's work (the fluid's rows) sits in part of the grid's point order
         launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
                                                 self._x_ref, self._stale, self.row_split], self.device,
