@@ -89,7 +89,7 @@ class SPHALESolver(TankSolver):
         self._physics()
         self._passes()
         self._work_arrays()
-        self._restrict_wall_rows(self.corr, self.ghk, self.corr_op)  # (these run over every row)
+        self._restrict_wall_rows(self.corr, self.ghk, self.corr_op, self.rowsum)  # (these run over every row)
         self._integration()
         self._args()
         self.load([self.fluxk, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.ghk,

@@ -323,7 +323,7 @@ class WCSPHSolver(TankSolver):
         self._physics()
         self._passes()
         self._work_arrays()
-        self._restrict_wall_rows(self.corr if self.n_corr > self.nf else None, self.ghk, self.corr_op)
+        self._restrict_wall_rows(self.corr if self.n_corr > self.nf else None, self.ghk, self.corr_op, self.rowsum)
         self._integration()
         self._args()
         self.load([self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.grho,
