@@ -129,17 +129,11 @@ def tait_func(dtype: str, gamma: float):
     float64) and ~5x cheaper (that form takes two logarithms, an exponential and three divisions: 50 us of a
     1.2 ms dam-break step at dx 0.03 on the CPU, the polynomial 12 us). Any other gamma: expm1(phys.gamma
     log1p(x)). Differentiable either way (the forward EOS of the differentiable runs is this one too)."""
-    T = warp_types(dtype)[0]
-    P = physics_struct(dtype)
     g = int(round(gamma))
     if not (g == gamma and 1 <= g <= MAX_POLYNOMIAL_GAMMA):
-        log1p, expm1 = log1p_func(dtype), expm1_func(dtype)
-
-        @wp.func
-        def tait_general(phys: P, rho_dev: T):
-            return expm1(phys.gamma * log1p(rho_dev / phys.rho0))
-
-        return tait_general
+        return _tait_general(dtype)
+    T = warp_types(dtype)[0]
+    P = physics_struct(dtype)
     coef = wp.constant(wp.types.vector(length=g, dtype=T)(*[T(math.comb(g, k)) for k in range(g, 0, -1)]))
 
     @wp.func
@@ -154,6 +148,20 @@ def tait_func(dtype: str, gamma: float):
 
 
 @functools.cache
+def _tait_general(dtype: str):
+    """wp.func (rho / rho0)^gamma - 1 = expm1(phys.gamma log1p(rho'/rho0)), for any gamma."""
+    T = warp_types(dtype)[0]
+    P = physics_struct(dtype)
+    log1p, expm1 = log1p_func(dtype), expm1_func(dtype)
+
+    @wp.func
+    def tait_general(phys: P, rho_dev: T):
+        return expm1(phys.gamma * log1p(rho_dev / phys.rho0))
+
+    return tait_general
+
+
+@functools.cache
 def density_funcs(dtype: str):
     """(pressure, density_deviation): p(rho') = B expm1(gamma log1p(rho'/rho0)) + p_bg and its inverse, with
     log1p / expm1 accurate for small arguments (Goldberg's and Kahan's forms; Warp has neither builtin)."""
@@ -161,10 +169,11 @@ def density_funcs(dtype: str):
     P = physics_struct(dtype)
     log1p = log1p_func(dtype)
     expm1 = expm1_func(dtype)
+    tait = _tait_general(dtype)
 
     @wp.func
     def pressure(phys: P, rho_dev: T):
-        return phys.tait_B * expm1(phys.gamma * log1p(rho_dev / phys.rho0)) + phys.p_bg
+        return phys.tait_B * tait(phys, rho_dev) + phys.p_bg
 
     @wp.func
     def density_deviation(phys: P, p: T):
