@@ -75,8 +75,7 @@ def run_split(cmds: list) -> None:
     """Run pre-packed launches (``wp.Launch``) of disjoint index ranges at once: the calling thread runs the
     first, pool threads the others (serially on the calling thread while another thread's split holds the pool)."""
     if len(cmds) == 1 or not _SPLIT_LOCK.acquire(blocking=False):
-        for c in cmds:
-            c.launch()
+        _serial(cmds)
         return
     try:
         while len(_WORKERS) < len(cmds) - 1:
@@ -132,12 +131,14 @@ class TunedSplit:
             self.times = ([], [])
 
 
+def _serial(cmds: list) -> None:
+    """The pieces one after the other on the calling thread (the same bits as split)."""
+    for c in cmds:
+        c.launch()
+
+
 def _run(cmds: list, split: bool) -> None:
-    if split:
-        run_split(cmds)
-    else:
-        for c in cmds:
-            c.launch()
+    (run_split if split else _serial)(cmds)
 
 
 def when(flag, fn) -> None:
@@ -169,8 +170,7 @@ class _Pieces:
         self.kernel = cmds[0].kernel
 
     def launch(self) -> None:
-        for c in self.cmds:
-            c.launch()
+        _serial(self.cmds)
 
 
 def launch_gather(kernel, dim: int, inputs: list, device: str, interleave: int = 1) -> None:
@@ -233,10 +233,10 @@ class StepPlan:
         self.items.append(("graph", graph))
         return self
 
-    def add_gather(self, cmds: list, site=None) -> None:
+    def add_gather(self, cmds: list, site) -> None:
+        """A split launch (its pieces) at a launch site (a key: the steps of a chunk share the site's tuner)."""
         self.items.append(("graph", wp.capture_end(device=self.device)))
-        tuner = self.tuners.setdefault(site, TunedSplit()) if site is not None else TunedSplit()
-        self.items.append(("split", (tuner, cmds)))
+        self.items.append(("split", (self.tuners.setdefault(site, TunedSplit()), cmds)))
         wp.capture_begin(device=self.device)
 
     def add_when(self, flag, fn) -> None:

@@ -327,7 +327,7 @@ class NeighbourGrid:
         if not self.listed:
             self._build_grid(positions_wp)
             return
-        check, fill, reset, invalidate = self._list_k
+        check, _, reset, _ = self._list_k
         wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
                                              self._stale], device=self.device)
         from .launch import when
