@@ -82,15 +82,17 @@ def test_ritter_depth_stays_non_negative(extra):
 
 def test_ritter_front_at_order_2():
     # issue 20: the wet/dry front at order 2 is set by the MUSCL limiter and by what it reconstructs. dx = 0.025
-    # (640 particles): the 1e-3 m crossing is 6.7 % behind its exact position on the lattice (minmod on (H, q), the
-    # old default: 7.7 %) and 7.4 % on 30 % jittered variable-h particles with lacome_consistent (old: 9.4 %);
-    # the MC limiter on (H, q) instead ejects a film of ~1e-4 m at u > 6.6 m/s that reaches the far wall (front
-    # "at" 9.99 m): with (H, u) (reconstruct=auto in the hydrostatic form) nothing runs ahead of the exact front
-    for flux, extra, bound in (("renormalised_conservative", {}, 0.072),
-                               ("lacome_consistent", {"jitter": 0.3, "h_variation": 0.3}, 0.08)):
+    # (640 particles), limiter=auto (superbee: the initial state has dry particles): the 1e-3 m crossing is 2.3 %
+    # behind its exact position on the lattice and 2.2 % on 30 % jittered variable-h particles with
+    # lacome_consistent (mc: 6.7 % and 7.4 %; minmod, the first default: 7.7 % and 9.4 %). The MC limiter on
+    # (H, q) instead ejects a film of ~1e-4 m at u > 6.6 m/s that reaches the far wall (front "at" 9.99 m): with
+    # (H, u) (reconstruct=auto in the hydrostatic form) nothing runs ahead of the exact front
+    for flux, extra, bound in (("renormalised_conservative", {}, 0.03),
+                               ("lacome_consistent", {"jitter": 0.3, "h_variation": 0.3}, 0.03)):
         r = warp_sph.simulate("ritter", operators={"flux": flux}, dx=0.025, order=2, **extra)
-        assert r.status == "ok" and r.summary["muscl"] == "mc limiter on (H, u)", flux
+        assert r.status == "ok" and r.summary["muscl"] == "superbee limiter on (H, u)", flux
         assert 0.0 < r.errors["front_error"] < bound, (flux, r.errors)
+        assert r.measures["front_position"] < r.measures["front_exact"], flux  # behind, not ahead, at this dx
         x, h = r.fields["x"], r.fields["depth"]
         assert h[x > 2 * np.sqrt(9.81) * r.time + 0.1].max(initial=0.0) < 1e-6, flux  # no precursor film
         assert h.min() >= 0.0

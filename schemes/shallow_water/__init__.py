@@ -51,10 +51,11 @@ SCHEME = SchemeSpec(
                                choices=tuple(FLUX_FUNCTIONS)),
         "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL, SSP-RK2)", int, choices=(1, 2)),
         "limiter": Param("auto", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
-                         ", or auto: mc with the hydrostatic form (minmod clips the smooth tip of a wet/dry front: "
-                         "Ritter front 5 % behind at dx 0.0125, mc 3.2 %), minmod with wb_x (mc leaves "
-                         "bump_transcritical unsteady and the jittered Stoker's order below 0.5; docs/validation.md "
-                         "§1)", str, choices=("auto",) + tuple(LIMITERS)),
+                         ", or auto: superbee where the initial state has dry particles (a wet/dry front: its thin "
+                         "tip lags behind with the smoother limiters, Ritter front at dx 0.0125 5 % behind with "
+                         "minmod, 3.2 % with mc, 1.4 % with superbee), mc elsewhere in the hydrostatic form, minmod "
+                         "with wb_x (mc leaves bump_transcritical unsteady and the jittered Stoker's order below 0.5; "
+                         "docs/validation.md §1)", str, choices=("auto",) + tuple(LIMITERS)),
         "reconstruct": Param("auto", "what MUSCL reconstructs beside the surface H (order 2): discharge (H, q), "
                                      "velocity (H, u), or auto (velocity with the hydrostatic form, where a thin "
                                      "film's u = q / h from separately limited h and q would run ahead of a wet/dry "

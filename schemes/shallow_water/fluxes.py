@@ -101,7 +101,19 @@ def _limiters(dtype: str):
             r = Du * D * (Du + D) / (Du * Du + D * D)
         return r
 
-    return {"minmod": limit_minmod, "mc": limit_mc, "van_leer": limit_van_leer, "van_albada": limit_van_albada}
+    @wp.func
+    def limit_superbee(c: T, D: T):
+        # Roe's superbee: the larger of minmod(2 D_up, D) and minmod(D_up, 2 D), the most compressive TVD limiter
+        Du = two * c - D
+        a = minmod(two * Du, D)
+        b = minmod(Du, two * D)
+        r = a
+        if wp.abs(b) > wp.abs(a):
+            r = b
+        return r
+
+    return {"minmod": limit_minmod, "mc": limit_mc, "van_leer": limit_van_leer, "van_albada": limit_van_albada,
+            "superbee": limit_superbee}
 
 
 #: MUSCL limiter name -> what it is (order 2; the pair form of each: see _limiters)
@@ -109,7 +121,8 @@ LIMITERS = {"minmod": "minmod(c, D) of the predicted increment c = s_i . x_ji an
                       "diffusive (the interface stays on the near half of the pair)",
             "mc": "monotonised central, minmod(c, 2 D, 2 D_up) with the upwind difference D_up = 2 c - D",
             "van_leer": "van Leer's harmonic limiter 2 D_up D / (D_up + D)",
-            "van_albada": "van Albada's D_up D (D_up + D) / (D_up^2 + D^2)"}
+            "van_albada": "van Albada's D_up D (D_up + D) / (D_up^2 + D^2)",
+            "superbee": "Roe's superbee, max(minmod(2 D_up, D), minmod(D_up, 2 D)): the most compressive TVD limiter"}
 
 
 @functools.cache

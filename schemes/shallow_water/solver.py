@@ -81,9 +81,9 @@ class ShallowWaterSolver(Solver):
                          "euler" if order == 1 else "ssp_rk2")
         self.setup = setup = case.setup(params)
         form = params["form"]
+        self.dry_at_start = bool(setup.h.min() <= float(params["h_dry"]))
         if form == "auto":  # wet/dry needs the hydrostatic reconstruction
-            form = "hydrostatic" if (setup.h.min() <= float(params["h_dry"]) or params["flux_function"] == "hll") \
-                else "wb_x"
+            form = "hydrostatic" if (self.dry_at_start or params["flux_function"] == "hll") else "wb_x"
         self.form = form
         self.lagrangian = bool(params["lagrangian"])
         if self.lagrangian and np.ptp(setup.Z) > 0:
@@ -164,8 +164,9 @@ class ShallowWaterSolver(Solver):
             variable = "velocity" if self.form == "hydrostatic" else "discharge"
         self.variable = variable if order == 2 else "discharge"
         self.limiter = params["limiter"]
-        if self.limiter == "auto":  # measured per form (docs/validation.md §1): MC at a wet/dry front, minmod in wb_x
-            self.limiter = "mc" if self.form == "hydrostatic" else "minmod"
+        if self.limiter == "auto":  # measured per form (docs/validation.md §1.3, §1.2): superbee where the water
+            # meets a dry bed (the thin tip of a wet/dry front), mc elsewhere in the hydrostatic form, minmod in wb_x
+            self.limiter = "minmod" if self.form == "wb_x" else "superbee" if self.dry_at_start else "mc"
         self.pack_Hq = pack_Hu if self.variable == "velocity" else pack_Hq
         self.fluxk = passes.flux_kernel(spec.name, kname, dtype, self.setup.periodic, self.form,
                                         params["flux_function"], order, self.lagrangian, self.limiter,
