@@ -74,14 +74,16 @@ def gradient_point(device, n, repeats, op="classic"):
                 setup_s=setup, bytes_per_particle=(m1 - m0) / p.n if m0 is not None else None, finite=ok)
 
 
-def dam_break_point(device, n, steps):
+def dam_break_point(device, n, steps, dim=2):
     import warp_sph
 
-    dx = math.sqrt(2.0 / n)
+    # the column a x 2a (a = 1) holds n fluid particles; in 3-D extruded over a periodic width w = a
+    case, extra = ("dam_break", {"shifting": False}) if dim == 2 else ("dam_break_3d", {"w": 1.0})
+    dx = (2.0 / n) ** (1.0 / dim)
     t0 = time.perf_counter()
     before, high0 = _mem(device), _mem(device, high=True)
-    r = warp_sph.simulate("dam_break", dx=dx, dtype="float32", device=device, t_end=10.0, max_steps=steps,
-                          operators=PAIRING, shifting=False)  # as bench/targets.py: the step without shifting
+    r = warp_sph.simulate(case, dx=dx, dtype="float32", device=device, t_end=10.0, max_steps=steps,
+                          operators=PAIRING, **extra)  # as bench/targets.py: the step without shifting
     high1 = _mem(device, high=True)
     after = _mem(device)
     total = r.particles + r.summary["wall_particles"]
@@ -134,7 +136,8 @@ def plot(res, path, card):
     import matplotlib.pyplot as plt
 
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
-    for kind, label in (("gradient", "gradient pass (classic), 2-D"), ("dam_break", "dam-break step, 2-D")):
+    for kind, label in (("gradient", "gradient pass (classic), 2-D"),
+                        ("dam_break", f"dam-break step, {res.get('dim', 2)}-D")):
         pts = res[kind]
         if not pts:
             continue
@@ -162,6 +165,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--budget-s", type=float, default=240.0, help="wall seconds for the whole sweep")
     ap.add_argument("--dam-share", type=float, default=0.5, help="share of the budget for the dam breaks")
+    ap.add_argument("--dim", type=int, default=2, choices=(2, 3),
+                    help="dam break in 2-D, or 3-D (dam_break_3d, width a; the gradient sweep is then left out)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--png", default=os.path.join(HERE, "scale.png"))
     args = ap.parse_args()
@@ -176,18 +181,19 @@ def main():
           f"{(_free(args.device) or 0) / 2**30:.1f} GiB", flush=True)
     t0 = time.perf_counter()
     # compile both first (a small run each), so that no point pays for it
-    warp_sph.simulate("dam_break", dx=0.05, dtype="float32", device=args.device, t_end=10.0, max_steps=2,
-                      operators=PAIRING, shifting=False)
-    gradient_point(args.device, 1e4, 2)
+    dam_break_point(args.device, 2e3 if args.dim == 3 else 800, 2, args.dim)
+    if args.dim == 2:
+        gradient_point(args.device, 1e4, 2)
     print(f"compiled in {time.perf_counter() - t0:.1f} s", flush=True)
-    res = {"device": args.device, "device_name": card, "warp": wp.__version__}
+    res = {"device": args.device, "device_name": card, "warp": wp.__version__, "dim": args.dim}
     t1 = time.perf_counter()
-    res["dam_break"] = sweep("dam_break", args.device, args.start, args.factor, args.budget_s * args.dam_share, t1,
-                             lambda n: dam_break_point(args.device, n, args.steps), args.max_n)
+    share = args.dam_share if args.dim == 2 else 1.0
+    res["dam_break"] = sweep("dam_break", args.device, args.start, args.factor, args.budget_s * share, t1,
+                             lambda n: dam_break_point(args.device, n, args.steps, args.dim), args.max_n)
     t2 = time.perf_counter()
-    res["gradient"] = sweep("gradient", args.device, args.start, args.factor,
-                            args.budget_s - (t2 - t0), t2, lambda n: gradient_point(args.device, n, args.repeats),
-                            args.max_n)
+    res["gradient"] = [] if args.dim == 3 else sweep(
+        "gradient", args.device, args.start, args.factor, args.budget_s - (t2 - t0), t2,
+        lambda n: gradient_point(args.device, n, args.repeats), args.max_n)
     free = _free(args.device)
     for kind in ("dam_break", "gradient"):
         pts = res[kind]

@@ -126,8 +126,12 @@ def test_forward_sweep_is_simulate(order):
     r = ar.gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=12, operators=ops, **kw)
     s = warp_sph.simulate(CASE, max_steps=12, operators=ops, **kw)
     assert s.steps == 12 and r.time == s.time
-    np.testing.assert_array_equal(r.fields["depth"], s.fields["depth"])
-    np.testing.assert_array_equal(r.fields["discharge"], s.fields["discharge"])
+    # bit-identical on the CPU; on CUDA the backward-enabled modules are compiled apart from the forward ones and
+    # their floating-point contractions differ (H100, order 2: 17 of 100 depths off by <= 4e-16 relative)
+    rtol = 0.0 if DEVICE == "cpu" else 2e-15
+    np.testing.assert_allclose(r.fields["depth"], s.fields["depth"], rtol=rtol, atol=0.0)
+    np.testing.assert_allclose(r.fields["discharge"], s.fields["discharge"], rtol=rtol, atol=rtol * np.abs(
+        s.fields["discharge"]).max())
 
 
 def test_forward_kernels_untouched():

@@ -11,6 +11,7 @@ solutions, short Taylor-Green and hydrostatic runs, refusals.
 
 import numpy as np
 import pytest
+from conftest import DEVICE
 from scipy.optimize import brentq
 
 import warp_sph
@@ -49,7 +50,7 @@ def cloud():
 @pytest.mark.parametrize("riemann,order", [("acoustic", 2), ("exact", 1)])
 def test_one_rhs_conserves_mass_and_momentum(cloud, op, riemann, order):
     s = sph_ale.build_solver(cloud, operators={"flux": op}, riemann=riemann, order=order, dissipation="full",
-                             device="cpu")
+                             device=DEVICE)
     nf = s.nf
     dm = s.dm.numpy()[:nf]
     dP = s.dP.numpy()[:nf, :2]
@@ -136,7 +137,7 @@ def test_taylor_green_short():
     # dx = 1/16 to t = 0.1, order 2 with the delta+ shift as transport velocity: velocity_l1 below 0.05 (before the
     # shift was in: 0.037 at t = 0.1 and 0.68 at t = 0.5, the unshifted Lagrangian particles' collapse, which wcsph
     # without shifting shows too; with it 0.048 at t = 0.5, wcsph 0.127; docs/sph-ale.md). Order 1: 0.073 at t = 0.1
-    r = sph_ale.simulate("taylor_green", dx=1 / 16, t_end=0.1, device="cpu")
+    r = sph_ale.simulate("taylor_green", dx=1 / 16, t_end=0.1, device=DEVICE)
     assert r.status == "ok"
     assert r.errors["velocity_l1"] < 0.05, r.errors
     d = r.diagnostics
@@ -148,7 +149,7 @@ def test_taylor_green_short():
 def test_hydrostatic_short():
     # dx = 0.1 to t = 2 (gravity ramped over t = 1): pressure_l2 0.017, max |u| 0.005 (0.5 % of sqrt(g H)); the
     # bounds leave a factor 2 (a tank that does not hold the column, or a wall that leaks mass, moves at O(0.1))
-    r = sph_ale.simulate("hydrostatic", dx=0.1, t_end=2.0, device="cpu")
+    r = sph_ale.simulate("hydrostatic", dx=0.1, t_end=2.0, device=DEVICE)
     assert r.status == "ok"
     assert r.errors["pressure_l2"] < 0.035, r.errors
     assert r.errors["max_velocity"] < 0.01, r.errors
@@ -188,7 +189,7 @@ def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall(da
     that velocity slides). auto picks normal for the dam break; refused at no-slip walls and where the case
     gives no normals."""
     def rates(mirror, u):
-        s = sph_ale.build_solver("dam_break", dx=0.1, shifting=False, wall_mirror=mirror, device="cpu")
+        s = sph_ale.build_solver("dam_break", dx=0.1, shifting=False, wall_mirror=mirror, device=DEVICE)
         v = s.v.numpy()
         v[: s.nf, :2] = u
         s.v.assign(v)
@@ -212,16 +213,16 @@ def test_wall_mirror_across_the_normal_has_no_friction_along_a_free_slip_wall(da
     floor_only = s.x.numpy()[: s.nf, 0] > 0.3  # beyond the left wall's reach (that wall sees u along it)
     np.testing.assert_allclose(into_n[floor_only], into_p[floor_only], rtol=0, atol=1e-12 * np.abs(into_p).max())
     assert not np.allclose(into_n[~floor_only], into_p[~floor_only])  # along the left wall they differ
-    assert sph_ale.build_solver("dam_break", dx=0.1, device="cpu").wall_mirror == "normal"
-    assert sph_ale.build_solver("poiseuille", dx=0.1, device="cpu").wall_mirror == "pair"
+    assert sph_ale.build_solver("dam_break", dx=0.1, device=DEVICE).wall_mirror == "normal"
+    assert sph_ale.build_solver("poiseuille", dx=0.1, device=DEVICE).wall_mirror == "pair"
     with pytest.raises(InputError, match="wall_mirror=normal .* has no-slip walls"):
-        sph_ale.build_solver("poiseuille", dx=0.1, wall_mirror="normal", device="cpu")
-    assert sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, device="cpu").wall_mirror == "normal"
+        sph_ale.build_solver("poiseuille", dx=0.1, wall_mirror="normal", device=DEVICE)
+    assert sph_ale.build_solver("dam_break_3d", dx=0.1, w=0.6, device=DEVICE).wall_mirror == "normal"
     with pytest.raises(InputError, match="has no walls"):
-        sph_ale.build_solver("taylor_green", dx=0.1, wall_mirror="normal", device="cpu")
-    assert sph_ale.build_solver(dam_break_without_normals, dx=0.1, device="cpu").wall_mirror == "pair"
+        sph_ale.build_solver("taylor_green", dx=0.1, wall_mirror="normal", device=DEVICE)
+    assert sph_ale.build_solver(dam_break_without_normals, dx=0.1, device=DEVICE).wall_mirror == "pair"
     with pytest.raises(InputError, match="gives no wall normals"):
-        sph_ale.build_solver(dam_break_without_normals, dx=0.1, wall_mirror="normal", device="cpu")
+        sph_ale.build_solver(dam_break_without_normals, dx=0.1, wall_mirror="normal", device=DEVICE)
 
 
 @pytest.mark.parametrize("skin", [0.0, 0.15])
@@ -229,7 +230,7 @@ def test_restart_with_the_normal_mirror_is_bit_identical(tmp_path, skin):
     """The wall normals follow the walls through the cell sorts; a restart rebuilds them in the restored order
     (a mutant that keeps the set-up order gives other numbers after the first sort), and the neighbour list at its
     restored reference positions."""
-    kw = dict(dx=0.1, t_end=0.12, reorder_every=20, diag_every=10, device="cpu", neighbour_skin=skin)
+    kw = dict(dx=0.1, t_end=0.12, reorder_every=20, diag_every=10, device=DEVICE, neighbour_skin=skin)
     full = sph_ale.simulate("dam_break", **kw)
     ck = str(tmp_path / "ck.h5")
     part = sph_ale.simulate("dam_break", checkpoint=ck, max_steps=150, **kw)

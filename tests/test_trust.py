@@ -542,7 +542,8 @@ def test_json_is_strict_everywhere(tmp_path, capsys):
 # ---------------------------------------------------------------------------------- command line
 
 
-def test_module_entry_point_version_and_no_cuda_warning(tmp_path):
+def test_module_entry_point_version_and_no_cuda_warning(tmp_path, cpu_compiler):
+    # the command line's default device is the CPU
     env = dict(os.environ)
     env.pop("WARP_SPH_DEVICE", None)
     env.pop("WARP_SPH_VERBOSE", None)

@@ -11,7 +11,7 @@ import warp_sph
 from warp_sph import InputError, cli
 from warp_sph_schemes.wcsph import passes as wcsph_passes
 
-from conftest import kernel_source
+from conftest import DEVICE, kernel_source
 
 #: the default pairing since issue 11 (named where a test is about it)
 RENORMALISED_PAIR = {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}
@@ -414,9 +414,12 @@ def test_renormalised_pair_survives_the_impact_with_the_surface_fallback():
     # at 0.09 and the float64 one at 0.1 ran to T = 8), so the test takes 0.08. With Marrone's indicator lambda_min(M) < 0.6 -> B = I it runs through the
     # impact on the far wall to T = 8 (measured front error 3.5 %), and the hydrostatic tank to t = 30 (it failed
     # at t = 11)
+    # On an H100 (CUDA float64, 2026-12-23) the run without the fallback reached T = 8 at dx 0.08 as well: the
+    # blow-up is the CPU round-off's there too, so only the CPU asserts it
     T8 = 8 / np.sqrt(2 * 9.81)
-    bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.08, t_end=T8, surface_lambda=0.0)
-    assert bad.status == "failed" and bad.failure["field"] == "density"
+    if DEVICE == "cpu":
+        bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.08, t_end=T8, surface_lambda=0.0)
+        assert bad.status == "failed" and bad.failure["field"] == "density"
     # the same run with the fallback (surface_lambda 0.6, the default pair): test_dam_break_front_and_long_run
     r = warp_sph.simulate("hydrostatic", operators=RENORMALISED_PAIR, dx=0.1, t_end=30.0)
     assert r.status == "ok" and r.errors["pressure_l2"] < 0.02
