@@ -74,7 +74,7 @@ def gradient_point(device, n, repeats, op="classic"):
                 setup_s=setup, bytes_per_particle=(m1 - m0) / p.n if m0 is not None else None, finite=ok)
 
 
-def dam_break_point(device, n, steps, dim=2):
+def dam_break_point(device, n, steps, dim=2, skin=0.0):
     import warp_sph
 
     # the column a x 2a (a = 1) holds n fluid particles; in 3-D extruded over a periodic width w = a
@@ -83,7 +83,7 @@ def dam_break_point(device, n, steps, dim=2):
     t0 = time.perf_counter()
     before, high0 = _mem(device), _mem(device, high=True)
     r = warp_sph.simulate(case, dx=dx, dtype="float32", device=device, t_end=10.0, max_steps=steps,
-                          operators=PAIRING, **extra)  # as bench/targets.py: the step without shifting
+                          operators=PAIRING, neighbour_skin=skin, **extra)  # as bench/targets.py: no shifting
     high1 = _mem(device, high=True)
     after = _mem(device)
     total = r.particles + r.summary["wall_particles"]
@@ -167,6 +167,9 @@ def main():
     ap.add_argument("--dam-share", type=float, default=0.5, help="share of the budget for the dam breaks")
     ap.add_argument("--dim", type=int, default=2, choices=(2, 3),
                     help="dam break in 2-D, or 3-D (dam_break_3d, width a; the gradient sweep is then left out)")
+    ap.add_argument("--skin", type=float, default=0.0,
+                    help="neighbour_skin of the dam breaks (default 0: the grid, the least memory, as the 2026-12-23 "
+                         "H100 sweeps; the scheme's default is 0.15)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--png", default=os.path.join(HERE, "scale.png"))
     args = ap.parse_args()
@@ -181,15 +184,15 @@ def main():
           f"{(_free(args.device) or 0) / 2**30:.1f} GiB", flush=True)
     t0 = time.perf_counter()
     # compile both first (a small run each), so that no point pays for it
-    dam_break_point(args.device, 2e3 if args.dim == 3 else 800, 2, args.dim)
+    dam_break_point(args.device, 2e3 if args.dim == 3 else 800, 2, args.dim, args.skin)
     if args.dim == 2:
         gradient_point(args.device, 1e4, 2)
     print(f"compiled in {time.perf_counter() - t0:.1f} s", flush=True)
-    res = {"device": args.device, "device_name": card, "warp": wp.__version__, "dim": args.dim}
+    res = {"device": args.device, "device_name": card, "warp": wp.__version__, "dim": args.dim, "skin": args.skin}
     t1 = time.perf_counter()
     share = args.dam_share if args.dim == 2 else 1.0
     res["dam_break"] = sweep("dam_break", args.device, args.start, args.factor, args.budget_s * share, t1,
-                             lambda n: dam_break_point(args.device, n, args.steps, args.dim), args.max_n)
+                             lambda n: dam_break_point(args.device, n, args.steps, args.dim, args.skin), args.max_n)
     t2 = time.perf_counter()
     res["gradient"] = [] if args.dim == 3 else sweep(
         "gradient", args.device, args.start, args.factor, args.budget_s - (t2 - t0), t2,

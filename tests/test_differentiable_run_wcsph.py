@@ -102,10 +102,12 @@ def test_checkpoint_interval_does_not_change_the_gradient(setup):
 
 @pytest.mark.parametrize("integrator", ["verlet", "rk4"])
 def test_forward_sweep_is_simulate(integrator):
-    # the case's own start and the adaptive dt (chosen by the solver's clock kernels, growth limit included)
+    # the case's own start and the adaptive dt (chosen by the solver's clock kernels, growth limit included); the
+    # differentiable run walks the grid, so simulate does too here (its default neighbour list sums the same pairs
+    # in another order)
     kw = _params(integrator=integrator)
     r = ar.gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=5, **kw)
-    s = warp_sph.simulate(CASE, max_steps=5, **kw)
+    s = warp_sph.simulate(CASE, max_steps=5, neighbour_skin=0.0, **kw)
     assert s.steps == 5 and r.time == s.time
     for name in ("x", "velocity", "density"):
         np.testing.assert_array_equal(r.fields[name], s.fields[name], err_msg=name)

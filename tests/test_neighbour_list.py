@@ -107,7 +107,7 @@ def test_a_run_with_a_list_agrees_with_one_without():
     # invalidated by CellOrder in the run as well as refilled for displacement
     kw = dict(dx=0.1, t_end=0.2, operators={"divergence": "classic", "pressure_gradient": "conservative"},
               shifting=False, reorder_every=20, device=DEVICE)
-    a = warp_sph.simulate("dam_break", **kw)
+    a = warp_sph.simulate("dam_break", neighbour_skin=0.0, **kw)
     b = warp_sph.simulate("dam_break", neighbour_skin=0.2, **kw)
     assert a.status == b.status == "ok" and a.steps == b.steps
     assert a.summary["neighbour_list"] is None
