@@ -66,7 +66,7 @@ def _table(a):
     """One row per stored run; the observed order p = log(e_coarse / e_fine) / log(n_fine / n_coarse) against the
     next coarser run of the same scheme (for dissipation_l2 and dissipation_peak_error)."""
     from warp_sph_schemes.wcsph.cases3d import TWO_PI, tgv3d_dissipation_errors
-    print("| scheme | particles | steps | diag interval | t reached | run s | dissipation_l2 (order) | "
+    print("| scheme | particles | steps | diag interval | t reached | run s (device) | dissipation_l2 (order) | "
           "dissipation_peak_error (order) | dissipation_peak_time_error | max eps at t | E(10) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     prev = {}
@@ -80,7 +80,7 @@ def _table(a):
         prev[key] = (rec["n"], e)
         label = rec["scheme"] + (f" ({rec['tag']}: {' '.join(rec.get('set') or [])})" if rec.get("tag") else "")
         print(f"| {label} | {rec['n']}³ = {rec['particles']} | {rec['steps']} | {np.mean(np.diff(t)):.3f} | "
-              f"{rec['t']:.3g} | {rec['run_time_s']:.0f} | {e['dissipation_l2']:.3f}{orders[0]} | "
+              f"{rec['t']:.3g} | {rec['run_time_s']:.0f} ({rec.get('device', 'cpu')}) | {e['dissipation_l2']:.3f}{orders[0]} | "
               f"{e['dissipation_peak_error']:.3f}{orders[1]} | {e['dissipation_peak_time_error']:.2f} | "
               f"{e['dissipation_peak']:.4f} at {e['dissipation_peak_time']:.2f} | {e['kinetic_energy_end']:.4f} |")
 
@@ -111,7 +111,7 @@ def _plot(a):
     for x in ax:
         x.grid(alpha=0.3)
         x.legend(fontsize=8)
-    fig.suptitle("taylor_green_3d, Re = 1600: SPH at CPU sizes against the spectral DNS")
+    fig.suptitle("taylor_green_3d, Re = 1600: SPH (12³-40³ on a CPU, 64³ on an H100) against the spectral DNS")
     fig.tight_layout()
     fig.savefig(a.out, dpi=110)
     print("wrote", a.out)

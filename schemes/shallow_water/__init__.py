@@ -15,8 +15,8 @@ G_ij between the pair:
   emerged bumps, positive depths under dt sum_j 2 w_j |dW_ij| lambda_ij <= 1 (forward Euler). Rusanov or HLL.
 
 First order, or second order with MUSCL reconstruction of (H, q) (wb_x) or (H, u) (hydrostatic) at the pair
-midpoint (parameter `limiter`: MC in the hydrostatic form, minmod in wb_x by default, on the
-`reconstruction` operator's gradient) and SSP-RK2.
+midpoint (parameter `limiter`: by default superbee where the initial state has dry particles, MC elsewhere in the
+hydrostatic form, minmod in wb_x, on the `reconstruction` operator's gradient) and SSP-RK2.
 Particles fixed (Eulerian) or moving with the flow (Lagrangian, v0 = u, weights dw_i/dt = w_i sum_j w_j (u_j -
 u_i) dW_ij). Boundaries by mirror ghost particles: walls (q -> -q), inflow discharge, outflow depth,
 transmissive; or periodic. dt adapts to the pair spectral radius, reduced on the device (no atomics, no host
