@@ -228,3 +228,41 @@ def test_bathymetry_from_samples_keeps_the_lake_at_rest():
         warp_sph.unregister_case("test_sampled_bed")
     with pytest.raises(InputError, match="strictly increasing"):
         as_bathymetry(([0, 0], [1, 1]))
+
+
+def test_pair_limiters_are_their_textbook_forms():
+    # the pair form of each MUSCL limiter (fluxes._limiters) against its textbook formula in the upwind difference
+    # D_up = 2 c - D and the pair difference D, on a grid of (c, D) with both signs; and the TVD bound every one of
+    # them keeps: the increment has D's sign (or is zero) and at most 2 |D|, so the interface U_i + delta / 2
+    # stays between U_i and U_j
+    import warp as wp
+    from conftest import DEVICE
+    from warp_sph_schemes.shallow_water.fluxes import LIMITERS, _limiters
+
+    v = np.array([-3.0, -1.0, -0.25, 0.0, 0.4, 1.0, 2.5])
+    c, D = (a.ravel() for a in np.meshgrid(v, v, indexing="ij"))
+    Du = 2 * c - D
+
+    def mm(a, b):
+        return np.where(a * b > 0, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
+
+    same = Du * D > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = {"minmod": mm(c, D), "mc": mm(c, mm(2 * D, 2 * Du)),
+                "van_leer": np.where(same, 2 * Du * D / (Du + D), 0.0),
+                "van_albada": np.where(same, Du * D * (Du + D) / (Du * Du + D * D), 0.0),
+                "superbee": np.where(np.abs(mm(Du, 2 * D)) > np.abs(mm(2 * Du, D)), mm(Du, 2 * D), mm(2 * Du, D))}
+    assert set(want) == set(LIMITERS)
+    funcs = _limiters("float64")
+    for name, f in funcs.items():
+        @wp.kernel(enable_backward=False, module="unique")
+        def apply(c: wp.array(dtype=wp.float64), D: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+            i = wp.tid()
+            out[i] = f(c[i], D[i])
+
+        out = wp.zeros(len(c), dtype=wp.float64, device=DEVICE)
+        wp.launch(apply, dim=len(c), inputs=[wp.array(c, dtype=wp.float64, device=DEVICE),
+                                             wp.array(D, dtype=wp.float64, device=DEVICE), out], device=DEVICE)
+        got = out.numpy()
+        np.testing.assert_allclose(got, want[name], rtol=1e-15, atol=0.0, err_msg=name)
+        assert np.all(got * D >= 0) and np.all(np.abs(got) <= 2 * np.abs(D) * (1 + 1e-15)), name
