@@ -300,11 +300,10 @@ def _mem_current(device):
         return None
 
 
-def interaction_pass(rows, device, n, dtype, repeats=20):
+def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
     """One WCSPH interaction pass on the dam break at n fluid particles: the solver's own pass, timed around the
-    launch (after one right-hand-side evaluation has built the walls, EOS and neighbours)."""
-    import math
-
+    launch (after one right-hand-side evaluation has built the walls, EOS and neighbours). dim 3: dam_break_3d,
+    the column extruded over a periodic width a."""
     import warp_sph
 
     import numpy as np
@@ -312,20 +311,27 @@ def interaction_pass(rows, device, n, dtype, repeats=20):
     from warp_sph.gather import pair_counts
 
     m0 = _mem_current(device)
-    s = warp_sph.build_solver("dam_break", dx=math.sqrt(2.0 / n), dtype=dtype, device=device, operators=PAIRING,
-                              neighbour_skin=SKIN)
+    dx = (2.0 / n) ** (1.0 / dim)
+    case, extra = ("dam_break", {}) if dim == 2 else ("dam_break_3d", {"w": 1.0})
+    s = warp_sph.build_solver(case, dx=dx, dtype=dtype, device=device, operators=PAIRING, neighbour_skin=SKIN,
+                              **extra)
     s.rates()
     m1 = _mem_current(device)
     total = s.x.shape[0]
     t = _median_time(lambda: s.inter.launch(s.grid, s.x, s.h, s.inter_args, (0, s.nf)), device, repeats)
     pairs = float(pair_counts(s.grid, s.x, s.h, (0, s.nf)).numpy().astype(np.int64).sum()) / s.nf
-    cand = candidates_per_particle(s.grid, math.sqrt(2.0 / n))  # inside the fluid, spacing dx
+    cand = candidates_per_particle(s.grid, dx)  # inside the fluid, spacing dx
     esize = 4 if dtype == "float32" else 8
     floor_s, fb, ff = floor_of(BYTES_WCSPH * s.nf * esize / 4,
                                s.nf * (cand * FLOPS_CANDIDATE + pairs * FLOPS_PAIR_WCSPH), device)
     bpp = (m1 - m0) / total if m0 is not None and m1 is not None else None
-    r = row(rows, f"WCSPH interaction pass, dam break {s.nf} fluid [{device}]", s.nf / t, "particle-updates/s",
-        2.4e9, "TrixiParticles.jl H100 (quoted)", goal=3e9 if n >= 4e6 else None, pass_s=t, device=device,
+    # goals of issue #14: 2-D at 4 M >= 3e9 particle-updates/s; 3-D at 1 M in <= 1.5 ms (TrixiParticles' 3-D
+    # interaction: 2.91 ms for 1 M on an H100, quoted)
+    goal = (3e9 if n >= 4e6 else None) if dim == 2 else (s.nf / 1.5e-3 if n >= 1e6 else None)
+    base, base_name = (2.4e9, "TrixiParticles.jl H100 (quoted)") if dim == 2 else \
+        (1e6 / 2.91e-3, "TrixiParticles.jl 3-D, 1 M in 2.91 ms, H100 (quoted)")
+    r = row(rows, f"WCSPH interaction pass {dim}-D, dam break {s.nf} fluid [{device}]", s.nf / t,
+        "particle-updates/s", base, base_name, goal=goal, pass_s=t, device=device,
         device_name=_card(device), pairs_per_particle=pairs, candidates_per_particle=cand, floor_s=floor_s,
         floor_bytes_s=fb, floor_flops_s=ff, floor_ratio=t / floor_s, solver_bytes_per_particle=bpp,
         particles=total, cell_divisions=_divisions())
@@ -373,7 +379,7 @@ def main():
     ap.add_argument("--skin", type=float, default=0.0,
                     help="neighbour_skin of the dam-break runs (0: grid queries; the plain baseline always 0)")
     ap.add_argument("--no-plain", action="store_true", help="skip the plain-path dam-break baseline")
-    ap.add_argument("--no-3d", action="store_true", help="skip the 3-D gradient pass")
+    ap.add_argument("--no-3d", action="store_true", help="skip the 3-D gradient and interaction passes")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     global JSON_PATH, PAIRING, SKIN
@@ -417,6 +423,7 @@ def main():
                 dam_break_gpu(rows, dev, n, args.steps, "float32", plain=not args.no_plain, inter=inter)
             if not args.no_3d:
                 gradient_pass(rows, dev, 1e6, 3, "float32", args.operators[:1], args.repeats)
+                interaction_pass(rows, dev, 1e6, "float32", dim=3)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
