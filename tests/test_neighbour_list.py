@@ -146,3 +146,20 @@ def test_a_pass_over_truncated_rows_is_refused():
         pair_list(lst, xw, hw)
     lst.restrict_rows(p.n)  # back to complete rows: the same pairs as the grid's
     assert _same_pairs(xw, hw, ref, lst)
+
+
+def test_a_list_that_does_not_fit_falls_back_to_the_grid(monkeypatch):
+    # more slots than the list may index: the grid is built without a list (a warning, the reason in the run's
+    # summary) and the run is the grid's, bit for bit
+    import warp_sph.neighbours as nb
+
+    kw = dict(dx=0.1, t_end=0.05, operators={"divergence": "classic", "pressure_gradient": "conservative"},
+              shifting=False, device=DEVICE)
+    a = warp_sph.simulate("dam_break", neighbour_skin=0.0, **kw)
+    monkeypatch.setattr(nb, "LIST_MAX_SLOTS", 100)
+    with pytest.warns(UserWarning, match="exceed the int32 indexing of the list .*the grid is queried instead"):
+        b = warp_sph.simulate("dam_break", neighbour_skin=0.15, **kw)
+    assert b.summary["neighbour_list"]["skin"] == 0.0 and "neighbour_skin=0" in b.summary["neighbour_list"]["fallback"]
+    assert a.steps == b.steps
+    for k in a.fields:
+        assert np.array_equal(a.fields[k], b.fields[k]), k

@@ -16,6 +16,7 @@ candidate filter :func:`neighbour_test_func`.
 
 import functools
 import math
+import warnings
 
 import numpy as np
 import warp as wp
@@ -32,6 +33,8 @@ CELL_DIVISIONS = 1
 #: the list's fill split over CPU threads in this many pieces per thread, dealt round-robin (its work is where
 #: the fluid is in the grid's point order: two contiguous halves took 0.98 and 0.52 ms in the dam break)
 FILL_INTERLEAVE = 4
+#: the most slots a neighbour list may have (its indices are int32); a larger one falls back to grid queries
+LIST_MAX_SLOTS = 2**31
 #: neighbour list rows: capacity = this times the densest row at set-up, + 4 (a longer row queries the grid)
 LIST_CAPACITY_FACTOR = 1.5
 
@@ -144,11 +147,30 @@ def scale_points_kernel(dtype: str):
     return scale_points
 
 
+class ListDoesNotFit(InputError):
+    """The neighbour list of this set would not fit (int32 slot indices, or the device's free memory)."""
+
+
 class NeighbourGrid:
-    """A HashGrid sized for one particle set and one search radius, with its loop context."""
+    """A HashGrid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
+    passes iterate a neighbour list; where that list would not fit (more than 2^31 slots, or more than half of a
+    GPU's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
+    says why and a warning is issued."""
 
     def __init__(self, positions_wp, dim: int, radius: float, support: float, box, periodic, dtype: str,
                  device: str, extent=None, skin: float = 0.0, capacity_factor: float = LIST_CAPACITY_FACTOR):
+        try:
+            self._setup(positions_wp, dim, radius, support, box, periodic, dtype, device, extent, skin,
+                        capacity_factor)
+            self.list_fallback = None
+        except ListDoesNotFit as e:
+            self._setup(positions_wp, dim, radius, support, box, periodic, dtype, device, extent, 0.0,
+                        capacity_factor)
+            self.list_fallback = f"{e}; the grid is queried instead (the same pairs, without the list's speed-up)"
+            warnings.warn(self.list_fallback, stacklevel=2)
+
+    def _setup(self, positions_wp, dim, radius, support, box, periodic, dtype, device, extent, skin,
+               capacity_factor) -> None:
         self.dim = dim
         self.dtype = dtype
         self.device = device
@@ -254,9 +276,14 @@ class NeighbourGrid:
         self._fill(positions_wp)  # counts only (cap 0), to size the rows
         densest = int(ctx.count.numpy().max()) if n else 0
         cap = max(1, int(math.ceil(capacity_factor * densest)) + 4)
-        if n * cap >= 2**31:
-            raise InputError(f"neighbour list: {n} particles x {cap} slots per row exceed the int32 indexing of the "
-                             f"list; run this size with neighbour_skin=0 (grid queries)")
+        if n * cap >= LIST_MAX_SLOTS:
+            raise ListDoesNotFit(f"neighbour list: {n} particles x {cap} slots per row exceed the int32 indexing "
+                                 f"of the list (pass neighbour_skin=0 to ask for grid queries)")
+        dev = wp.get_device(device)
+        if dev.is_cuda and 4 * n * cap > 0.5 * dev.free_memory:
+            raise ListDoesNotFit(f"neighbour list: {n} particles x {cap} slots per row take {4 * n * cap / 2**30:.1f} "
+                                 f"GiB, more than half of the {dev.free_memory / 2**30:.1f} GiB free on {dev.name} "
+                                 f"(pass neighbour_skin=0 to ask for grid queries)")
         ctx.cap = cap
         ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
         # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
@@ -308,9 +335,10 @@ class NeighbourGrid:
 
     def list_summary(self):
         """The list's skin (fraction of the search radius), row capacity, refills since set-up and rows over
-        capacity now (these query the grid); None without a list. Reads the device."""
+        capacity now (these query the grid); None without a list, {"skin": 0.0, "fallback": why} where the list
+        asked for did not fit. Reads the device."""
         if not self.listed:
-            return None
+            return {"skin": 0.0, "fallback": self.list_fallback} if self.list_fallback else None
         count = self.context.count.numpy()
         return {"skin": self.skin, "capacity": int(self.context.cap), "rebuilds": int(self.rebuilds.numpy()[0]),
                 "rows_over_capacity": int((count > self.context.cap).sum())}
