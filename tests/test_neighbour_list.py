@@ -93,11 +93,7 @@ def test_refusals():
     p = make_set("jittered", 8, 2)
     with pytest.raises(InputError, match="skin"):
         _grids(p, -0.1)
-    # a periodic box that holds the search radius but not the list's (1 + skin) times it
-    x = wp.array(np.zeros((4, 3)), dtype=wp.vec3d, device=DEVICE)
-    with pytest.raises(InputError, match=r"neighbour list's skin 0.2 \(2 R h_max \(1 \+ skin\) = 1.08\)"):
-        NeighbourGrid(x, 2, 0.45, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE, skin=0.2)
-    NeighbourGrid(x, 2, 0.45, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE)  # no list: fits
+    # (a periodic box that holds the search radius but not the list's (1 + skin) times it: the grid, below)
     with pytest.raises(InputError, match="neighbour_skin"):
         warp_sph.simulate("dam_break", dx=0.1, t_end=0.01, neighbour_skin=3.0, device=DEVICE)
 
@@ -163,3 +159,15 @@ def test_a_list_that_does_not_fit_falls_back_to_the_grid(monkeypatch):
     assert a.steps == b.steps
     for k in a.fields:
         assert np.array_equal(a.fields[k], b.fields[k]), k
+
+
+def test_a_periodic_box_too_short_for_the_skin_falls_back_to_the_grid():
+    # a periodic axis longer than twice the search radius but not than twice the list's (1 + skin) radius: the
+    # grid runs (the minimum image is unique for it), with the reason, instead of refusing the set
+    x = wp.array(np.random.default_rng(3).uniform(0.0, 1.0, (60, 3)) * [1.0, 1.0, 0.0], dtype=wp.vec3d,
+                 device=DEVICE)
+    with pytest.warns(UserWarning, match="periodic axis 0 .* not longer than twice the list's radius"):
+        g = NeighbourGrid(x, 2, 0.46, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE, skin=0.15)
+    assert not g.listed and g.skin == 0.0 and "grid is queried instead" in g.list_summary()["fallback"]
+    with pytest.raises(InputError, match="periodic axis 0"):  # too short for the search radius itself: refused
+        NeighbourGrid(x, 2, 0.51, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE, skin=0.15)

@@ -69,7 +69,7 @@ def test_sorted_evaluator_equals_unsorted_one(dim):
 @pytest.mark.parametrize("threads", [1, 3])
 @pytest.mark.parametrize("case,kw", [("stoker", {"dx": 0.06, "order": 2}),
                                      ("stoker", {"dx": 0.06, "order": 2, "lagrangian": True}),
-                                     ("dam_break", {"dx": 0.1, "t_end": 0.1}),
+                                     ("dam_break", {"dx": 0.1, "t_end": 0.1, "neighbour_skin": 0.0}),  # the grid
                                      # the neighbour list: refills (grid and fill) skipped by the plan's flag reads
                                      ("dam_break", {"dx": 0.1, "t_end": 0.2, "neighbour_skin": 0.2, "shifting": False,
                                                     "reorder_every": 20, "operators": {

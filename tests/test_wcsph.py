@@ -232,7 +232,7 @@ def test_float32_runs_end_at_t_end():
             assert abs(a.errors[k] - v) <= 1e-3 * abs(v) + 1e-4, (case, k)
 
 
-@pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.3}),
+@pytest.mark.parametrize("case,kw", [("dam_break", {"dx": 0.1, "t_end": 0.3, "neighbour_skin": 0.0}),  # the grid
                                      ("taylor_green", {"dx": 1 / 16, "t_end": 0.1, "integrator": "rk4"}),
                                      # the neighbour list: rebuilt from its checkpointed reference positions
                                      ("dam_break", {"dx": 0.1, "t_end": 0.3, "neighbour_skin": 0.2,

@@ -40,7 +40,7 @@ import warp as wp
 
 from .adjoint import tape_nbytes
 from .errors import InputError
-from .simulation import build_solver
+from .simulation import build_solver, get_case, get_scheme
 
 
 @dataclass
@@ -142,6 +142,9 @@ def gradient_of_run(case: str, loss: Callable, wrt=None, steps: int = 20, checkp
                          f"number > 0; got {dt!r}")
     loss_steps = _steps_of(loss_at, steps)
     t_setup = time.perf_counter()
+    sspec = get_scheme(scheme or get_case(case).scheme)
+    if "neighbour_skin" in sspec.params and "neighbour_skin" not in params:
+        params = dict(params, neighbour_skin=0.0)  # the differentiable passes walk the grid: no list to fill
     solver = build_solver(case, scheme, operators, **params)
     make = getattr(solver, "adjoint_model", None)
     if make is None:

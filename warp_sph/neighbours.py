@@ -164,6 +164,7 @@ class NeighbourGrid:
                         capacity_factor)
             self.list_fallback = None
         except ListDoesNotFit as e:
+            self.__dict__.clear()  # nothing of the list stays allocated
             self._setup(positions_wp, dim, radius, support, box, periodic, dtype, device, extent, 0.0,
                         capacity_factor)
             self.list_fallback = f"{e}; the grid is queried instead (the same pairs, without the list's speed-up)"
@@ -196,14 +197,15 @@ class NeighbourGrid:
         for a in range(dim):
             if self.periodic[a]:
                 L = float(box[a][1] - box[a][0])
-                if not L > 2.0 * radius:
-                    listed = f" with the neighbour list's skin {self.skin:g}" if self.listed else ""
+                if self.listed and L > 2.0 * self.radius and not L > 2.0 * radius:
+                    raise ListDoesNotFit(f"neighbour list: periodic axis {a} of length {L:.6g} is not longer than "
+                                         f"twice the list's radius R h_max (1 + skin) = {2 * radius:.6g} (the "
+                                         f"minimum image would not be unique)")
+                if not L > 2.0 * self.radius:  # (between 2 R h_max and the list's twice that: the grid, above)
                     raise InputError(
-                        f"periodic axis {a}: box length {L:.6g} must exceed twice the kernel support{listed} "
-                        f"(2 R h_max{' (1 + skin)' if self.listed else ''} = {2 * radius:.6g}) for the minimum "
-                        f"image to be unique; use a larger box or a smaller h"
-                        + (" or skin" if self.listed else "")
-                    )
+                        f"periodic axis {a}: box length {L:.6g} must exceed twice the kernel support "
+                        f"(2 R h_max = {2 * self.radius:.6g}) for the minimum image to be unique; use a larger box "
+                        f"or a smaller h")
                 lengths[a] = L
                 dims[a] = max(1, int(math.floor(L / radius)))
                 if div > 1 and int(math.floor(L * div / radius)) >= 2 * div + 1:

@@ -122,7 +122,8 @@ LIMITERS = {"minmod": "minmod(c, D) of the predicted increment c = s_i . x_ji an
             "mc": "monotonised central, minmod(c, 2 D, 2 D_up) with the upwind difference D_up = 2 c - D",
             "van_leer": "van Leer's harmonic limiter 2 D_up D / (D_up + D)",
             "van_albada": "van Albada's D_up D (D_up + D) / (D_up^2 + D^2)",
-            "superbee": "Roe's superbee, max(minmod(2 D_up, D), minmod(D_up, 2 D)): the most compressive TVD limiter"}
+            "superbee": "Roe's superbee, the larger in magnitude of minmod(2 D_up, D) and minmod(D_up, 2 D): the most "
+                        "compressive TVD limiter"}
 
 
 @functools.cache

@@ -141,7 +141,7 @@ class TankSolver(Solver):
         self.dom_hi = vec(*(dhi + [big] * (3 - dim)))
         extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
         self.grid = NeighbourGrid(self.x, dim, K.support * h_max, K.support, box, periodic, self.dtype, self.device,
-                                  extent=extent, skin=float(self.params.get("neighbour_skin", 0.0)))
+                                  extent=extent, skin=float(self.params["neighbour_skin"]))
 
     def _set_physics(self, alpha: float, delta: float) -> None:
         """The constants struct every kernel reads (artificial viscosity alpha and diffusion delta as the scheme
