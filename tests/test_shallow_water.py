@@ -251,7 +251,9 @@ def test_pair_limiters_are_their_textbook_forms():
         want = {"minmod": mm(c, D), "mc": mm(c, mm(2 * D, 2 * Du)),
                 "van_leer": np.where(same, 2 * Du * D / (Du + D), 0.0),
                 "van_albada": np.where(same, Du * D * (Du + D) / (Du * Du + D * D), 0.0),
-                "superbee": np.where(np.abs(mm(Du, 2 * D)) > np.abs(mm(2 * Du, D)), mm(Du, 2 * D), mm(2 * Du, D))}
+                # Roe's phi(r) = max(0, min(2 r, 1), min(r, 2)), r = D_up / D, delta = phi(r) D
+                "superbee": np.where(D != 0, np.maximum(0.0, np.maximum(np.minimum(2 * Du / D, 1.0),
+                                                                        np.minimum(Du / D, 2.0))) * D, 0.0)}
     assert set(want) == set(LIMITERS)
     funcs = _limiters("float64")
     for name, f in funcs.items():
