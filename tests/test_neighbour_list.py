@@ -171,3 +171,17 @@ def test_a_periodic_box_too_short_for_the_skin_falls_back_to_the_grid():
     assert not g.listed and g.skin == 0.0 and "grid is queried instead" in g.list_summary()["fallback"]
     with pytest.raises(InputError, match="periodic axis 0"):  # too short for the search radius itself: refused
         NeighbourGrid(x, 2, 0.51, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (True, True), "float64", DEVICE, skin=0.15)
+
+
+def test_a_list_larger_than_half_the_free_memory_falls_back_to_the_grid(monkeypatch):
+    import warp_sph.neighbours as nb
+
+    x = wp.array(np.random.default_rng(5).uniform(0.0, 1.0, (200, 3)) * [1.0, 1.0, 0.0], dtype=wp.vec3d,
+                 device=DEVICE)
+    monkeypatch.setattr(nb, "free_memory", lambda device: 1000)  # bytes: far less than the rows need
+    with pytest.warns(UserWarning, match=r"GiB, more than half of the 0.0 GiB free on .*the grid is queried instead"):
+        g = NeighbourGrid(x, 2, 0.2, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (False, False), "float64", DEVICE, skin=0.15)
+    assert not g.listed and g.list_summary()["skin"] == 0.0
+    monkeypatch.setattr(nb, "free_memory", lambda device: None)  # not known: the list is built
+    assert NeighbourGrid(x, 2, 0.2, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (False, False), "float64", DEVICE,
+                         skin=0.15).listed

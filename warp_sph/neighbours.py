@@ -16,6 +16,7 @@ candidate filter :func:`neighbour_test_func`.
 
 import functools
 import math
+import os
 import warnings
 
 import numpy as np
@@ -147,14 +148,26 @@ def scale_points_kernel(dtype: str):
     return scale_points
 
 
+def free_memory(device: str):
+    """Bytes free on the device (a GPU's free memory; on the CPU the available physical memory where the OS says,
+    else None)."""
+    dev = wp.get_device(device)
+    if dev.is_cuda:
+        return int(dev.free_memory)
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
 class ListDoesNotFit(InputError):
     """The neighbour list of this set would not fit (int32 slot indices, or the device's free memory)."""
 
 
 class NeighbourGrid:
     """A HashGrid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
-    passes iterate a neighbour list; where that list would not fit (more than 2^31 slots, or more than half of a
-    GPU's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
+    passes iterate a neighbour list; where that list would not fit (more than 2^31 slots, or more than half of the
+    device's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
     says why and a warning is issued."""
 
     def __init__(self, positions_wp, dim: int, radius: float, support: float, box, periodic, dtype: str,
@@ -281,11 +294,11 @@ class NeighbourGrid:
         if n * cap >= LIST_MAX_SLOTS:
             raise ListDoesNotFit(f"neighbour list: {n} particles x {cap} slots per row exceed the int32 indexing "
                                  f"of the list (pass neighbour_skin=0 to ask for grid queries)")
-        dev = wp.get_device(device)
-        if dev.is_cuda and 4 * n * cap > 0.5 * dev.free_memory:
+        free = free_memory(device)
+        if free is not None and 4 * n * cap > 0.5 * free:
             raise ListDoesNotFit(f"neighbour list: {n} particles x {cap} slots per row take {4 * n * cap / 2**30:.1f} "
-                                 f"GiB, more than half of the {dev.free_memory / 2**30:.1f} GiB free on {dev.name} "
-                                 f"(pass neighbour_skin=0 to ask for grid queries)")
+                                 f"GiB, more than half of the {free / 2**30:.1f} GiB free on "
+                                 f"{wp.get_device(device).name} (pass neighbour_skin=0 to ask for grid queries)")
         ctx.cap = cap
         ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
         # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
