@@ -255,16 +255,24 @@ def test_pair_limiters_are_their_textbook_forms():
                 "superbee": np.where(D != 0, np.maximum(0.0, np.maximum(np.minimum(2 * Du / D, 1.0),
                                                                         np.minimum(Du / D, 2.0))) * D, 0.0)}
     assert set(want) == set(LIMITERS)
-    funcs = _limiters("float64")
-    for name, f in funcs.items():
-        @wp.kernel(enable_backward=False, module="unique")
-        def apply(c: wp.array(dtype=wp.float64), D: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
-            i = wp.tid()
-            out[i] = f(c[i], D[i])
+    f = _limiters("float64")
+    names = ("minmod", "mc", "van_leer", "van_albada", "superbee")
+    assert set(names) == set(f)
+    lim0, lim1, lim2, lim3, lim4 = (f[k] for k in names)
 
-        out = wp.zeros(len(c), dtype=wp.float64, device=DEVICE)
-        wp.launch(apply, dim=len(c), inputs=[wp.array(c, dtype=wp.float64, device=DEVICE),
-                                             wp.array(D, dtype=wp.float64, device=DEVICE), out], device=DEVICE)
-        got = out.numpy()
-        np.testing.assert_allclose(got, want[name], rtol=1e-15, atol=0.0, err_msg=name)
-        assert np.all(got * D >= 0) and np.all(np.abs(got) <= 2 * np.abs(D) * (1 + 1e-15)), name
+    @wp.kernel(enable_backward=False, module="unique")
+    def apply(c: wp.array(dtype=wp.float64), D: wp.array(dtype=wp.float64), out: wp.array2d(dtype=wp.float64)):
+        i = wp.tid()  # one kernel for all of them: one compile
+        out[i, 0] = lim0(c[i], D[i])
+        out[i, 1] = lim1(c[i], D[i])
+        out[i, 2] = lim2(c[i], D[i])
+        out[i, 3] = lim3(c[i], D[i])
+        out[i, 4] = lim4(c[i], D[i])
+
+    out = wp.zeros((len(c), len(names)), dtype=wp.float64, device=DEVICE)
+    wp.launch(apply, dim=len(c), inputs=[wp.array(c, dtype=wp.float64, device=DEVICE),
+                                         wp.array(D, dtype=wp.float64, device=DEVICE), out], device=DEVICE)
+    got = out.numpy()
+    for k, name in enumerate(names):
+        np.testing.assert_allclose(got[:, k], want[name], rtol=1e-15, atol=0.0, err_msg=name)
+        assert np.all(got[:, k] * D >= 0) and np.all(np.abs(got[:, k]) <= 2 * np.abs(D) * (1 + 1e-15)), name
