@@ -210,15 +210,15 @@ class NeighbourGrid:
         for a in range(dim):
             if self.periodic[a]:
                 L = float(box[a][1] - box[a][0])
-                if self.listed and L > 2.0 * self.radius and not L > 2.0 * radius:
-                    raise ListDoesNotFit(f"neighbour list: periodic axis {a} of length {L:.6g} is not longer than "
-                                         f"twice the list's radius R h_max (1 + skin) = {2 * radius:.6g} (the "
-                                         f"minimum image would not be unique)")
-                if not L > 2.0 * self.radius:  # (between 2 R h_max and the list's twice that: the grid, above)
+                if not L > 2.0 * self.radius:
                     raise InputError(
                         f"periodic axis {a}: box length {L:.6g} must exceed twice the kernel support "
                         f"(2 R h_max = {2 * self.radius:.6g}) for the minimum image to be unique; use a larger box "
                         f"or a smaller h")
+                if not L > 2.0 * radius:  # long enough for the grid, not for the list's radius: the grid
+                    raise ListDoesNotFit(f"neighbour list: periodic axis {a} of length {L:.6g} is not longer than "
+                                         f"twice the list's radius R h_max (1 + skin) = {2 * radius:.6g} (the "
+                                         f"minimum image would not be unique)")
                 lengths[a] = L
                 dims[a] = max(1, int(math.floor(L / radius)))
                 if div > 1 and int(math.floor(L * div / radius)) >= 2 * div + 1:
