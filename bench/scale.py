@@ -21,9 +21,9 @@ import os
 import sys
 import time
 
-PAIRING = {"divergence": "classic", "pressure_gradient": "conservative"}  # as bench/targets.py
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
+from targets import PAIRING, dam_break_set  # noqa: E402  (the pairing and the sets of bench/targets.py)
 
 
 def _sync(device):
@@ -77,9 +77,9 @@ def gradient_point(device, n, repeats, op="classic"):
 def dam_break_point(device, n, steps, dim=2, skin=0.0):
     import warp_sph
 
-    # the column a x 2a (a = 1) holds n fluid particles; in 3-D extruded over a periodic width w = a
-    case, extra = ("dam_break", {"shifting": False}) if dim == 2 else ("dam_break_3d", {"w": 1.0})
-    dx = (2.0 / n) ** (1.0 / dim)
+    case, dx, extra = dam_break_set(n, dim)
+    if dim == 2:
+        extra = dict(extra, shifting=False)  # (the 3-D cases have no shifting)
     t0 = time.perf_counter()
     before, high0 = _mem(device), _mem(device, high=True)
     r = warp_sph.simulate(case, dx=dx, dtype="float32", device=device, t_end=10.0, max_steps=steps,

@@ -300,6 +300,13 @@ def _mem_current(device):
         return None
 
 
+def dam_break_set(n, dim=2):
+    """(case, dx, extra parameters) of the dam break holding n fluid particles: the column a x 2a (a = 1), in 3-D
+    extruded over a periodic width a (dam_break_3d)."""
+    case, extra = ("dam_break", {}) if dim == 2 else ("dam_break_3d", {"w": 1.0})
+    return case, (2.0 / n) ** (1.0 / dim), extra
+
+
 def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
     """One WCSPH interaction pass on the dam break at n fluid particles: the solver's own pass, timed around the
     launch (after one right-hand-side evaluation has built the walls, EOS and neighbours). dim 3: dam_break_3d,
@@ -311,8 +318,7 @@ def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
     from warp_sph.gather import pair_counts
 
     m0 = _mem_current(device)
-    dx = (2.0 / n) ** (1.0 / dim)
-    case, extra = ("dam_break", {}) if dim == 2 else ("dam_break_3d", {"w": 1.0})
+    case, dx, extra = dam_break_set(n, dim)
     s = warp_sph.build_solver(case, dx=dx, dtype=dtype, device=device, operators=PAIRING, neighbour_skin=SKIN,
                               **extra)
     s.rates()
