@@ -326,9 +326,14 @@ def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
     total = s.x.shape[0]
     t = _median_time(lambda: s.inter.launch(s.grid, s.x, s.h, s.inter_args, (0, s.nf)), device, repeats)
     pairs = float(pair_counts(s.grid, s.x, s.h, (0, s.nf)).numpy().astype(np.int64).sum()) / s.nf
-    cand = candidates_per_particle(s.grid, dx)  # inside the fluid, spacing dx
     esize = 4 if dtype == "float32" else 8
-    floor_s, fb, ff = floor_of(BYTES_WCSPH * s.nf * esize / 4,
+    list_bytes = 0.0
+    if s.grid.listed:  # candidates: the listed j (each read as a 4-byte index from the list)
+        cand = float(s.grid.context.count.numpy()[:s.nf].astype(np.int64).mean())
+        list_bytes = 4.0 * cand * s.nf
+    else:
+        cand = candidates_per_particle(s.grid, dx)  # inside the fluid, spacing dx
+    floor_s, fb, ff = floor_of(BYTES_WCSPH * s.nf * esize / 4 + list_bytes,
                                s.nf * (cand * FLOPS_CANDIDATE + pairs * FLOPS_PAIR_WCSPH), device)
     bpp = (m1 - m0) / total if m0 is not None and m1 is not None else None
     # goals of issue #14: 2-D at 4 M >= 3e9 particle-updates/s; 3-D at 1 M in <= 1.5 ms (TrixiParticles' 3-D
@@ -340,7 +345,7 @@ def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
         "particle-updates/s", base, base_name, goal=goal, pass_s=t, device=device,
         device_name=_card(device), pairs_per_particle=pairs, candidates_per_particle=cand, floor_s=floor_s,
         floor_bytes_s=fb, floor_flops_s=ff, floor_ratio=t / floor_s, solver_bytes_per_particle=bpp,
-        particles=total, cell_divisions=_divisions())
+        particles=total, cell_divisions=_divisions(), neighbour_skin=s.grid.skin if s.grid.listed else 0.0)
     print(f"    pass {t * 1e3:.3f} ms; {pairs:.1f} pairs and ~{cand:.0f} candidates per fluid particle; floor "
           f"{floor_s * 1e3:.3f} ms (bytes {fb * 1e3:.3f}, flops {ff * 1e3:.3f}) -> {t / floor_s:.1f}x; solver holds "
           + (f"{bpp:.0f} B per particle ({total} with walls)" if bpp is not None else "(no memory-pool figures)"),
