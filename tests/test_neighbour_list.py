@@ -152,7 +152,7 @@ def test_a_list_that_does_not_fit_falls_back_to_the_grid(monkeypatch):
     kw = dict(dx=0.1, t_end=0.05, operators={"divergence": "classic", "pressure_gradient": "conservative"},
               shifting=False, device=DEVICE)
     a = warp_sph.simulate("dam_break", neighbour_skin=0.0, **kw)
-    monkeypatch.setattr(nb, "LIST_MAX_SLOTS", 100)
+    monkeypatch.setattr(nb, "LIST_MAX_AXIS", 100)
     with pytest.warns(UserWarning, match="exceed the int32 indexing of the list .*the grid is queried instead"):
         b = warp_sph.simulate("dam_break", neighbour_skin=0.15, **kw)
     assert b.summary["neighbour_list"]["skin"] == 0.0 and "neighbour_skin=0" in b.summary["neighbour_list"]["fallback"]

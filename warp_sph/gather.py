@@ -157,9 +157,8 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
         if wp.static(listed):
             c = ctx.count[i]
             if c <= ctx.cap:
-                row = i * ctx.stride_i
                 for k in range(c):
-                    j = ctx.nbr[row + k * ctx.stride_k]
+                    j = ctx.nbr[k, i]
                     if wp.static(filtered):
                         if not accept(args, i, j):
                             continue

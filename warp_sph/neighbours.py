@@ -34,8 +34,10 @@ CELL_DIVISIONS = 1
 #: the list's fill split over CPU threads in this many pieces per thread, dealt round-robin (its work is where
 #: the fluid is in the grid's point order: two contiguous halves took 0.98 and 0.52 ms in the dam break)
 FILL_INTERLEAVE = 4
-#: the most slots a neighbour list may have (its indices are int32); a larger one falls back to grid queries
-LIST_MAX_SLOTS = 2**31
+#: the most entries along one axis of the neighbour list, a 2-D array (slot, particle): Warp indexes an array's
+#: axes with int32 and keeps their byte strides in int32, so the particles (rows of 4-byte slots) must stay below
+#: 2^29; the whole list may hold more than 2^31 slots. A larger one falls back to grid queries
+LIST_MAX_AXIS = 2**29
 #: neighbour list rows: capacity = this times the densest row at set-up, + 4 (a longer row queries the grid)
 LIST_CAPACITY_FACTOR = 1.5
 
@@ -54,19 +56,17 @@ def neighbour_context(dtype: str):
         support: T  # R: pairs with r < R max(h_i, h_j) interact
         offset: int  # first thread index of this launch (CPU launches split over threads)
         # the neighbour list (a grid built with skin > 0; see NeighbourGrid): slot k of particle i's candidates
-        # is nbr[i * stride_i + k * stride_k], count[i] of them (more than cap: the row overflowed, the loop
-        # queries the grid instead)
+        # is nbr[k, i], count[i] of them (more than cap: the row overflowed, the loop queries the grid instead);
+        # on CUDA slot k of consecutive particles is contiguous (coalesced), on the CPU a particle's row is (the
+        # array is then the transposed view of an (n, cap) one)
         count: wp.array(dtype=wp.int32)
-        nbr: wp.array(dtype=wp.int32)
+        nbr: wp.array2d(dtype=wp.int32)
         cap: int
-        stride_i: int
-        stride_k: int
 
     return NeighbourContext
 
 
-_CONTEXT_FIELDS = ("grid", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap", "stride_i",
-                   "stride_k")
+_CONTEXT_FIELDS = ("grid", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap")
 
 
 def with_offset(ctx, offset: int):
@@ -166,7 +166,7 @@ class ListDoesNotFit(InputError):
 
 class NeighbourGrid:
     """A HashGrid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
-    passes iterate a neighbour list; where that list would not fit (more than 2^31 slots, or more than half of the
+    passes iterate a neighbour list; where that list would not fit (2^29 particles or more, or more than half of the
     device's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
     says why and a warning is issued."""
 
@@ -251,8 +251,8 @@ class NeighbourGrid:
         ctx.support = T(support)
         # no list: one-element placeholders (a struct's arrays must be arrays: a wp.Tape walks them for adjoints)
         ctx.count = wp.zeros(1, dtype=wp.int32, device=device)
-        ctx.nbr = wp.zeros(1, dtype=wp.int32, device=device)
-        ctx.cap, ctx.stride_i, ctx.stride_k = 0, 0, 0
+        ctx.nbr = wp.zeros((1, 1), dtype=wp.int32, device=device)
+        ctx.cap = 0
         self.context = ctx
         self.n = n
         self.row_split = n  # rows at or above it list only the particles below it (restrict_rows; n: none)
@@ -291,7 +291,7 @@ class NeighbourGrid:
         self._fill(positions_wp)  # counts only (cap 0), to size the rows
         densest = int(ctx.count.numpy().max()) if n else 0
         cap = max(1, int(math.ceil(capacity_factor * densest)) + 4)
-        if n * cap >= LIST_MAX_SLOTS:
+        if max(n, cap) >= LIST_MAX_AXIS:
             raise ListDoesNotFit(f"neighbour list: {n} particles x {cap} slots per row exceed the int32 indexing "
                                  f"of the list (pass neighbour_skin=0 to ask for grid queries)")
         free = free_memory(device)
@@ -300,9 +300,11 @@ class NeighbourGrid:
                                  f"GiB, more than half of the {free / 2**30:.1f} GiB free on "
                                  f"{wp.get_device(device).name} (pass neighbour_skin=0 to ask for grid queries)")
         ctx.cap = cap
-        ctx.nbr = wp.zeros(max(1, n * cap), dtype=wp.int32, device=device)
-        # CPU: a particle's row contiguous; CUDA: slot k of consecutive particles contiguous (coalesced)
-        ctx.stride_i, ctx.stride_k = (1, n) if wp.get_device(device).is_cuda else (cap, 1)
+        # CUDA: slot k of consecutive particles contiguous (coalesced); CPU: a particle's row contiguous
+        if wp.get_device(device).is_cuda:
+            ctx.nbr = wp.zeros((cap, max(1, n)), dtype=wp.int32, device=device)
+        else:
+            ctx.nbr = wp.zeros((max(1, n), cap), dtype=wp.int32, device=device).transpose()
         self._fill_at(positions_wp)
 
     def _fill(self, positions_wp) -> None:
@@ -417,7 +419,7 @@ def list_kernels(dtype: str, periodic: tuple):
                 d = separation(xi, x[j], ctx.box_len)
                 if wp.dot(d, d) < list_r2:
                     if k < ctx.cap:
-                        ctx.nbr[i * ctx.stride_i + k * ctx.stride_k] = j
+                        ctx.nbr[k, i] = j
                     k += 1
         ctx.count[i] = k
         x_ref[i] = xi

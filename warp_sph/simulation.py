@@ -239,7 +239,7 @@ NEIGHBOUR_SKIN = Param(0.15, "neighbour list: every pass iterates a list of the 
                              "on both devices (bench/README.md: dam-break step 1.41x on an H100, 1.5x per simulated "
                              "second on a 2-core CPU) at capacity x 4 B per particle (40 slots in 2-D, ~142 in 3-D); "
                              "0: every pass queries the grid (the least memory; the differentiable runs always do, "
-                             "and a list that would not fit, past 2^31 slots or half the device's free memory, "
+                             "and a list that would not fit, past 2^29 particles or half the device's free memory, "
                              "falls back to it with a warning)",
                        float, low=0.0, high=2.0)
 
