@@ -34,6 +34,8 @@ JSON_PATH = None
 PAIRING = {"divergence": "classic", "pressure_gradient": "conservative"}
 #: neighbour_skin of the dam-break runs (--skin; the plain-path baseline always queries the grid)
 SKIN = 0.0
+#: also time the gradient passes through a neighbour list (--gradient-list)
+GRADIENT_LIST = False
 
 
 def _median_time(fn, device, repeats):
@@ -192,17 +194,44 @@ def gradient_pass(rows, device, n, dim, dtype, operators, repeats):
                 floor_s, floor_bytes_s, floor_flops_s = floor_of(words * esize * ev.n, flops, device)
             del ev
         t = times["sorted"]
+        common = dict(pairs_per_particle=pairs / p.n, copy_bandwidth=bw, fp32_rate=fl, device=device,
+                      device_name=_card(device), cell_divisions=_divisions())
+        goal = 5e9 if (dim == 2 and dtype == "float32" and p.n >= 4_000_000 and device != "cpu") else None
         row(rows, f"gradient {op} {dim}-D {dtype} N={p.n} [{device}]", p.n / t, "particle-updates/s",
-            p.n / times["shuffled"], "shuffled, point-id order", goal=5e9 if (dim == 2 and dtype == "float32"
-                                                                              and p.n >= 4_000_000 and device != "cpu")
-            else None, pass_s=t, setup_order_s=times["set-up order"], shuffled_s=times["shuffled"],
-            pairs_per_particle=pairs / p.n, floor_s=floor_s, floor_bytes_s=floor_bytes_s,
-            floor_flops_s=floor_flops_s, floor_ratio=t / floor_s, candidates_per_particle=cand / p.n,
-            copy_bandwidth=bw, fp32_rate=fl, device=device, device_name=_card(device), cell_divisions=_divisions())
+            p.n / times["shuffled"], "shuffled, point-id order", goal=goal, pass_s=t,
+            setup_order_s=times["set-up order"], shuffled_s=times["shuffled"], floor_s=floor_s,
+            floor_bytes_s=floor_bytes_s, floor_flops_s=floor_flops_s, floor_ratio=t / floor_s,
+            candidates_per_particle=cand / p.n, **common)
         print(f"    pass {t * 1e3:.3f} ms (set-up order {times['set-up order'] * 1e3:.3f}, shuffled "
               f"{times['shuffled'] * 1e3:.3f}); {pairs / p.n:.1f} pairs and ~{cand / p.n:.0f} candidates per particle; "
               f"floor {floor_s * 1e3:.3f} ms (bytes {floor_bytes_s * 1e3:.3f}, flops {floor_flops_s * 1e3:.3f}) -> "
               f"{t / floor_s:.1f}x the floor", flush=True)
+        if GRADIENT_LIST:
+            # the same set, sorted, through a neighbour list filled once (Evaluator(neighbour_list=True)); the
+            # fill is timed apart (a scheme refills every ~8 steps at skin 0.15): baseline = the grid walk above
+            ev = warp_sph.Evaluator(p, dtype=dtype, device=device, neighbour_list=True)
+            if not ev.grid.listed:
+                print(f"    (no list: {ev.grid.list_fallback})")
+                continue
+            fw, out = ev.device_values(f), ev.output(1)
+            tl = _median_time(lambda: ev.launch(op, fw, out), device, repeats)
+
+            def refill():
+                ev.grid.invalidate()
+                ev.grid.build(ev.x)
+
+            tf = _median_time(refill, device, max(3, repeats // 4))
+            lc = float(ev.grid.context.count.numpy().astype(np.int64).sum())
+            lfloor, lfb, lff = floor_of(words * esize * ev.n + 4.0 * lc, lc * FLOPS_CANDIDATE + pairs *
+                                        FLOPS_PAIR.get(op, 60), device)
+            row(rows, f"gradient {op} {dim}-D {dtype} N={p.n}, neighbour list [{device}]", p.n / tl,
+                "particle-updates/s", p.n / t, "the grid walk, same set", goal=goal, pass_s=tl, list_fill_s=tf,
+                list_slots=int(ev.grid.context.cap), floor_s=lfloor, floor_bytes_s=lfb, floor_flops_s=lff,
+                floor_ratio=tl / lfloor, candidates_per_particle=lc / p.n, **common)
+            print(f"    pass {tl * 1e3:.3f} ms through the list (~{lc / p.n:.0f} candidates per particle, "
+                  f"{ev.grid.context.cap} slots); one fill {tf * 1e3:.3f} ms; floor {lfloor * 1e3:.3f} ms (bytes "
+                  f"{lfb * 1e3:.3f}, flops {lff * 1e3:.3f}) -> {tl / lfloor:.1f}x the floor", flush=True)
+            del ev
 
 
 # ---------------------------------------------------------------------------------------------- dam break
@@ -389,12 +418,15 @@ def main():
                     help="WCSPH divergence/pressure_gradient of the dam-break targets, or 'default' (the scheme's)")
     ap.add_argument("--skin", type=float, default=0.0,
                     help="neighbour_skin of the dam-break runs (0: grid queries; the plain baseline always 0)")
+    ap.add_argument("--gradient-list", action="store_true",
+                    help="also time each gradient pass through a neighbour list (Evaluator(neighbour_list=True))")
     ap.add_argument("--no-plain", action="store_true", help="skip the plain-path dam-break baseline")
     ap.add_argument("--no-3d", action="store_true", help="skip the 3-D gradient and interaction passes")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    global JSON_PATH, PAIRING, SKIN
+    global JSON_PATH, PAIRING, SKIN, GRADIENT_LIST
     JSON_PATH = args.json
+    GRADIENT_LIST = args.gradient_list
     SKIN = args.skin
     if args.pairing == "default":
         PAIRING = None

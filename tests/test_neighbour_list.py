@@ -185,3 +185,17 @@ def test_a_list_larger_than_half_the_free_memory_falls_back_to_the_grid(monkeypa
     monkeypatch.setattr(nb, "free_memory", lambda device: None)  # not known: the list is built
     assert NeighbourGrid(x, 2, 0.2, SUPPORT, [[0.0, 1.0], [0.0, 1.0]], (False, False), "float64", DEVICE,
                          skin=0.15).listed
+
+
+def test_an_evaluator_with_a_list_gives_the_grids_gradients_bit_for_bit():
+    # a set that does not move: the list holds the grid query's candidates in the query's order, so every pass
+    # (the correction matrices of renormalised included) sums the same pairs in the same order
+    p = make_set("jittered", 16, 2)
+    f = np.sin(2 * np.pi * p.positions[:, 0]) * np.cos(2 * np.pi * p.positions[:, 1])
+    listed = warp_sph.Evaluator(p, device=DEVICE, neighbour_list=True)
+    assert listed.grid.listed and listed.grid.list_summary()["rows_over_capacity"] == 0
+    plain = warp_sph.Evaluator(p, device=DEVICE)
+    for op in ("classic", "renormalised"):
+        assert np.array_equal(listed.gradient(f, op)[0], plain.gradient(f, op)[0]), op
+    with pytest.raises(InputError, match="neighbour_list must be True or False"):
+        warp_sph.Evaluator(p, device=DEVICE, neighbour_list="yes")

@@ -25,6 +25,10 @@ from .registry import operator_info
 from .rowsum import RowSumSolver, SolveReport
 from .types import warp_types
 
+#: the skin of an Evaluator's neighbour list (a fraction of the search radius): the set does not move, so any
+#: margin holds every pair; a small one keeps the rows short
+STATIC_LIST_SKIN = 1e-3
+
 
 @dataclass
 class GradientInfo:
@@ -60,6 +64,13 @@ class Evaluator:
     else ConvergenceError. Rows of particles whose Shepard sum is below surface_threshold (a truncated support) are
     left free; default 0 on sets periodic on every axis (every row solved for), else 0.8.
 
+    neighbour_list (default False): the passes iterate a per-particle list of the neighbours, filled once from the
+    grid (the set does not move), instead of walking the grid's cells: the same pairs in the same order (results
+    bit for bit the grid's), fewer candidates tested (in 2-D ~24 instead of ~61 per particle, in 3-D ~90 instead of
+    ~480) at 4 B per slot (~40 slots per particle in 2-D, ~142 in 3-D); worth it where one set is evaluated many
+    times (a study of operators, an iterative solve). Where the list does not fit it falls back to the grid with a
+    warning (``grid.list_summary()``).
+
     differentiable (default False): also offer :meth:`vjp`, the adjoint of an evaluation (d loss / d values,
     positions, h, volumes) through backward-enabled variants of the passes, compiled on first use and memoised
     apart from the forward kernels (``gradient`` and ``launch`` run the same forward kernels either way). See
@@ -68,7 +79,8 @@ class Evaluator:
     def __init__(self, particles: Particles, kernel: str = "wendland_c2", dtype="float64", device=None,
                  det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised",
                  reorder: bool = True, row_sum_tol: float | None = None, row_sum_maxiter: int = 5000,
-                 surface_threshold: float | None = None, surface_lambda: float = 0.0, differentiable: bool = False):
+                 surface_threshold: float | None = None, surface_lambda: float = 0.0, differentiable: bool = False,
+                 neighbour_list: bool = False):
         if not isinstance(differentiable, (bool, np.bool_)):
             raise InputError(f"differentiable must be True or False, got {differentiable!r}")
         self.differentiable = bool(differentiable)
@@ -106,8 +118,10 @@ class Evaluator:
         support = get_kernel(self.kernel).support
         check_support(particles.h, particles.volumes ** (1.0 / particles.dim), support)
         self.radius = support * float(particles.h.max())
+        if not isinstance(neighbour_list, (bool, np.bool_)):
+            raise InputError(f"neighbour_list must be True or False, got {neighbour_list!r}")
         self.grid = NeighbourGrid(self.x, self.dim, self.radius, support, particles.box, self.periodic, self.dtype,
-                                  self.device)
+                                  self.device, skin=STATIC_LIST_SKIN if neighbour_list else 0.0)
         self.reorder = bool(reorder)
         self._order = None
         self._cells = None
