@@ -196,6 +196,6 @@ def test_an_evaluator_with_a_list_gives_the_grids_gradients_bit_for_bit():
     assert listed.grid.listed and listed.grid.list_summary()["rows_over_capacity"] == 0
     plain = warp_sph.Evaluator(p, device=DEVICE)
     for op in ("classic", "renormalised"):
-        assert np.array_equal(listed.gradient(f, op)[0], plain.gradient(f, op)[0]), op
+        assert np.array_equal(listed.gradient(f, op), plain.gradient(f, op)), op
     with pytest.raises(InputError, match="neighbour_list must be True or False"):
         warp_sph.Evaluator(p, device=DEVICE, neighbour_list="yes")
