@@ -20,9 +20,12 @@ and the largest constraint residual of the solve (relative). On the jittered var
 1e-2 past n = 160: there K has several null vectors (G is rank-deficient: 2n constraints on ~2.35n pairs at
 h = 1.3 dx, and particles with a single neighbour on one side make constraint sets locally dependent) and the
 right-hand side is not orthogonal to all of them, so the constraints cannot all hold on that stencil; the solve
-returns the least-squares compromise. A wider stencil (more pairs per constraint) is the obvious remedy, untried.
+returns the least-squares compromise (measured by an SVD of G Psi^1/2: 2 / 10 null vectors at n = 160 / 320, the
+right-hand side 3e-5 / 7e-5 out of the range). With --h-factor 1.6 the constraints are feasible (the constants' null
+vector only, the right-hand side in the range to 2e-16) and the residual printed (up to 2e-4 at n = 640) is the
+conditioning of the regularised direct solve (cond(G Psi^1/2) 3.7e5 / 3.0e6 at n = 160 / 320).
 
-    python bench/linear_consistent_1d.py [--n 40 80 160 320 640] [--seed 0]
+    python bench/linear_consistent_1d.py [--n 40 80 160 320 640] [--seed 0] [--h-factor 1.3]
 """
 
 import argparse
@@ -36,11 +39,11 @@ def dwdr(r, h):
     return np.where(q < 2.0, 5.0 / (8.0 * h * h) * (-1.5 * (1 - q / 2) ** 2 * (1.5 * q + 1) + 1.5 * (1 - q / 2) ** 3), 0.0)
 
 
-def particle_set(n, jitter, hv, seed):
+def particle_set(n, jitter, hv, seed, h_factor=1.3):
     rng = np.random.default_rng(seed)
     dx = 1.0 / n
     x = (np.arange(n) + 0.5) * dx + jitter * dx * rng.uniform(-1, 1, n)
-    return x, np.full(n, dx), 1.3 * dx * (1 + hv * rng.uniform(-1, 1, n))
+    return x, np.full(n, dx), h_factor * dx * (1 + hv * rng.uniform(-1, 1, n))
 
 
 def pairs(x, h):
@@ -95,6 +98,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="+", default=[40, 80, 160, 320, 640])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--h-factor", type=float, default=1.3, help="h / dx before the variation")
     a = ap.parse_args()
     xq, wq = np.polynomial.legendre.leggauss(4000)
     xq, wq = 0.5 * (xq + 1), 0.5 * wq
@@ -107,7 +111,7 @@ def main():
         for order in (0, 1):
             cells, pts = [], []
             for n in a.n:
-                x, w, h = particle_set(n, jitter, hv, a.seed)
+                x, w, h = particle_set(n, jitter, hv, a.seed, a.h_factor)
                 I, J, A, res = corrected(x, w, h, order)
                 fx = f(x)
                 g = np.zeros(n)  # sum_j w_j (f_j - f_i) A_ij (= the conservative sum form once the rows vanish)
