@@ -1,6 +1,6 @@
 """A/B of the neighbour list's conditional refill on CUDA (issue #14): the dam break with the list (skin 0.15),
 once with the grid build and list fill as a conditional node of each captured chunk (run only when the list is
-stale: the default) and once with both launched every step (WARP_SPH_CUDA_CONDITIONAL=0), interleaved, on the
+stale: WARP_SPH_CUDA_CONDITIONAL=1) and once with both launched every step (=0, the default), interleaved, on the
 same set; the final fields are compared bit for bit (the pairs and their order do not depend on it while no row
 overflows the list's capacity).
 

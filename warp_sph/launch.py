@@ -145,11 +145,12 @@ def when(flag, fn) -> None:
     """Run ``fn`` (launches only) where the int32 device flag ``flag[0]`` is set, skipped where it is 0. ``fn``
     must be right whatever the flag says (its kernels gate themselves): the skip is for speed only. On the CPU,
     while a :class:`StepPlan` records, ``fn`` becomes a sub-plan that the replay runs after reading the flag (a
-    memory read: launches there are synchronous), and eagerly the flag is read at once. On CUDA, inside a graph
-    capture (the run loop's chunks), ``fn`` becomes the body of a conditional graph node (wp.capture_if; CUDA
-    12.4+ in Warp's build and the driver), which the device runs only while the flag is up; eager CUDA launches
-    run ``fn`` every time (reading the flag would synchronise with the host). WARP_SPH_CUDA_CONDITIONAL=0 turns
-    the conditional node off (fn then runs every step: the A/B of bench/targets.py)."""
+    memory read: launches there are synchronous), and eagerly the flag is read at once. On CUDA ``fn`` runs every
+    time, unless WARP_SPH_CUDA_CONDITIONAL=1: then, inside a graph capture (the run loop's chunks), ``fn`` becomes
+    the body of a conditional graph node (wp.capture_if; CUDA 12.4+ in Warp's build and the driver) that the device
+    runs only while the flag is up (eager launches still run it every time: reading the flag would synchronise
+    with the host). Off by default until measured on a GPU (bench/cuda_conditional.py is the A/B, bit-identical
+    end fields expected; bench/PROFILING.md)."""
     if not flag.device.is_cpu:
         if _conditional_nodes() and flag.device.is_capturing:
             wp.capture_if(flag, on_true=fn)
@@ -165,7 +166,7 @@ def when(flag, fn) -> None:
 
 
 def _conditional_nodes() -> bool:
-    return os.environ.get("WARP_SPH_CUDA_CONDITIONAL", "1") != "0" and wp.is_conditional_graph_supported()
+    return os.environ.get("WARP_SPH_CUDA_CONDITIONAL", "0") == "1" and wp.is_conditional_graph_supported()
 
 
 def _flag_set(flag) -> bool:

@@ -270,11 +270,11 @@ class NeighbourGrid:
     # (set from the densest row at set-up times capacity_factor) is not stored: that particle queries the grid,
     # so the capacity only affects speed. The grid itself is rebuilt only with the list, grid and fill skipped
     # together while the flag is down (launch.when: on the CPU a sub-plan of the recorded step that its replay
-    # runs after reading the flag, on CUDA a conditional node of the captured graph; the grid's build was ~15 % of
-    # a listed CPU step, the idle fill's hand-off to a second thread another ~5 %): between refills the grid's
-    # points are where the list was filled, within skin r / 2 of where they are, and its queries reach that much
-    # farther (query_radius). Eager CUDA launches build both every step (the fill returns at once when the flag
-    # is down).
+    # runs after reading the flag; the grid's build was ~15 % of a listed CPU step, the idle fill's hand-off to a
+    # second thread another ~5 %): between refills the grid's points are where the list was filled, within skin
+    # r / 2 of where they are, and its queries reach that much farther (query_radius). On CUDA both run every step
+    # (the fill returns at once when the flag is down) unless WARP_SPH_CUDA_CONDITIONAL=1 makes them a conditional
+    # node of the captured chunk (not yet measured on a GPU).
 
     def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
         T, vec, _ = warp_types(self.dtype)
@@ -367,8 +367,8 @@ class NeighbourGrid:
         self.grid.build(self._scaled, 1.0)
 
     def build(self, positions_wp) -> None:
-        """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list (and rebuild
-        the grid only then: launch.when) where a particle has moved by more than half of it (no host
+        """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list (and on the
+        CPU rebuild the grid only then: launch.when) where a particle has moved by more than half of it (no host
         synchronisation)."""
         if not self.listed:
             self._build_grid(positions_wp)
