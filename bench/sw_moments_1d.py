@@ -166,7 +166,7 @@ def main():
     for moments in (False, True):
         out = [ritter(dx, a.jitter, a.hv, a.h_factor, a.seed, moments) for dx in a.dx]
         e = [o[0] for o in out]
-        order = np.log(e[0] / e[-1]) / np.log(a.dx[0] / a.dx[-1])
+        order = np.log(e[0] / e[-1]) / np.log(a.dx[0] / a.dx[-1]) if len(e) > 1 else float("nan")
         name = "rows + first moments" if moments else "rows only"
         print(f"{name:22s} h_l1 " + " / ".join(f"{v:.4g}" for v in e) + f" (order {order:.2f}); front (signed) "
               + " / ".join(f"{o[1]:+.4f}" for o in out) + "; constraint residuals (rows, moments) "
