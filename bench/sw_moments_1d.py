@@ -12,7 +12,7 @@ dt = 0.45 / max_i sum_j 2 w_j |A_ij| lambda_ij, h_dry = 1e-6. Both variants shar
 (the 1e-3 m crossing against its exact 5.967 m), dx 0.05 / 0.025 / 0.0125.
 
     python bench/sw_moments_1d.py [--dx 0.05 0.025 0.0125] [--seed 0] [--h-factor 1.3] [--jitter 0.3] [--hv 0.3]
-                                  [--unweighted]
+                                  [--unweighted] [--mu 1e-4]
 """
 
 import argparse
@@ -39,7 +39,7 @@ def line(dx, jitter, hv, hf, seed):
     return x, w, hf * dx * (1.0 + hv * rng.uniform(-1.0, 1.0, n))
 
 
-def operator(x, w, h, moments, weighted=True):
+def operator(x, w, h, moments, weighted=True, mu=0.0):
     """Directed pairs (i, j), both ways: I, J, x_ji (minimum image), A_ij (antisymmetric) and the renormalised
     slope weights S_ij (sum_j S_ij (f_j - f_i) is exact for linear f). weighted=False: the correction in the
     w_i w_j-weighted norm, delta A_ij = psi_ij [q_i - q_j + (Q_i + Q_j) x_ji] (the form planned for the device,
@@ -71,13 +71,20 @@ def operator(x, w, h, moments, weighted=True):
     Gm = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.tile(k, len(rows)))), shape=(len(c), P))
     if not weighted:  # the norm sum_pairs w_i w_j |dA|^2 / psi: dA = psi / (w_i w_j) G^T y
         psi = psi / (w[I] * w[J])
-    K = (Gm @ sp.diags(psi) @ Gm.T).tocsc()
-    reg = K + 1e-13 * abs(K.diagonal()).max() * sp.identity(K.shape[0], format="csc")
-    rhs = c - Gm @ A0
-    y = sla.spsolve(reg, rhs)
-    for _ in range(3):
-        y += sla.spsolve(reg, rhs - K @ y)
-    A = A0 + psi * (Gm.T @ y)
+    def solve(Gm, c, A0, mu):
+        K = (Gm @ sp.diags(psi) @ Gm.T).tocsc()
+        if mu > 0:  # regularised least squares: (K + mu diag K) y = c - G A0, the constraints met approximately
+            K = K + mu * sp.diags(K.diagonal(), format="csc")
+        reg = K + 1e-13 * abs(K.diagonal()).max() * sp.identity(K.shape[0], format="csc")
+        rhs = c - Gm @ A0
+        y = sla.spsolve(reg, rhs)
+        for _ in range(3):
+            y += sla.spsolve(reg, rhs - K @ y)
+        return A0 + psi * (Gm.T @ y)
+
+    A = solve(Gm, c, A0, mu if moments else 0.0)
+    if moments and mu > 0:  # then the rows exactly (the row-sum correction on top of the regularised one)
+        A = solve(Gm[:n], c[:n], A, 0.0)
     res = Gm @ A - c
     # directed pairs both ways
     II, JJ = np.concatenate([I, J]), np.concatenate([J, I])
@@ -130,10 +137,10 @@ def rates(hq, ops, w, n):
     return np.array([dh_dt, dq_dt]), bound.max()
 
 
-def ritter(dx, jitter, hv, hf, seed, moments, t_end=1.0, weighted=True):
+def ritter(dx, jitter, hv, hf, seed, moments, t_end=1.0, weighted=True, mu=0.0):
     x, w, h_sm = line(dx, jitter, hv, hf, seed)
     n = len(x)
-    I, J, X, A, S, r_rows, r_mom = operator(x, w, h_sm, moments, weighted)
+    I, J, X, A, S, r_rows, r_mom = operator(x, w, h_sm, moments, weighted, mu)
     ops = (I, J, X, A, S)
     U = np.array([np.where(x < 0.0, 1.0, 0.0), np.zeros(n)])
     t = 0.0
@@ -169,9 +176,12 @@ def main():
     ap.add_argument("--hv", type=float, default=0.3)
     ap.add_argument("--unweighted", action="store_true",
                     help="the correction psi_ij [q_i - q_j + (Q_i + Q_j) x_ji] (w_i w_j-weighted norm)")
+    ap.add_argument("--mu", type=float, default=0.0,
+                    help="> 0: the moments in regularised least squares ((K + mu diag K) y = r), then the rows exactly")
     a = ap.parse_args()
     for moments in (False, True):
-        out = [ritter(dx, a.jitter, a.hv, a.h_factor, a.seed, moments, weighted=not a.unweighted) for dx in a.dx]
+        out = [ritter(dx, a.jitter, a.hv, a.h_factor, a.seed, moments, weighted=not a.unweighted, mu=a.mu)
+               for dx in a.dx]
         e = [o[0] for o in out]
         order = np.log(e[0] / e[-1]) / np.log(a.dx[0] / a.dx[-1]) if len(e) > 1 else float("nan")
         name = "rows + first moments" if moments else "rows only"
