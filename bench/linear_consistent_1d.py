@@ -36,7 +36,8 @@ import numpy as np
 def dwdr(r, h):
     # the 1-D Wendland C2 kernel W = 5 / (8 h) (1 - q / 2)^3 (1.5 q + 1), q = r / h < 2: its dW/dr
     q = r / h
-    return np.where(q < 2.0, 5.0 / (8.0 * h * h) * (-1.5 * (1 - q / 2) ** 2 * (1.5 * q + 1) + 1.5 * (1 - q / 2) ** 3), 0.0)
+    s = 1 - q / 2
+    return np.where(q < 2.0, 5.0 / (8.0 * h * h) * (-1.5 * s * s * (1.5 * q + 1) + 1.5 * s ** 3), 0.0)
 
 
 def particle_set(n, jitter, hv, seed, h_factor=1.3):

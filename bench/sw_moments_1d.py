@@ -12,7 +12,7 @@ dt = 0.45 / max_i sum_j 2 w_j |A_ij| lambda_ij, h_dry = 1e-6. Both variants shar
 (the 1e-3 m crossing against its exact 5.967 m), dx 0.05 / 0.025 / 0.0125.
 
     python bench/sw_moments_1d.py [--dx 0.05 0.025 0.0125] [--seed 0] [--h-factor 1.3] [--jitter 0.3] [--hv 0.3]
-                                  [--unweighted] [--mu 1e-4]
+                                  [--unweighted] [--mu 1e-4] [--stoker]
 """
 
 import argparse
@@ -137,12 +137,14 @@ def rates(hq, ops, w, n):
     return np.array([dh_dt, dq_dt]), bound.max()
 
 
-def ritter(dx, jitter, hv, hf, seed, moments, t_end=1.0, weighted=True, mu=0.0):
+def ritter(dx, jitter, hv, hf, seed, moments, t_end=1.0, weighted=True, mu=0.0, hr=0.0):
+    """The dam break from h = 1 (x < 0) onto hr (0: Ritter's dry bed, to t = 1; > 0: Stoker's wet bed, to t = 1.5):
+    (h_l1, signed front error (Ritter) or the middle-state velocity error (Stoker), residuals)."""
     x, w, h_sm = line(dx, jitter, hv, hf, seed)
     n = len(x)
     I, J, X, A, S, r_rows, r_mom = operator(x, w, h_sm, moments, weighted, mu)
     ops = (I, J, X, A, S)
-    U = np.array([np.where(x < 0.0, 1.0, 0.0), np.zeros(n)])
+    U = np.array([np.where(x < 0.0, 1.0, hr), np.zeros(n)])
     t = 0.0
     while t < t_end - 1e-12:
         k1, b = rates(U, ops, w, n)
@@ -155,6 +157,17 @@ def ritter(dx, jitter, hv, hf, seed, moments, t_end=1.0, weighted=True, mu=0.0):
         t += dt
     c0 = np.sqrt(G)
     xi = x / t
+    if hr > 0:  # Stoker: the library's exact solution and middle state, errors over its tank [-6, 6]
+        from warp_sph_schemes.shallow_water.cases import dam_break_exact, stoker_middle_state
+
+        he, _ = dam_break_exact(x, t, 1.0, hr, 0.0, G)
+        zone = (x >= -6.0) & (x <= 6.0)
+        hm, um, Sh = stoker_middle_state(1.0, hr, G)
+        tail = (um - np.sqrt(G * hm)) * t
+        mid = (x >= tail + 0.2 * (Sh * t - tail)) & (x <= tail + 0.8 * (Sh * t - tail))
+        um_run = np.sum(w[mid] * U[1][mid] / U[0][mid]) / np.sum(w[mid])  # the mean velocity, as the case's
+        return (float(np.sum(w[zone] * np.abs(U[0] - he)[zone]) / np.sum(w[zone])), float(um_run / um - 1.0),
+                r_rows, r_mom)
     he = np.where(xi < -c0, 1.0, np.where(xi < 2 * c0, (2 * c0 - xi) ** 2 / (9 * G), 0.0))
     zone = (x >= -6.0) & (x <= 10.0)
     h_l1 = float(np.sum(w[zone] * np.abs(U[0] - he)[zone]) / np.sum(w[zone]))
@@ -178,14 +191,17 @@ def main():
                     help="the correction psi_ij [q_i - q_j + (Q_i + Q_j) x_ji] (w_i w_j-weighted norm)")
     ap.add_argument("--mu", type=float, default=0.0,
                     help="> 0: the moments in regularised least squares ((K + mu diag K) y = r), then the rows exactly")
+    ap.add_argument("--stoker", action="store_true", help="the wet-bed dam break onto 0.5 m, to t = 1.5")
     a = ap.parse_args()
+    case = dict(hr=0.5, t_end=1.5) if a.stoker else {}
     for moments in (False, True):
-        out = [ritter(dx, a.jitter, a.hv, a.h_factor, a.seed, moments, weighted=not a.unweighted, mu=a.mu)
+        out = [ritter(dx, a.jitter, a.hv, a.h_factor, a.seed, moments, weighted=not a.unweighted, mu=a.mu, **case)
                for dx in a.dx]
         e = [o[0] for o in out]
         order = np.log(e[0] / e[-1]) / np.log(a.dx[0] / a.dx[-1]) if len(e) > 1 else float("nan")
         name = "rows + first moments" if moments else "rows only"
-        print(f"{name:22s} h_l1 " + " / ".join(f"{v:.4g}" for v in e) + f" (order {order:.2f}); front (signed) "
+        second = "middle velocity (signed) " if a.stoker else "front (signed) "
+        print(f"{name:22s} h_l1 " + " / ".join(f"{v:.4g}" for v in e) + f" (order {order:.2f}); " + second
               + " / ".join(f"{o[1]:+.4f}" for o in out) + "; constraint residuals (rows, moments) "
               + " ".join(f"{o[2]:.0e},{o[3]:.0e}" for o in out), flush=True)
     return 0
