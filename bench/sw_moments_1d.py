@@ -1,7 +1,8 @@
 """Issue 20's floor, tried on a host prototype (numpy / scipy, 1-D): the Ritter dry-bed dam break by an SPH-FV
-scheme whose antisymmetric pair gradient A_ij either has zero rows only (the row-sum correction of
-`lacome_consistent`, on the mean-h renormalised pair) or zero rows *and* exact first moments (the minimal
-correction of bench/linear_consistent_1d.py), on the issue's set (30 % jitter, h drawn per particle +-30 %).
+scheme whose antisymmetric pair gradient A_ij either has zero rows only (a row-sum correction as in
+`lacome_consistent`, on the mean-h renormalised pair; its exact form (q_i - q_j) psi_ij with --unweighted) or zero
+rows *and* exact first moments (the minimal correction of bench/linear_consistent_1d.py), on the issue's set
+(30 % jitter, h drawn per particle +-30 %); --stoker runs the wet-bed dam break instead.
 
 Not the library's solver: fixed particles on a periodic line of length 40 (water on [-20, 0), dry on [0, 20): the
 mirrored dam at the seam stays outside [-6, 10], where the errors are taken, until t = 1), dU_i/dt = -sum_j w_j
