@@ -47,12 +47,12 @@ def particle_set(n, jitter, hv, seed, h_factor=1.3):
     return x, np.full(n, dx), h_factor * dx * (1 + hv * rng.uniform(-1, 1, n))
 
 
-def pairs(x, h):
-    """i < j within 2 max(h_i, h_j) (minimum image on the unit period): I, J, x_j - x_i."""
+def pairs(x, h, period=1.0):
+    """i < j within 2 max(h_i, h_j) (minimum image on the period): I, J, x_j - x_i."""
     I, J, X = [], [], []
     for i in range(len(x)):
         d = x - x[i]
-        d -= np.round(d)
+        d -= period * np.round(d / period)
         js = np.nonzero((np.abs(d) < 2.0 * np.maximum(h[i], h)) & (np.arange(len(x)) > i))[0]
         I += [i] * len(js)
         J += list(js)
@@ -60,12 +60,18 @@ def pairs(x, h):
     return np.array(I), np.array(J), np.array(X)
 
 
-def corrected(x, w, h, order):
+def corrected(x, w, h, order, period=1.0, weighted=True, mu=0.0):
+    """The corrected pair gradient over the pairs i < j: (I, J, x_j - x_i, A_ij, the mean-h kernel gradient g_ij,
+    the renormalisation B, the largest row and first-moment residuals). order 0: rows only; 1: rows and first
+    moments. weighted=False: the minimal correction in the w_i w_j-weighted norm, delta A_ij = psi_ij [q_i - q_j +
+    (Q_i + Q_j) x_ji] (plain unknowns, a symmetric system W R(delta A)), instead of psi_ij [w_j q_i - w_i q_j + ...].
+    mu > 0 (order 1): rows and moments in regularised least squares, (K + mu diag K) y = c - G A0, then the rows
+    exactly on top (a rows-only correction of that A)."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as sla
 
     n = len(x)
-    I, J, X = pairs(x, h)
+    I, J, X = pairs(x, h, period)
     r = np.abs(X)
     g = dwdr(r, 0.5 * (h[I] + h[J])) * np.sign(-X)  # d/dx_i W(|x_i - x_j|, mean h)
     m = np.zeros(n)
@@ -74,8 +80,9 @@ def corrected(x, w, h, order):
     B = 1.0 / m  # 1-D renormalisation
     A0 = 0.5 * (B[I] + B[J]) * g
     psi = np.abs(dwdr(r, np.maximum(h[I], h[J])))
-    P = len(I)
-    k = np.arange(P)
+    if not weighted:  # the norm sum_pairs w_i w_j |dA|^2 / psi: dA = psi / (w_i w_j) G^T y
+        psi = psi / (w[I] * w[J])
+    k = np.arange(len(I))
     rows = [I, J]
     vals = [w[J], -w[I]]
     c = np.zeros(2 * n if order == 1 else n)
@@ -83,16 +90,24 @@ def corrected(x, w, h, order):
         rows += [n + I, n + J]
         vals += [w[J] * X, w[I] * X]
         c[n:] = 1.0
-    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.tile(k, len(rows)))), shape=(len(c), P))
-    Psi = sp.diags(psi)
-    K = (G @ Psi @ G.T).tocsc()
-    reg = K + 1e-13 * abs(K.diagonal()).max() * sp.identity(K.shape[0], format="csc")  # the constants' null space
-    rhs = c - G @ A0
-    y = sla.spsolve(reg, rhs)
-    for _ in range(3):
-        y += sla.spsolve(reg, rhs - K @ y)
-    A = A0 + Psi @ (G.T @ y)
-    return I, J, A, float(np.abs(G @ A - c).max() / max(1.0, np.abs(c).max()))
+    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.tile(k, len(rows)))), shape=(len(c), len(I)))
+
+    def solve(G, c, A0, mu):
+        K = (G @ sp.diags(psi) @ G.T).tocsc()
+        if mu > 0:
+            K = K + mu * sp.diags(K.diagonal(), format="csc")
+        reg = K + 1e-13 * abs(K.diagonal()).max() * sp.identity(K.shape[0], format="csc")  # the constants' null space
+        rhs = c - G @ A0
+        y = sla.spsolve(reg, rhs)
+        for _ in range(3):
+            y += sla.spsolve(reg, rhs - K @ y)
+        return A0 + psi * (G.T @ y)
+
+    A = solve(G, c, A0, mu if order == 1 else 0.0)
+    if order == 1 and mu > 0:
+        A = solve(G[:n], c[:n], A, 0.0)
+    res = G @ A - c
+    return I, J, X, A, g, B, float(np.abs(res[:n]).max()), float(np.abs(res[n:]).max()) if order == 1 else 0.0
 
 
 def main():
@@ -113,7 +128,8 @@ def main():
             cells, pts = [], []
             for n in a.n:
                 x, w, h = particle_set(n, jitter, hv, a.seed, a.h_factor)
-                I, J, A, res = corrected(x, w, h, order)
+                I, J, _, A, _, _, res_rows, res_moments = corrected(x, w, h, order)
+                res = max(res_rows, res_moments)
                 fx = f(x)
                 g = np.zeros(n)  # sum_j w_j (f_j - f_i) A_ij (= the conservative sum form once the rows vanish)
                 np.add.at(g, I, w[J] * (fx[J] - fx[I]) * A)

@@ -23,7 +23,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from linear_consistent_1d import dwdr  # noqa: E402
+from linear_consistent_1d import corrected  # noqa: E402
 
 G = 9.81
 L = 40.0
@@ -41,58 +41,14 @@ def line(dx, jitter, hv, hf, seed):
 
 
 def operator(x, w, h, moments, weighted=True, mu=0.0):
-    """Directed pairs (i, j), both ways: I, J, x_ji (minimum image), A_ij (antisymmetric) and the renormalised
-    slope weights S_ij (sum_j S_ij (f_j - f_i) is exact for linear f). weighted=False: the correction in the
-    w_i w_j-weighted norm, delta A_ij = psi_ij [q_i - q_j + (Q_i + Q_j) x_ji] (the form planned for the device,
-    whose system W R(delta A) is symmetric with plain unknowns), instead of psi_ij [w_j q_i - w_i q_j + ...]."""
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as sla
-
-    n = len(x)
-    d = x[None, :] - x[:, None]
-    d -= L * np.round(d / L)
-    rc = 2.0 * np.maximum(h[:, None], h[None, :])
-    I, J = np.nonzero((np.abs(d) < rc) & (np.arange(n)[None, :] > np.arange(n)[:, None]))
-    X = d[I, J]
-    r = np.abs(X)
-    g = dwdr(r, 0.5 * (h[I] + h[J])) * np.sign(-X)
-    m = np.zeros(n)
-    np.add.at(m, I, w[J] * g * X)
-    np.add.at(m, J, w[I] * g * X)
-    B = 1.0 / m
-    A0 = 0.5 * (B[I] + B[J]) * g
-    psi = np.abs(dwdr(r, np.maximum(h[I], h[J])))
-    P, k = len(I), np.arange(len(I))
-    rows, vals = [I, J], [w[J], -w[I]]
-    c = np.zeros(2 * n if moments else n)
-    if moments:
-        rows += [n + I, n + J]
-        vals += [w[J] * X, w[I] * X]
-        c[n:] = 1.0
-    Gm = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.tile(k, len(rows)))), shape=(len(c), P))
-    if not weighted:  # the norm sum_pairs w_i w_j |dA|^2 / psi: dA = psi / (w_i w_j) G^T y
-        psi = psi / (w[I] * w[J])
-    def solve(Gm, c, A0, mu):
-        K = (Gm @ sp.diags(psi) @ Gm.T).tocsc()
-        if mu > 0:  # regularised least squares: (K + mu diag K) y = c - G A0, the constraints met approximately
-            K = K + mu * sp.diags(K.diagonal(), format="csc")
-        reg = K + 1e-13 * abs(K.diagonal()).max() * sp.identity(K.shape[0], format="csc")
-        rhs = c - Gm @ A0
-        y = sla.spsolve(reg, rhs)
-        for _ in range(3):
-            y += sla.spsolve(reg, rhs - K @ y)
-        return A0 + psi * (Gm.T @ y)
-
-    A = solve(Gm, c, A0, mu if moments else 0.0)
-    if moments and mu > 0:  # then the rows exactly (the row-sum correction on top of the regularised one)
-        A = solve(Gm[:n], c[:n], A, 0.0)
-    res = Gm @ A - c
-    # directed pairs both ways
+    """Directed pairs (i, j), both ways: I, J, x_ji (minimum image), A_ij (antisymmetric, from
+    linear_consistent_1d.corrected: rows only, or rows and first moments) and the renormalised slope weights S_ij
+    (sum_j S_ij (f_j - f_i) is exact for linear f); the largest row and moment residuals."""
+    I, J, X, A, g, B, res_rows, res_moments = corrected(x, w, h, 1 if moments else 0, L, weighted, mu)
     II, JJ = np.concatenate([I, J]), np.concatenate([J, I])
     XX, AA = np.concatenate([X, -X]), np.concatenate([A, -A])
-    gg = np.concatenate([g, -g])
-    S = B[II] * gg * w[JJ]  # renormalised strong-form slope weights: s_i = sum_j S_ij (f_j - f_i)
-    return II, JJ, XX, AA, S, float(np.abs(res[:n]).max()), float(np.abs(res[n:]).max()) if moments else 0.0
+    S = B[II] * np.concatenate([g, -g]) * w[JJ]  # renormalised strong-form slope weights
+    return II, JJ, XX, AA, S, res_rows, res_moments
 
 
 def superbee(c, D):
