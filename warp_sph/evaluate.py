@@ -62,7 +62,9 @@ class Evaluator:
     Row-sum corrected operators (``lacome_consistent``): the correction is solved to row_sum_tol (max_i of the
     residual |sum_j w_j A_ij| h_i; default 1e-12 in float64, 1e-5 in float32) within row_sum_maxiter CG iterations,
     else ConvergenceError. Rows of particles whose Shepard sum is below surface_threshold (a truncated support) are
-    left free; default 0 on sets periodic on every axis (every row solved for), else 0.8.
+    left free; default 0 on sets periodic on every axis (every row solved for), else 0.8. Operators with the
+    first-moment correction (``consistent_linear``) solve their moments first, in least squares regularised by
+    moment_mu (default 1e-2; the report's moment_residual says what is left, warp_sph.rowsum).
 
     neighbour_list (default False): the passes iterate a per-particle list of the neighbours, filled once from the
     grid (the set does not move), instead of walking the grid's cells: the same pairs in the same order (results
@@ -80,7 +82,7 @@ class Evaluator:
                  det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised",
                  reorder: bool = True, row_sum_tol: float | None = None, row_sum_maxiter: int = 5000,
                  surface_threshold: float | None = None, surface_lambda: float = 0.0, differentiable: bool = False,
-                 neighbour_list: bool = False):
+                 neighbour_list: bool = False, moment_mu: float = 1e-2):
         if not isinstance(differentiable, (bool, np.bool_)):
             raise InputError(f"differentiable must be True or False, got {differentiable!r}")
         self.differentiable = bool(differentiable)
@@ -139,6 +141,10 @@ class Evaluator:
         self.row_sum_tol = float(row_sum_tol if row_sum_tol is not None else
                                  (1e-12 if self.dtype == "float64" else 1e-5))
         self.row_sum_maxiter = int(row_sum_maxiter)
+        if not float(moment_mu) > 0.0:
+            raise InputError(f"moment_mu must be positive (got {moment_mu!r}): it regularises the first-moment "
+                             f"correction of consistent_linear, whose exact system is singular; default 1e-2")
+        self.moment_mu = float(moment_mu)
         self.surface_threshold = float(surface_threshold if surface_threshold is not None else
                                        (0.0 if all(self.periodic) else 0.8))
         self._rowsum: dict = {}  # flux-pair func -> (solver, report)
@@ -228,7 +234,7 @@ class Evaluator:
             B = self.correction(spec.pair_gradient, use_gh)[0] if spec.needs_correction else self._no_mat
             gh = self.grad_h() if use_gh else self._no_vec
             solver = RowSumSolver(operator, self.kernel, self.dim, self.periodic, self.dtype, self.grid, self.x,
-                                  self.h, self.w, self.surface_threshold, self.reorder)
+                                  self.h, self.w, self.surface_threshold, self.reorder, moment_mu=self.moment_mu)
             report = solver.solve(gh, B, self.row_sum_tol, self.row_sum_maxiter)
             if not report.converged:
                 raise ConvergenceError(

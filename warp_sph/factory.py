@@ -24,7 +24,8 @@ def pair_context(dtype: str):
     (minimum image), r, h_i, h_j, w_j and g_ij (the pair kernel gradient seen from i, pointing from i to j). Filled
     where the pair term reads them: g_ji (seen from j), B_i, B_j (correction matrices), W_ij = W(r, h_ij), w_i, and
     the row-sum correction q_i, q_j with its symmetric pair weight psi_ij = |dW/dr(r, max(h_i, h_j))| (the support of the pair relation) (see
-    :mod:`warp_sph.rowsum`: q makes sum_j w_j flux_pair(p) vanish at every particle)."""
+    :mod:`warp_sph.rowsum`: q makes sum_j w_j flux_pair(p) vanish at every particle), and the first-moment
+    correction matrices Q_i, Q_j (which bring sum_j w_j flux_pair(p) (x_j - x_i)^T to the identity)."""
     T, vec, mat = warp_types(dtype)
 
     @wp.struct
@@ -43,6 +44,8 @@ def pair_context(dtype: str):
         q_i: vec
         q_j: vec
         psi_ij: T
+        Q_i: mat
+        Q_j: mat
 
     return PairContext
 
@@ -96,14 +99,18 @@ def particle_inputs_struct(dtype: str):
         gh: vec
         B: mat
         q: vec
+        Q: mat
 
     return ParticleInputs
 
 
 @functools.cache
-def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: bool = False):
-    """(grad_h, B, q, k) -> ParticleInputs of particle k (grad h, correction matrix, row-sum correction vector): the
-    zero vector and the identity where the variant does not use them (nothing is read then)."""
+def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: bool = False,
+                         needs_Q: bool = False):
+    """(grad_h, B, q, k) -> ParticleInputs of particle k (grad h, correction matrix, row-sum correction vector and
+    first-moment matrix): the zero vector and the identity where the variant does not use them (nothing is read
+    then). With the first-moment correction the q array holds n vectors q_k and then the 3 columns of every Q_k,
+    q[n + 3 k + c] (:func:`warp_sph.rowsum.correction_slots`)."""
     T, vec, mat = warp_types(dtype)
     PI = particle_inputs_struct(dtype)
 
@@ -117,6 +124,9 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
             s.B = B[k]
         if wp.static(needs_q):
             s.q = q[k]
+        if wp.static(needs_Q):
+            m = q.shape[0] // 4 + 3 * k
+            s.Q = wp.matrix_from_cols(q[m], q[m + 1], q[m + 2])
         return s
 
     return particle_inputs
@@ -125,7 +135,7 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
 def inputs_for(spec, dtype: str, with_grad_h: bool = True):
     """The particle_inputs func of one operator (what its pair terms read of each particle)."""
     return particle_inputs_func(dtype, bool(spec.needs_grad_h and with_grad_h), spec.needs_correction,
-                                spec.needs_row_sum)
+                                spec.needs_row_sum, spec.needs_moments)
 
 
 @functools.cache
@@ -143,7 +153,7 @@ def context_func(operator: str, kernel: str, dim: int, dtype: str, with_grad_h: 
     kf = kernel_functions(kernel, dim, dtype)
     reads = spec.reads
     rev, corr, kval, ownw = spec.needs_reverse, spec.needs_correction, "W_ij" in reads, "w_i" in reads
-    rowsum = spec.needs_row_sum
+    rowsum, moments = spec.needs_row_sum, spec.needs_moments
 
     @wp.func
     def context(p: Pair, wi: T, wj: T, ini: PI, inj: PI):
@@ -168,6 +178,9 @@ def context_func(operator: str, kernel: str, dim: int, dtype: str, with_grad_h: 
             c.q_i = ini.q
             c.q_j = inj.q
             c.psi_ij = -kf.dWdr(p.r, wp.max(p.h_i, p.h_j))
+        if wp.static(moments):
+            c.Q_i = ini.Q
+            c.Q_j = inj.Q
         return c
 
     return context

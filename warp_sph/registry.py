@@ -117,7 +117,8 @@ PAIR_GRADIENTS = ("mean_h", "own_h")
 
 #: pair-context fields a pair term may read besides the geometry, and the need each one implies
 CONTEXT_NEEDS = {"g_ji": "reverse", "B_i": "correction", "B_j": "correction", "W_ij": "kernel_value",
-                 "w_i": "own_weight", "q_i": "row_sum_solve", "q_j": "row_sum_solve", "psi_ij": "row_sum_solve"}
+                 "w_i": "own_weight", "q_i": "row_sum_solve", "q_j": "row_sum_solve", "psi_ij": "row_sum_solve",
+                 "Q_i": "moment_solve", "Q_j": "moment_solve"}
 CONTEXT_FIELDS = ("x_ij", "r", "h_i", "h_j", "w_j", "g_ij") + tuple(CONTEXT_NEEDS)
 
 
@@ -150,7 +151,9 @@ class OperatorSpec:
     needs_reverse / needs_correction / needs_row_sum are derived from the attributes the pair terms read (g_ji;
     B_i, B_j; q_i, q_j, psi_ij); give the first two only for a pair term whose source cannot be read, where they are
     required. An operator that reads q is corrected so that its flux pair gradient sums to zero over every
-    particle's neighbours (a row-sum solve, :mod:`warp_sph.rowsum`); it must declare that flux_pair.
+    particle's neighbours (a row-sum solve, :mod:`warp_sph.rowsum`); it must declare that flux_pair. One that also
+    reads the per-particle matrices Q_i, Q_j (needs_moments) has them solved for first, so that its first moments
+    sum_j w_j A_ij (x_j - x_i)^T come to the identity in regularised least squares (the first-moment correction).
 
     closed_sets_only names declared properties that hold only where every particle's support is complete (periodic
     sets, or walls that complete it): at a free surface no operator can be both conservative and exact for
@@ -171,7 +174,8 @@ class OperatorSpec:
     flux_pair: object = None
     reference: str = ""
     closed_sets_only: tuple = ()
-    needs_row_sum: bool = False  # derived: the pair terms read q_i, q_j or psi_ij
+    needs_row_sum: bool = False  # derived: the pair terms read q_i, q_j, psi_ij (or Q_i, Q_j)
+    needs_moments: bool = False  # derived: the pair terms read Q_i, Q_j (the first-moment correction)
     #: context fields the pair terms read (derived)
     reads: frozenset = field(default=frozenset(), compare=False)
     extra: dict = field(default_factory=dict, compare=False)
@@ -212,7 +216,8 @@ class OperatorSpec:
                                  f"(it is derived from the source)")
             object.__setattr__(self, k, v)
         object.__setattr__(self, "reads", frozenset(reads))
-        object.__setattr__(self, "needs_row_sum", bool(reads & {"q_i", "q_j", "psi_ij"}))
+        object.__setattr__(self, "needs_moments", bool(reads & {"Q_i", "Q_j"}))
+        object.__setattr__(self, "needs_row_sum", bool(reads & {"q_i", "q_j", "psi_ij"}) or self.needs_moments)
         if self.needs_row_sum and self.flux_pair is None:
             raise InputError(f"operator {self.name!r} reads the row-sum correction q but declares no flux_pair: the "
                              f"correction is solved for its flux pair gradient, so declare it")
@@ -224,7 +229,7 @@ class OperatorSpec:
     def properties(self) -> dict:
         """The declared properties as a plain dict (for tables and JSON)."""
         keep = ("exact_constant", "exact_linear", "conservative", "adjoint", "needs_grad_h", "needs_correction",
-                "needs_row_sum", "pair_gradient", "closed_sets_only")
+                "needs_row_sum", "needs_moments", "pair_gradient", "closed_sets_only")
         props = {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
         props["flux_pair"] = self.flux_pair is not None
         return props

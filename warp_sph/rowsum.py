@@ -19,16 +19,36 @@ matrix-vector product is a gather pass, every dot product a device reduction in 
 inside the iterations (a scheme can replay them in a captured step). Particles with a truncated support (a free
 surface: Shepard sum sum_j w_j W(r_ij, h_i) below ``surface_threshold``) keep q = 0 and their row residual — no
 operator can be both conservative and exact for constants there without boundary terms (docs/theory.md §2.7).
+
+An operator whose pair terms also read ``p.Q_i``, ``p.Q_j`` (the first-moment correction, docs/theory.md §2.7)
+has the flux pair gradient
+
+    A_ij = A0_ij + psi_ij [q_i - q_j + (Q_i + Q_j) x_ji],        x_ji = x_j - x_i,
+
+still antisymmetric for any q and 3x3 matrices Q, and the aim is also sum_j w_j A_ij x_ji^T = I (the identity on
+the set's dimensions): with zero rows, the weak form sum_j w_j (f_i + f_j) A_ij is then exact for linear fields.
+The exact system is singular and, on irregular sets with h ~ 1.3 dx, slightly infeasible (dependent constraints),
+so it is solved in two stages (the smallest correction in the pair norm sum w_i w_j |dA_ij|^2 / psi_ij):
+
+1. rows and moments in regularised least squares: (K + mu D) y = -W R(y) - mu D y over y = (q, Q), K = W G Psi G^T W
+   the symmetric positive-semi-definite matrix of both constraint sets, D its diagonal, R the constraint residual
+   (rows, moments - I); the same Jacobi-preconditioned CG on 4 vectors per particle (q and the three columns of
+   Q: the correction array holds n vectors q, then 3 n columns, see :func:`correction_slots`);
+2. the rows exactly on top: the row-sum solve above with Q held fixed (its q adds to stage 1's).
+
+mu (default 1e-2) bounds the correction where constraints conflict; moments that can be met are met to about mu
+times their initial error per solve.
 """
 
 import functools
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import warp as wp
 
-from .errors import ConvergenceError
+from .errors import ConvergenceError, InputError
 from .factory import context_func, inputs_for, particle_inputs_struct
 from .gather import gather_kernel, pair_geometry
 from .kernels import kernel_functions
@@ -323,10 +343,206 @@ def cg_kernels(dtype: str):
     return dot_partial, dot_finish, start, advance, direction, shift, stop_level, apply
 
 
+
+def correction_slots(spec) -> int:
+    """Vectors per particle in an operator's correction array: 1 (q) or 4 (q and the columns of Q)."""
+    return 4 if spec.needs_moments else 1
+
+
+@functools.cache
+def moment_args(dtype: str):
+    T, vec, mat = warp_types(dtype)
+
+    @wp.struct
+    class MomentArgs:
+        w: wp.array(dtype=T)
+        h: wp.array(dtype=T)
+        grad_h: wp.array(dtype=vec)
+        B: wp.array(dtype=mat)
+        q: wp.array(dtype=vec)  # the current correction: n vectors q, then the 3 n columns of Q
+        n: int
+        rows: int
+        surface_threshold: T
+        mu: T  # the regularisation (0: the plain residual, what moment_residual reads)
+        rhs: wp.array(dtype=vec)  # 4 n: -W R(y) - mu D y on solved rows, 0 on free rows
+        diag: wp.array(dtype=T)  # 4 n: (1 + mu) D (1 where D vanishes and on free rows)
+        mask: wp.array(dtype=wp.int32)
+
+    return MomentArgs
+
+
+@wp.func
+def _columns(x: wp.array(dtype=Any), base: int):
+    # the matrix whose columns are x[base], x[base + 1], x[base + 2] (a Q of the correction array)
+    return wp.matrix_from_cols(x[base], x[base + 1], x[base + 2])
+
+
+@functools.cache
+def moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+    """Stage 1's system at the current (q, Q): per particle the row sum b_i = sum_j w_j A_ij, the first moments
+    M_i = sum_j w_j A_ij x_ji^T, the diagonal of K (w_i sum_j w_j psi_ij for q, w_i sum_j w_j psi_ij x_ji,c^2 for
+    column c of Q) and the Shepard test; writes rhs = -w_i (b_i, M_i - I) - mu D y and diag = (1 + mu) D."""
+    spec = operator_info(operator)
+    T, vec, mat = warp_types(dtype)
+    context = context_func(operator, kernel, dim, dtype)
+    inputs = inputs_for(spec, dtype)
+    kf = kernel_functions(kernel, dim, dtype)
+    flux = spec.flux_pair
+    Args = moment_args(dtype)
+    D = int(dim)
+
+    @wp.struct
+    class Acc:
+        inputs: particle_inputs_struct(dtype)
+        b: vec
+        M: mat
+        d: T
+        e: vec
+        shepard: T
+
+    @wp.func
+    def init(a: Args, i: int):
+        s = Acc()
+        s.inputs = inputs(a.grad_h, a.B, a.q, i)
+        s.shepard = a.w[i] * kf.W(T(0.0), a.h[i])
+        return s
+
+    @wp.func
+    def pair(a: Args, p: pair_geometry(dtype), s: Acc):
+        wj = a.w[p.j]
+        c = context(p, a.w[p.i], wj, s.inputs, inputs(a.grad_h, a.B, a.q, p.j))
+        A = flux(c)
+        xji = -p.x_ij
+        s.b = s.b + wj * A
+        s.M = s.M + wj * wp.outer(A, xji)
+        s.d = s.d + wj * c.psi_ij
+        s.e = s.e + (wj * c.psi_ij) * wp.cw_mul(xji, xji)
+        s.shepard = s.shepard + wj * kf.W(p.r, p.h_i)
+        return s
+
+    @wp.func
+    def finish(a: Args, i: int, s: Acc):
+        wi = a.w[i]
+        base = a.n + 3 * i
+        if i < a.rows and s.shepard >= a.surface_threshold and s.d > T(0.0):
+            dq = wi * s.d
+            a.rhs[i] = -wi * s.b - (a.mu * dq) * s.inputs.q
+            a.diag[i] = (T(1.0) + a.mu) * dq
+            R = wp.transpose(s.M)  # row c: column c of the moments
+            Qt = wp.transpose(s.inputs.Q)
+            for c in range(3):
+                dc = wi * s.e[c]
+                if dc > T(0.0):
+                    target = vec()
+                    if c < wp.static(D):
+                        target[c] = T(1.0)
+                    a.rhs[base + c] = -wi * (R[c] - target) - (a.mu * dc) * Qt[c]
+                    a.diag[base + c] = (T(1.0) + a.mu) * dc
+                else:
+                    a.rhs[base + c] = vec()
+                    a.diag[base + c] = T(1.0)
+            a.mask[i] = 1
+        else:
+            a.rhs[i] = vec()
+            a.diag[i] = T(1.0)
+            for c in range(3):
+                a.rhs[base + c] = vec()
+                a.diag[base + c] = T(1.0)
+            a.mask[i] = 0
+
+    return gather_kernel(f"moment_system_{operator}", dtype, periodic, ordered, Args, init, pair, finish)
+
+
+@functools.cache
+def moment_matvec_args(dtype: str):
+    T, vec, _ = warp_types(dtype)
+
+    @wp.struct
+    class MomentMatvecArgs:
+        w: wp.array(dtype=T)
+        mask: wp.array(dtype=wp.int32)
+        x: wp.array(dtype=vec)  # 4 n
+        out: wp.array(dtype=vec)  # 4 n
+        diag: wp.array(dtype=T)  # (1 + mu) D
+        mu_frac: T  # mu / (1 + mu): the regularisation term is mu_frac diag x
+        n: int
+        rows: int
+        mother: wp.array(dtype=wp.int32)
+        reflect: int
+
+    return MomentMatvecArgs
+
+
+@functools.cache
+def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+    """out = (K + mu D) x over the (q, Q) unknowns: with dA_ij = psi_ij [x_i - x_j + (X_i + X_j) x_ji], the rows
+    w_i sum_j w_j dA_ij and the moments w_i sum_j w_j dA_ij x_ji^T (column by column) on solved rows, x on free
+    rows. Free neighbours' unknowns are 0; a ghost j >= rows with reflect takes its mother's, mirrored (q: first
+    component flipped; Q: S Q S with S = diag(-1, 1, 1)), as the row-sum matvec does."""
+    T, vec, mat = warp_types(dtype)
+    kf = kernel_functions(kernel, dim, dtype)
+    Args = moment_matvec_args(dtype)
+
+    @wp.struct
+    class Acc:
+        xi: vec
+        Xi: mat
+        s: vec
+        M: mat
+
+    @wp.func
+    def init(a: Args, i: int):
+        s = Acc()
+        s.xi = a.x[i]
+        s.Xi = _columns(a.x, a.n + 3 * i)
+        return s
+
+    @wp.func
+    def pair(a: Args, p: pair_geometry(dtype), s: Acc):
+        psi = -kf.dWdr(p.r, wp.max(p.h_i, p.h_j))
+        xj = vec()
+        Xj = mat()
+        if p.j >= a.rows:
+            if a.reflect != 0:
+                m = a.mother[p.j - a.rows]
+                if a.mask[m] != 0:
+                    xm = a.x[m]
+                    xj = vec(-xm[0], xm[1], xm[2])
+                    S = wp.diag(vec(T(-1.0), T(1.0), T(1.0)))
+                    Xj = S * _columns(a.x, a.n + 3 * m) * S
+        elif a.mask[p.j] != 0:
+            xj = a.x[p.j]
+            Xj = _columns(a.x, a.n + 3 * p.j)
+        xji = -p.x_ij
+        dA = psi * (s.xi - xj + (s.Xi + Xj) * xji)
+        wj = a.w[p.j]
+        s.s = s.s + wj * dA
+        s.M = s.M + wj * wp.outer(dA, xji)
+        return s
+
+    @wp.func
+    def finish(a: Args, i: int, s: Acc):
+        base = a.n + 3 * i
+        if a.mask[i] != 0:
+            wi = a.w[i]
+            a.out[i] = wi * s.s + (a.mu_frac * a.diag[i]) * s.xi
+            R = wp.transpose(s.M)
+            for c in range(3):
+                a.out[base + c] = wi * R[c] + (a.mu_frac * a.diag[base + c]) * a.x[base + c]
+        else:
+            a.out[i] = s.xi
+            for c in range(3):
+                a.out[base + c] = a.x[base + c]
+
+    return gather_kernel("moment_matvec", dtype, periodic, ordered, Args, init, pair, finish)
+
+
 @dataclass
 class SolveReport:
     """What a row-sum solve did: iterations, the final residual max_i |sum_j w_j A_ij| h_i over the solved rows,
-    the rows solved for and left free (truncated supports), the seconds it took."""
+    the rows solved for and left free (truncated supports), the seconds it took; with the first-moment correction
+    also stage 1's iterations and the first-moment error after both stages, max and RMS over the solved rows of
+    |sum_j w_j A_ij x_ji^T - I| (Frobenius norm; dimensionless)."""
 
     iterations: int
     residual: float
@@ -334,23 +550,31 @@ class SolveReport:
     free_rows: int
     seconds: float
     converged: bool
+    moment_iterations: int = 0
+    moment_residual: float = 0.0
+    moment_rms: float = 0.0
 
 
 class RowSumSolver:
     """The row-sum correction q of one operator on one particle set (grid, positions x, smoothing lengths h, weights
     w). Rows i >= rows are left free; mirror_of (an int array: ghost k = rows + g mirrors particle mirror_of[g])
     couples them as odd mirror images in the system, so a scheme with mirror ghosts solves the coupled problem
-    (and mirrors q into the ghosts after each apply). ``prepare(grad_h, B)`` assembles the system of the current geometry and q, ``iterate(k)`` runs k CG
-    iterations on the device, ``apply()`` adds the change to q (all device work, for a scheme's step);
-    ``solve(...)`` repeats them to a tolerance with host checks; ``residual()`` reads the row residual."""
+    (and mirrors q into the ghosts after each apply). ``prepare(grad_h, B)`` assembles the system of the current
+    geometry and q, ``iterate(k)`` runs k CG iterations on the device, ``apply()`` adds the change to q (all device
+    work, for a scheme's step); ``solve(...)`` repeats them to a tolerance with host checks; ``residual()`` reads the
+    row residual. An operator with the first-moment correction (needs_moments) gets stage 1 first, in ``solve``,
+    ``step`` and ``update`` (``moment_mu``: its regularisation); ``q`` then holds the q vectors and the columns of Q."""
 
     def __init__(self, operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, grid, x, h, w,
-                 surface_threshold: float = 0.0, ordered: bool = False, rows: int | None = None, mirror_of=None):
+                 surface_threshold: float = 0.0, ordered: bool = False, rows: int | None = None, mirror_of=None,
+                 moment_mu: float = 1e-2):
         self.operator, self.dtype, self.grid, self.x, self.h, self.w = operator, dtype, grid, x, h, w
         self.n = n = grid.n
         self.device = grid.device
         T, vec, mat = warp_types(dtype)
         self.T = T
+        spec = operator_info(operator)
+        self.moments = spec.needs_moments
         self.rowk = row_sum_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
         self.mvk = matvec_kernel(kernel, dim, tuple(periodic), dtype, ordered)
         (self.dot_partial, self.dot_finish, self.start_k, self.advance_k, self.direction_k, self.shift_k,
@@ -358,8 +582,9 @@ class RowSumSolver:
         # iterations stop where r.z falls below stop_rel times its value for q = 0 (norm 1e-14 / 3e-6 of it)
         self.stop_rel = 1e-28 if dtype == "float64" else 1e-11
         self._reference = False
-        z = lambda: wp.zeros(n, dtype=vec, device=self.device)  # noqa: E731
-        self.q, self.dq, self.r, self.z, self.p, self.Mp, self.rhs = z(), z(), z(), z(), z(), z(), z()
+        z = lambda m=n: wp.zeros(m, dtype=vec, device=self.device)  # noqa: E731
+        self.q = z(correction_slots(spec) * n)
+        self.dq, self.r, self.z, self.p, self.Mp, self.rhs = z(), z(), z(), z(), z(), z()
         self.diag = wp.ones(n, dtype=T, device=self.device)
         self.mask = wp.zeros(n, dtype=wp.int32, device=self.device)
         self.scalars = wp.zeros(4, dtype=wp.float64, device=self.device)  # r.z, p.Mp, new r.z, stopping level
@@ -376,15 +601,53 @@ class RowSumSolver:
         m.w, m.mask, m.x, m.out, m.rows = w, self.mask, self.p, self.Mp, self.rows
         m.reflect = int(mirror_of is not None)
         m.mother = mirror_of if mirror_of is not None else wp.zeros(1, dtype=wp.int32, device=self.device)
+        self.moment_mu = float(moment_mu)
+        if self.moments:  # stage 1: 4 vectors per particle (q and the columns of Q)
+            if not self.moment_mu > 0.0:
+                raise InputError(f"{operator}: moment_mu must be positive (got {moment_mu!r}): the exact first-moment "
+                                 f"system is singular and, on irregular sets, infeasible; 1e-2 is the default")
+            N = self.N = 4 * n
+            self.mk = moment_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
+            self.mmvk = moment_matvec_kernel(kernel, dim, tuple(periodic), dtype, ordered)
+            self.m_dq, self.m_r, self.m_z, self.m_p, self.m_Mp, self.m_rhs = (z(N) for _ in range(6))
+            self.m_diag = wp.ones(N, dtype=T, device=self.device)
+            self.m_scalars = wp.zeros(4, dtype=wp.float64, device=self.device)
+            self.m_nb = blocks(N)
+            self.m_partials = wp.zeros(self.m_nb, dtype=wp.float64, device=self.device)
+            self.m_stop_rel = 1e-24 if dtype == "float64" else 1e-10
+            self._m_reference = False
+            ma = self.m_args = moment_args(dtype)()
+            ma.w, ma.h, ma.q, ma.n, ma.rows = w, h, self.q, n, self.rows
+            ma.surface_threshold, ma.mu = T(surface_threshold), T(self.moment_mu)
+            ma.rhs, ma.diag, ma.mask = self.m_rhs, self.m_diag, self.mask
+            mm = self.m_mv_args = moment_matvec_args(dtype)()
+            mm.w, mm.mask, mm.x, mm.out, mm.diag = w, self.mask, self.m_p, self.m_Mp, self.m_diag
+            mm.mu_frac, mm.n, mm.rows = T(self.moment_mu / (1.0 + self.moment_mu)), n, self.rows
+            mm.mother, mm.reflect = m.mother, m.reflect
 
     @property
     def kernels(self) -> list:
-        return [self.rowk, self.mvk, self.dot_partial, self.dot_finish, self.start_k, self.advance_k,
-                self.direction_k, self.shift_k, self.stop_k, self.apply_k]
+        ks = [self.rowk, self.mvk, self.dot_partial, self.dot_finish, self.start_k, self.advance_k,
+              self.direction_k, self.shift_k, self.stop_k, self.apply_k]
+        return ks + ([self.mk, self.mmvk] if self.moments else [])
 
-    def _dot(self, a, b, slot: int) -> None:
-        wp.launch(self.dot_partial, dim=self.nb, inputs=[a, b, self.n, self.partials], device=self.device)
-        wp.launch(self.dot_finish, dim=1, inputs=[self.partials, self.nb, self.scalars, slot], device=self.device)
+    def _dot(self, a, b, slot: int, count=None, partials=None, scalars=None) -> None:
+        count = self.n if count is None else count
+        partials = self.partials if partials is None else partials
+        scalars = self.scalars if scalars is None else scalars
+        nb = partials.shape[0]
+        wp.launch(self.dot_partial, dim=nb, inputs=[a, b, count, partials], device=self.device)
+        wp.launch(self.dot_finish, dim=1, inputs=[partials, nb, scalars, slot], device=self.device)
+
+    def _cg(self, iterations: int, matvec, count, partials, scalars, p, Mp, diag, x, r, z) -> None:
+        """k Jacobi-preconditioned CG iterations (device work only): matvec() writes Mp = M p."""
+        for _ in range(int(iterations)):
+            matvec()
+            self._dot(p, Mp, 1, count, partials, scalars)
+            wp.launch(self.advance_k, dim=count, inputs=[scalars, p, Mp, diag, x, r, z], device=self.device)
+            self._dot(r, z, 2, count, partials, scalars)
+            wp.launch(self.direction_k, dim=count, inputs=[scalars, z, p], device=self.device)
+            wp.launch(self.shift_k, dim=1, inputs=[scalars], device=self.device)
 
     def prepare(self, grad_h, B) -> None:
         """The system of the current geometry (neighbours already built) and the current q: rhs = -W rho(q)."""
@@ -400,19 +663,66 @@ class RowSumSolver:
 
     def iterate(self, iterations: int) -> None:
         """k Jacobi-preconditioned CG iterations on the change dq (device work only)."""
-        d, n = self.device, self.n
-        for _ in range(int(iterations)):
-            self.mvk.launch(self.grid, self.x, self.h, self.mv_args)
-            self._dot(self.p, self.Mp, 1)
-            wp.launch(self.advance_k, dim=n, inputs=[self.scalars, self.p, self.Mp, self.diag, self.dq, self.r,
-                                                      self.z], device=d)
-            self._dot(self.r, self.z, 2)
-            wp.launch(self.direction_k, dim=n, inputs=[self.scalars, self.z, self.p], device=d)
-            wp.launch(self.shift_k, dim=1, inputs=[self.scalars], device=d)
+        self._cg(iterations, lambda: self.mvk.launch(self.grid, self.x, self.h, self.mv_args), self.n,
+                 self.partials, self.scalars, self.p, self.Mp, self.diag, self.dq, self.r, self.z)
 
     def apply(self) -> None:
         """q <- q + dq."""
         wp.launch(self.apply_k, dim=self.n, inputs=[self.dq, self.q], device=self.device)
+
+    # stage 1 of the first-moment correction: the same three steps on the (q, Q) unknowns
+
+    def prepare_moments(self, grad_h, B) -> None:
+        """Stage 1's regularised system at the current (q, Q)."""
+        a, d = self.m_args, self.device
+        a.grad_h, a.B = grad_h, B
+        self.mk.launch(self.grid, self.x, self.h, a)
+        wp.launch(self.start_k, dim=self.N, inputs=[self.m_rhs, self.m_diag, self.m_dq, self.m_r, self.m_z,
+                                                    self.m_p], device=d)
+        self._dot(self.m_r, self.m_z, 0, self.N, self.m_partials, self.m_scalars)
+        if not self._m_reference:
+            wp.launch(self.stop_k, dim=1, inputs=[self.m_scalars, wp.float64(self.m_stop_rel)], device=d)
+            self._m_reference = True
+
+    def iterate_moments(self, iterations: int) -> None:
+        self._cg(iterations, lambda: self.mmvk.launch(self.grid, self.x, self.h, self.m_mv_args), self.N,
+                 self.m_partials, self.m_scalars, self.m_p, self.m_Mp, self.m_diag, self.m_dq, self.m_r, self.m_z)
+
+    def apply_moments(self) -> None:
+        """(q, Q) <- (q, Q) + stage 1's change."""
+        wp.launch(self.apply_k, dim=self.N, inputs=[self.m_dq, self.q], device=self.device)
+
+    def moment_residual(self, grad_h, B) -> tuple:
+        """(max, RMS) over the solved rows of |sum_j w_j A_ij x_ji^T - I| (Frobenius) at the current (q, Q): reads
+        the plain residual of stage 1's system (one pass)."""
+        a = self.m_args
+        a.grad_h, a.B, a.mu = grad_h, B, self.T(0.0)
+        try:
+            self.mk.launch(self.grid, self.x, self.h, a)
+        finally:
+            a.mu = self.T(self.moment_mu)
+        mask = self.mask.numpy() != 0
+        if not mask.any():
+            return 0.0, 0.0
+        R = self.m_rhs.numpy()[self.n:].astype(np.float64).reshape(self.n, 3, 3)[mask]
+        err = np.sqrt(np.sum(R * R, axis=(1, 2))) / self.w.numpy()[mask].astype(np.float64)
+        return float(err.max()), float(np.sqrt(np.mean(err * err)))
+
+    def _solve_moments(self, grad_h, B, maxiter: int, check_every: int, after_apply) -> int:
+        """Stage 1 to its stopping level (r.z down by m_stop_rel from the cold start); returns the iterations."""
+        self.prepare_moments(grad_h, B)
+        it = 0
+        while it < maxiter:
+            sc = self.m_scalars.numpy()
+            if sc[0] <= sc[3]:
+                break
+            k = min(check_every, maxiter - it)
+            self.iterate_moments(k)
+            it += k
+        self.apply_moments()
+        if after_apply is not None:
+            after_apply()
+        return it
 
     def check(self, clock, failures, n: int) -> None:
         """Record a failure for every particle below n whose row residual exceeds tol after the last solve (device
@@ -434,8 +744,10 @@ class RowSumSolver:
     def solve(self, grad_h, B, tol: float, maxiter: int, check_every: int = 10, after_apply=None) -> SolveReport:
         """Iterate to max_i |rho_i| h_i <= tol: cycles of prepare (the true residual of the current q), CG
         iterations checked every check_every on the host, apply; after_apply() (e.g. mirroring ghosts) runs after
-        each cycle. Converged when a fresh prepare finds the residual below tol."""
+        each cycle. Converged when a fresh prepare finds the residual below tol. With the first-moment correction,
+        stage 1 runs first (to its own stopping level, at most maxiter iterations)."""
         t0 = time.perf_counter()
+        mit = self._solve_moments(grad_h, B, maxiter, check_every, after_apply) if self.moments else 0
         it = 0
         while True:
             self.prepare(grad_h, B)
@@ -451,10 +763,25 @@ class RowSumSolver:
             if after_apply is not None:
                 after_apply()
         mask = self.mask.numpy()
+        mres = self.moment_residual(grad_h, B) if self.moments else (0.0, 0.0)
         wp.synchronize_device(self.device)
         return SolveReport(it, res, int(mask.sum()), int(self.n - mask.sum()), time.perf_counter() - t0,
-                           res <= tol)
+                           res <= tol, mit, *mres)
 
+    def update(self, grad_h, B, iterations: int, after_apply=None) -> None:
+        """Warm-started device iterations from the last correction (a moving set's right-hand side): stage 1 (if
+        any) then the rows, `iterations` CG iterations each; after_apply() after each stage."""
+        if self.moments:
+            self.prepare_moments(grad_h, B)
+            self.iterate_moments(iterations)
+            self.apply_moments()
+            if after_apply is not None:
+                after_apply()
+        self.prepare(grad_h, B)
+        self.iterate(iterations)
+        self.apply()
+        if after_apply is not None:
+            after_apply()
 
     def step(self, grad_h, B, iterations: int, start_tol: float = 1e-10, start_maxiter: int = 10000):
         """The correction of one right-hand side of a moving-particle scheme: the first call (at set-up, on the
@@ -468,9 +795,7 @@ class RowSumSolver:
                     f"{self.report.residual:.3g} after {self.report.iterations} iterations); check the set for "
                     f"isolated particles")
             return
-        self.prepare(grad_h, B)
-        self.iterate(iterations)
-        self.apply()
+        self.update(grad_h, B, iterations)
 
     def adjoint_solve(self, g, tol: float = None, maxiter: int = 5000, check_every: int = 10):
         """The adjoint of the solve: lambda with M lambda = g on the solved rows (lambda = 0 on free rows), M the
@@ -479,7 +804,10 @@ class RowSumSolver:
         periodic on every axis M is singular (constants); g is orthogonal to them (the operator reads q only
         through q_i - q_j) and so is what the solution is used for, so CG's solution serves. Returns
         (lambda, SolveReport) with the residual |r| / |g| (tol: relative, default 1e-12 in float64, 1e-5 in
-        float32)."""
+        float32). Not for the first-moment correction (its two regularised stages have no such adjoint here)."""
+        if self.moments:
+            raise InputError(f"{self.operator}: differentiation through the first-moment correction is not "
+                             f"implemented (its two regularised stages); differentiate lacome_consistent instead")
         t0 = time.perf_counter()
         d, n = self.device, self.n
         T, vec, _ = warp_types(self.dtype)
@@ -489,32 +817,23 @@ class RowSumSolver:
         wp.launch(mask_kernel(self.dtype), dim=n, inputs=[g, self.mask, rhs], device=d)
         s = wp.zeros(4, dtype=wp.float64, device=d)
         partials = wp.zeros(self.nb, dtype=wp.float64, device=d)
-
-        def dot(a, b, slot):
-            wp.launch(self.dot_partial, dim=self.nb, inputs=[a, b, n, partials], device=d)
-            wp.launch(self.dot_finish, dim=1, inputs=[partials, self.nb, s, slot], device=d)
-
         m = matvec_args(self.dtype)()
         m.w, m.mask, m.x, m.out, m.rows = self.w, self.mask, p, Mp, self.rows
         m.reflect, m.mother = self.mv_args.reflect, self.mv_args.mother
         wp.launch(self.start_k, dim=n, inputs=[rhs, self.diag, lam, r, zz, p], device=d)
-        dot(r, r, 1)
+        self._dot(r, r, 1, n, partials, s)
         g2 = float(s.numpy()[1])
         if g2 == 0.0:
             return lam, SolveReport(0, 0.0, int(self.mask.numpy().sum()), int(n - self.mask.numpy().sum()),
                                     time.perf_counter() - t0, True)
-        dot(r, zz, 0)
+        self._dot(r, zz, 0, n, partials, s)
         wp.launch(self.stop_k, dim=1, inputs=[s, wp.float64(self.stop_rel)], device=d)
         it, res = 0, 1.0
         while it < maxiter:
-            for _ in range(min(check_every, maxiter - it)):
-                self.mvk.launch(self.grid, self.x, self.h, m)
-                dot(p, Mp, 1)
-                wp.launch(self.advance_k, dim=n, inputs=[s, p, Mp, self.diag, lam, r, zz], device=d)
-                dot(r, zz, 2)
-                wp.launch(self.direction_k, dim=n, inputs=[s, zz, p], device=d)
-                wp.launch(self.shift_k, dim=1, inputs=[s], device=d)
-                it += 1
+            k = min(check_every, maxiter - it)
+            self._cg(k, lambda: self.mvk.launch(self.grid, self.x, self.h, m), n, partials, s, p, Mp, self.diag,
+                     lam, r, zz)
+            it += k
             rn = r.numpy().astype(np.float64)
             res = float(np.sqrt(np.sum(rn * rn) / g2))
             sc = s.numpy()

@@ -75,6 +75,9 @@ SCHEME = SchemeSpec(
                                   "moving ones the residual above which the run fails (0: 1e-4)", float, low=0.0),
         "row_sum_iterations": Param(20, "row-sum corrected flux operators on moving particles: warm-started CG "
                                         "iterations per right-hand side", int, low=1),
+        "moment_mu": Param(1e-2, "first-moment corrected flux operators (consistent_linear): the regularisation of "
+                                 "the moment solve (smaller: moments closer to exact, more iterations)", float,
+                           gt=0.0),
         "row_sum_surface": Param(0.8, "row-sum corrected flux operators: rows whose Shepard sum is below this (a dry "
                                       "edge) are left free", float, gt=0.0, lt=1.0),
     },

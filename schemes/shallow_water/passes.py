@@ -186,7 +186,9 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
 @functools.cache
 def ghost_mirror_kernel(dtype: str):
     """Ghosts as mirror images of their mothers for what an operator reads besides grad h: the correction matrix
-    (1-D: a scalar, unchanged by the mirror) and the row-sum correction vector (its x component flips)."""
+    (1-D: a scalar, unchanged by the mirror), the row-sum correction vector (its x component flips) and, with the
+    first-moment correction (with_q = 2: the array holds n vectors q, then the columns of each Q), the matrix
+    S Q S, S = diag(-1, 1, 1) (in 1-D Q_xx is unchanged)."""
     T, vec, mat = warp_types(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -199,6 +201,13 @@ def ghost_mirror_kernel(dtype: str):
         if with_q != 0:
             qm = q[m]
             q[nf + g] = vec(-qm[0], qm[1], qm[2])
+        if with_q == 2:
+            n = q.shape[0] // 4
+            c0 = q[n + 3 * m]
+            q[n + 3 * (nf + g)] = vec(c0[0], -c0[1], -c0[2])
+            for c in range(1, 3):
+                col = q[n + 3 * m + c]
+                q[n + 3 * (nf + g) + c] = vec(-col[0], col[1], col[2])
 
     return ghost_mirror
 

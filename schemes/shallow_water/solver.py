@@ -204,7 +204,8 @@ class ShallowWaterSolver(Solver):
         if self.spec.needs_row_sum:  # fluid rows solved for where the support is complete; ghosts mirror mothers
             self.rowsum = RowSumSolver(self.spec.name, self.kname, 1, (self.setup.periodic,), self.dtype, self.grid,
                                        self.x, self.h, self.w, surface_threshold=float(self.params["row_sum_surface"]),
-                                       rows=self.nf, mirror_of=self.mother if self.ng else None)
+                                       rows=self.nf, mirror_of=self.mother if self.ng else None,
+                                       moment_mu=float(self.params["moment_mu"]))
             given = float(self.params["row_sum_tol"])
             self.row_sum_tol = given or ROW_SUM_TOL[self.dtype]
             # moving particles: a fixed number of warm-started iterations per right-hand side, checked against
@@ -280,8 +281,9 @@ class ShallowWaterSolver(Solver):
     def _mirror(self, with_q: bool) -> None:
         if self.ng:
             q = self.rowsum.q if self.rowsum is not None else self.no_vec
+            with_q = (2 if self.spec.needs_moments else 1) if with_q else 0
             wp.launch(self.ghost_mirror, dim=self.ng, inputs=[self.nf, self.mother, self.B_op, q,
-                                                              int(self.corr_op is not None), int(with_q)],
+                                                              int(self.corr_op is not None), with_q],
                       device=self.device)
 
     def _row_sum(self) -> None:
@@ -289,10 +291,7 @@ class ShallowWaterSolver(Solver):
         number of warm-started device iterations on moving ones (checked by the health kernel)."""
         rs = self.rowsum
         if self.lagrangian and self.row_sum_report is not None:  # warm-started from the last right-hand side
-            rs.prepare(self.grad_h, self.B_op)
-            rs.iterate(self.row_sum_iterations)
-            rs.apply()
-            self._mirror(with_q=True)
+            rs.update(self.grad_h, self.B_op, self.row_sum_iterations, after_apply=lambda: self._mirror(with_q=True))
             return
         rep = rs.solve(self.grad_h, self.B_op, self.row_sum_tol, self.row_sum_maxiter,
                        after_apply=lambda: self._mirror(with_q=True))
