@@ -14,7 +14,8 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from validation_tables import main  # noqa: E402
 
-FLUXES = {n: n for n in ("conservative", "renormalised_conservative", "lacome", "lacome_consistent")}
+FLUXES = {n: n for n in ("conservative", "renormalised_conservative", "lacome", "lacome_consistent",
+                        "consistent_linear")}
 JIT = dict(jitter=0.3, h_variation=0.3, order=2)
 DAM = (0.05, 0.025, 0.0125)
 BUMP = (0.1, 0.05, 0.025)
