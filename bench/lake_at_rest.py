@@ -14,7 +14,7 @@ import argparse
 import json
 import time
 
-FLUXES = ["conservative", "renormalised_conservative", "lacome", "lacome_consistent"]
+FLUXES = ["conservative", "renormalised_conservative", "lacome", "lacome_consistent", "consistent_linear"]
 SETS = {"lattice": dict(jitter=0.0, h_variation=0.0), "jittered": dict(jitter=0.45, h_variation=0.3)}
 BUMPS = {"immersed": dict(H0=2.0), "emerged": dict(H0=0.15)}
 

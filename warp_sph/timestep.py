@@ -34,13 +34,14 @@ def clock_kernels(dtype: str, reduce: str):
 
     @wp.kernel(enable_backward=False, module="unique")
     def partial(values: wp.array(dtype=T), n: int, out: wp.array(dtype=T)):
+        # thread b of nb reduces values b, b + nb, b + 2 nb, ... (neighbouring threads read neighbouring values:
+        # coalesced); max and min do not depend on the order, so any split gives the same bits
         b = wp.tid()
-        start = b * BLOCK
-        end = wp.min(start + BLOCK, n)
+        nb = out.shape[0]
         m = T(0.0)
         if wp.static(not use_max):
             m = T(1.0e30)
-        for k in range(start, end):
+        for k in range(b, n, nb):
             if wp.static(use_max):
                 m = wp.max(m, values[k])
             else:
@@ -94,8 +95,14 @@ class DeviceClock:
         self.clock = wp.zeros(3, dtype=self.T, device=device)
         self.counter = wp.zeros(1, dtype=wp.int32, device=device)
         self._partial, self._choose = clock_kernels(dtype, reduce)
-        self._nb = blocks(self.n)
-        self._partials = wp.zeros(self._nb, dtype=self.T, device=device)
+        # a tree of partial reductions, each BLOCK times shorter, down to at most BLOCK values for the one-thread
+        # choose (a single thread over all n / BLOCK partials took 0.37 ms of a 2.4 ms step at 4 M on an H200)
+        sizes, m = [], self.n
+        while m > BLOCK:
+            m = blocks(m)
+            sizes.append(m)
+        self._levels = [wp.zeros(k, dtype=self.T, device=device) for k in sizes]
+        self._nb = sizes[-1] if sizes else self.n
 
     @property
     def kernels(self) -> tuple:
@@ -104,8 +111,11 @@ class DeviceClock:
     def choose(self, values) -> None:
         """Choose dt from `values` (the first n entries) and advance t and the step counter (device work only)."""
         T = self.T
-        wp.launch(self._partial, dim=self._nb, inputs=[values, self.n, self._partials], device=self.device)
-        wp.launch(self._choose, dim=1, inputs=[self._partials, self._nb, T(self.cfl), T(self.dt_max), T(self.growth),
+        src, n = values, self.n
+        for level in self._levels:
+            wp.launch(self._partial, dim=level.shape[0], inputs=[src, n, level], device=self.device)
+            src, n = level, level.shape[0]
+        wp.launch(self._choose, dim=1, inputs=[src, n, T(self.cfl), T(self.dt_max), T(self.growth),
                                                T(self.t_stop), self.clock, self.counter], device=self.device)
 
     def read(self) -> tuple:
