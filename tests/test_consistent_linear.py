@@ -103,3 +103,13 @@ def test_shallow_water_converges_where_the_smoothing_lengths_vary():
     r = warp_sph.simulate("ritter", operators={"flux": LINEAR[0]}, dx=0.0125, **kw).errors
     c = warp_sph.simulate("ritter", operators={"flux": "lacome_consistent"}, dx=0.0125, **kw).errors
     assert r["h_l1"] < 0.5 * c["h_l1"] and r["front_error"] < 0.02
+
+
+def test_wcsph_runs_the_linear_pair_on_moving_particles():
+    # Taylor-Green, dx 1/16, 20 % jitter, the pair's solve warm-started every step (measured velocity_l1_vector:
+    # consistent_linear 0.0629, the default renormalised pair 0.0599, lacome_consistent 0.0682; before the
+    # interaction pass read Q it was 0.464)
+    ops = {"pressure_gradient": LINEAR[0], "divergence": LINEAR[1]}
+    r = warp_sph.simulate("taylor_green", operators=ops, dx=1 / 16, jitter=0.2)
+    d = warp_sph.simulate("taylor_green", dx=1 / 16, jitter=0.2)
+    assert r.status == "ok" and r.errors["velocity_l1_vector"] < 1.15 * d.errors["velocity_l1_vector"]

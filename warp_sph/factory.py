@@ -109,8 +109,8 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
                          needs_Q: bool = False):
     """(grad_h, B, q, k) -> ParticleInputs of particle k (grad h, correction matrix, row-sum correction vector and
     first-moment matrix): the zero vector and the identity where the variant does not use them (nothing is read
-    then). With the first-moment correction the q array holds n vectors q_k and then the 3 columns of every Q_k,
-    q[n + 3 k + c] (:func:`warp_sph.rowsum.correction_slots`)."""
+    then). With the first-moment correction the q array holds n vectors q_k and then the columns of the Q_k,
+    column c of Q_k at q[(c + 1) n + k] (:func:`warp_sph.rowsum.correction_slots`)."""
     T, vec, mat = warp_types(dtype)
     PI = particle_inputs_struct(dtype)
 
@@ -125,8 +125,8 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
         if wp.static(needs_q):
             s.q = q[k]
         if wp.static(needs_Q):
-            m = q.shape[0] // 4 + 3 * k
-            s.Q = wp.matrix_from_cols(q[m], q[m + 1], q[m + 2])
+            m = q.shape[0] // 4
+            s.Q = wp.matrix_from_cols(q[m + k], q[2 * m + k], q[3 * m + k])
         return s
 
     return particle_inputs

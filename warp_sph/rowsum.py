@@ -33,7 +33,8 @@ so it is solved in two stages (the smallest correction in the pair norm sum w_i 
 1. rows and moments in regularised least squares: (K + mu D) y = -W R(y) - mu D y over y = (q, Q), K = W G Psi G^T W
    the symmetric positive-semi-definite matrix of both constraint sets, D its diagonal, R the constraint residual
    (rows, moments - I); the same Jacobi-preconditioned CG on 4 vectors per particle (q and the three columns of
-   Q: the correction array holds n vectors q, then 3 n columns, see :func:`correction_slots`);
+   Q: the correction array holds n vectors q, then n first columns, n second, n third: column c of Q_k at
+   (c + 1) n + k, see :func:`correction_slots`);
 2. the rows exactly on top: the row-sum solve above with Q held fixed (its q adds to stage 1's).
 
 mu (default 1e-2) bounds the correction where constraints conflict; moments that can be met are met to about mu
@@ -345,7 +346,8 @@ def cg_kernels(dtype: str):
 
 
 def correction_slots(spec) -> int:
-    """Vectors per particle in an operator's correction array: 1 (q) or 4 (q and the columns of Q)."""
+    """Vectors per particle in an operator's correction array: 1 (q) or 4 (q, then the columns of Q: column c of
+    Q_k at (c + 1) n + k, so that each block is a per-particle array)."""
     return 4 if spec.needs_moments else 1
 
 
@@ -359,7 +361,7 @@ def moment_args(dtype: str):
         h: wp.array(dtype=T)
         grad_h: wp.array(dtype=vec)
         B: wp.array(dtype=mat)
-        q: wp.array(dtype=vec)  # the current correction: n vectors q, then the 3 n columns of Q
+        q: wp.array(dtype=vec)  # the current correction: n vectors q, then the columns of Q (n per column)
         n: int
         rows: int
         surface_threshold: T
@@ -372,9 +374,9 @@ def moment_args(dtype: str):
 
 
 @wp.func
-def _columns(x: wp.array(dtype=Any), base: int):
-    # the matrix whose columns are x[base], x[base + 1], x[base + 2] (a Q of the correction array)
-    return wp.matrix_from_cols(x[base], x[base + 1], x[base + 2])
+def _columns(x: wp.array(dtype=Any), n: int, k: int):
+    # Q_k of a correction array: its columns are x[n + k], x[2 n + k], x[3 n + k]
+    return wp.matrix_from_cols(x[n + k], x[2 * n + k], x[3 * n + k])
 
 
 @functools.cache
@@ -423,7 +425,6 @@ def moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: 
     @wp.func
     def finish(a: Args, i: int, s: Acc):
         wi = a.w[i]
-        base = a.n + 3 * i
         if i < a.rows and s.shepard >= a.surface_threshold and s.d > T(0.0):
             dq = wi * s.d
             a.rhs[i] = -wi * s.b - (a.mu * dq) * s.inputs.q
@@ -436,18 +437,18 @@ def moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: 
                     target = vec()
                     if c < wp.static(D):
                         target[c] = T(1.0)
-                    a.rhs[base + c] = -wi * (R[c] - target) - (a.mu * dc) * Qt[c]
-                    a.diag[base + c] = (T(1.0) + a.mu) * dc
+                    a.rhs[(c + 1) * a.n + i] = -wi * (R[c] - target) - (a.mu * dc) * Qt[c]
+                    a.diag[(c + 1) * a.n + i] = (T(1.0) + a.mu) * dc
                 else:
-                    a.rhs[base + c] = vec()
-                    a.diag[base + c] = T(1.0)
+                    a.rhs[(c + 1) * a.n + i] = vec()
+                    a.diag[(c + 1) * a.n + i] = T(1.0)
             a.mask[i] = 1
         else:
             a.rhs[i] = vec()
             a.diag[i] = T(1.0)
             for c in range(3):
-                a.rhs[base + c] = vec()
-                a.diag[base + c] = T(1.0)
+                a.rhs[(c + 1) * a.n + i] = vec()
+                a.diag[(c + 1) * a.n + i] = T(1.0)
             a.mask[i] = 0
 
     return gather_kernel(f"moment_system_{operator}", dtype, periodic, ordered, Args, init, pair, finish)
@@ -494,7 +495,7 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
     def init(a: Args, i: int):
         s = Acc()
         s.xi = a.x[i]
-        s.Xi = _columns(a.x, a.n + 3 * i)
+        s.Xi = _columns(a.x, a.n, i)
         return s
 
     @wp.func
@@ -509,10 +510,10 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
                     xm = a.x[m]
                     xj = vec(-xm[0], xm[1], xm[2])
                     S = wp.diag(vec(T(-1.0), T(1.0), T(1.0)))
-                    Xj = S * _columns(a.x, a.n + 3 * m) * S
+                    Xj = S * _columns(a.x, a.n, m) * S
         elif a.mask[p.j] != 0:
             xj = a.x[p.j]
-            Xj = _columns(a.x, a.n + 3 * p.j)
+            Xj = _columns(a.x, a.n, p.j)
         xji = -p.x_ij
         dA = psi * (s.xi - xj + (s.Xi + Xj) * xji)
         wj = a.w[p.j]
@@ -522,17 +523,16 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
 
     @wp.func
     def finish(a: Args, i: int, s: Acc):
-        base = a.n + 3 * i
         if a.mask[i] != 0:
             wi = a.w[i]
             a.out[i] = wi * s.s + (a.mu_frac * a.diag[i]) * s.xi
             R = wp.transpose(s.M)
             for c in range(3):
-                a.out[base + c] = wi * R[c] + (a.mu_frac * a.diag[base + c]) * a.x[base + c]
+                a.out[(c + 1) * a.n + i] = wi * R[c] + (a.mu_frac * a.diag[(c + 1) * a.n + i]) * a.x[(c + 1) * a.n + i]
         else:
             a.out[i] = s.xi
             for c in range(3):
-                a.out[base + c] = a.x[base + c]
+                a.out[(c + 1) * a.n + i] = a.x[(c + 1) * a.n + i]
 
     return gather_kernel("moment_matvec", dtype, periodic, ordered, Args, init, pair, finish)
 
@@ -631,6 +631,15 @@ class RowSumSolver:
               self.direction_k, self.shift_k, self.stop_k, self.apply_k]
         return ks + ([self.mk, self.mmvk] if self.moments else [])
 
+    def cell_arrays(self, name: str = "row_sum_q") -> dict:
+        """The correction as per-particle arrays for a CellOrder (q, and the three column blocks of Q): a sort
+        permutes each block like any other per-particle array."""
+        n = self.n
+        blocks_ = {name: (self.q[:n], "vec")}
+        if self.moments:
+            blocks_.update({f"{name}_Q{c}": (self.q[(c + 1) * n:(c + 2) * n], "vec") for c in range(3)})
+        return blocks_
+
     def _dot(self, a, b, slot: int, count=None, partials=None, scalars=None) -> None:
         count = self.n if count is None else count
         partials = self.partials if partials is None else partials
@@ -704,7 +713,7 @@ class RowSumSolver:
         mask = self.mask.numpy() != 0
         if not mask.any():
             return 0.0, 0.0
-        R = self.m_rhs.numpy()[self.n:].astype(np.float64).reshape(self.n, 3, 3)[mask]
+        R = self.m_rhs.numpy()[self.n:].astype(np.float64).reshape(3, self.n, 3).transpose(1, 0, 2)[mask]
         err = np.sqrt(np.sum(R * R, axis=(1, 2))) / self.w.numpy()[mask].astype(np.float64)
         return float(err.max()), float(np.sqrt(np.mean(err * err)))
 

@@ -203,11 +203,11 @@ def ghost_mirror_kernel(dtype: str):
             q[nf + g] = vec(-qm[0], qm[1], qm[2])
         if with_q == 2:
             n = q.shape[0] // 4
-            c0 = q[n + 3 * m]
-            q[n + 3 * (nf + g)] = vec(c0[0], -c0[1], -c0[2])
-            for c in range(1, 3):
-                col = q[n + 3 * m + c]
-                q[n + 3 * (nf + g) + c] = vec(-col[0], col[1], col[2])
+            c0 = q[n + m]
+            q[n + nf + g] = vec(c0[0], -c0[1], -c0[2])
+            for c in range(2, 4):
+                col = q[c * n + m]
+                q[c * n + nf + g] = vec(-col[0], col[1], col[2])
 
     return ghost_mirror
 

@@ -35,10 +35,13 @@ ROW_SUM_TOL = {"float64": 1e-12, "float32": 1e-5}
 ROW_SUM_MOVING_TOL = 1e-4
 #: what a run declares of its flux operator's first moment sum_j w_j x_ji A_ij (the wave speed's factor)
 FIRST_MOMENT = {
-    True: "corrected: exact for linear fields, wave speeds right on any particle set",
+    "moments": "solved for (first-moment correction, regularised least squares): the floor of per-particle "
+               "smoothing lengths removed (docs/validation.md §1.3)",
+    True: "renormalised: exact on a lattice; where each particle's h differs, (B_i + B_j)/2 leaves a first-moment "
+          "error that does not fall under refinement (use consistent_linear there)",
     False: "uncorrected: 1.010 on the 1-D lattice at h = 1.3 dx (Wendland C2), waves about 1 % fast, an error "
-           "that does not fall under refinement (docs/validation.md); use renormalised_conservative or "
-           "lacome_consistent for convergence",
+           "that does not fall under refinement (docs/validation.md); use renormalised_conservative, "
+           "lacome_consistent or consistent_linear for convergence",
 }
 
 
@@ -377,6 +380,7 @@ class ShallowWaterSolver(Solver):
             if res.status == "ok" else -1
         terms = [t for t, on in (("correction matrix", self.corr is not None or self.corr_op is not None),
                                  ("grad h", self.ghk is not None), ("row-sum correction", self.rowsum is not None),
+                                 ("first-moment correction", self.spec.needs_moments),
                                  ("MUSCL reconstruction", self.order == 2), ("moving particles", self.lagrangian))
                  if on]
         return {"dim": 1, "pairs": pairs, "form": self.form, "flux_function": self.params["flux_function"],
@@ -385,7 +389,8 @@ class ShallowWaterSolver(Solver):
                 if self.order == 2 else "none (order 1)",
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})", "terms": terms,
                 "ghost_particles": self.ng, "correction_fallbacks": self.fallbacks, "cfl": self.cfl,
-                "flux_first_moment": FIRST_MOMENT[bool(self.spec.needs_correction)]}
+                "flux_first_moment": FIRST_MOMENT["moments" if self.spec.needs_moments else
+                                                  bool(self.spec.needs_correction)]}
 
 
 def build(case, params: dict, ops: dict) -> ShallowWaterSolver:

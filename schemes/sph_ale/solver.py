@@ -221,7 +221,7 @@ class SPHALESolver(TankSolver):
                   "dP": (self.dP, "vec"), "dw": (self.dw, "scalar"), "transport": (self.transport, "vec"),
                   "bound": (self.bound, "scalar")}
         if self.rowsum is not None:
-            arrays["row_sum_q"] = (self.rowsum.q, "vec")
+            arrays.update(self.rowsum.cell_arrays())
         self.cells = CellOrder(self.grid, arrays, split=nf)
         self.state = {"x": self.x, "v": self.v, "rho_dev": self.rho, "w": self.w, "m": self.m, "P": self.P,
                       "h": self.h, "bound": self.bound, "order": self.cells.order, **self.grid.list_state()}

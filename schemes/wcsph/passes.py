@@ -76,7 +76,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     kf = kernel_functions(kernel, dim, dtype)
     pair_div, pair_p = sd.pair, sp.pair
     inputs = factory.particle_inputs_func(dtype, gh, sd.needs_correction or sp.needs_correction,
-                                          sd.needs_row_sum or sp.needs_row_sum)
+                                          sd.needs_row_sum or sp.needs_row_sum, sd.needs_moments or sp.needs_moments)
     gravity = "gravity" in terms
     laminar = "laminar_viscosity" in terms
     artificial = "artificial_viscosity" in terms

@@ -488,7 +488,7 @@ class WCSPHSolver(TankSolver):
                                            "wall_v": (self.wall_v, "vec"), "wall_n": (self.wall_n, "vec"),
                                            "dv": (self.dv, "vec"),
                                            "drho": (self.drho, "scalar"), "bound": (self.bound, "scalar"),
-                                           **({"row_sum_q": (self.rowsum.q, "vec")} if self.rowsum else {}),
+                                           **(self.rowsum.cell_arrays() if self.rowsum else {}),
                                            **({"wall_depth": (self.wall_depth, "scalar")} if linear_walls else {})},
                                split=nf)
         self.state = {"x": x, "v": v, "rho_dev": rho, "h": self.h, "m": self.m, "dv": self.dv, "drho": self.drho,
