@@ -90,6 +90,11 @@ def test_what_it_cannot_do_is_refused():
     ev = warp_sph.Evaluator(p, differentiable=True)
     with pytest.raises(InputError, match="first-moment correction is not implemented.*lacome_consistent"):
         ev.vjp(np.ones(p.n), np.ones((p.n, 1)), LINEAR[0])
+    assert not warp_sph.operator_info(LINEAR[1]).differentiable and warp_sph.operator_info("lacome").differentiable
+    from warp_sph.adjoint_run import gradient_of_run
+
+    with pytest.raises(InputError, match="consistent_linear: differentiation through the first-moment"):
+        gradient_of_run("stoker", lambda s: s["depth"].sum(), steps=2, operators={"flux": LINEAR[0]}, dx=0.1)
 
 
 def test_shallow_water_converges_where_the_smoothing_lengths_vary():

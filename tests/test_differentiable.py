@@ -16,7 +16,7 @@ import warp_sph
 from warp_sph import factory
 from warp_sph.errors import InputError
 
-OPERATORS = warp_sph.operator_names()
+OPERATORS = [n for n in warp_sph.operator_names() if warp_sph.operator_info(n).differentiable]
 RTOL = 1e-6
 EPS = 1e-6
 

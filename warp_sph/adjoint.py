@@ -30,7 +30,7 @@ import warp as wp
 
 from . import factory
 from .errors import ConvergenceError, InputError
-from .registry import operator_info
+from .registry import OPERATORS, operator_info
 from .rowsum import SolveReport, residual_args, residual_kernel
 
 
@@ -226,11 +226,21 @@ def _finite(name: str, a: np.ndarray, n: int) -> None:
         raise InputError(f"{name} contain non-finite entries (first at particle {bad})")
 
 
+def refuse_undifferentiable(*names) -> None:
+    """InputError naming the first gradient operator among `names` (others are skipped) that has no adjoint."""
+    for name in names:
+        if name in OPERATORS and not operator_info(name).differentiable:
+            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (its "
+                             f"two regularised stages); differentiate lacome_consistent instead, or run {name} "
+                             f"without gradients")
+
+
 def operator_vjp(ev, operator: str, values, cotangent, with_grad_h: bool = True,
                  switch_tol: float = 1e-9) -> Adjoints:
     """c . d(D f)/d(inputs) for the operator D on the Evaluator's set (see the module docstring): values (N,) or
     (N, k), cotangent shaped like the output ((N, d) or (N, k, d)), numpy in the caller's order."""
     spec = operator_info(operator)
+    refuse_undifferentiable(spec.name)
     n, d = ev.n, ev.dim
     v = np.asarray(values, dtype=np.float64)
     if v.ndim not in (1, 2) or v.shape[0] != n:

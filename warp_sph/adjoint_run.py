@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from .adjoint import tape_nbytes
+from .adjoint import refuse_undifferentiable, tape_nbytes
 from .errors import InputError
 from .simulation import build_solver, get_case, get_scheme
 
@@ -146,6 +146,7 @@ def gradient_of_run(case: str, loss: Callable, wrt=None, steps: int = 20, checkp
     if "neighbour_skin" in sspec.params and "neighbour_skin" not in params:
         params = dict(params, neighbour_skin=0.0)  # the differentiable passes walk the grid: no list to fill
     solver = build_solver(case, scheme, operators, **params)
+    refuse_undifferentiable(*solver.operators.values())
     make = getattr(solver, "adjoint_model", None)
     if make is None:
         raise InputError(f"scheme {solver.scheme_name!r} has no differentiable run (its solver offers no "

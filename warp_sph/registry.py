@@ -226,12 +226,19 @@ class OperatorSpec:
                 raise InputError(f"operator {self.name!r}: closed_sets_only names {prop!r}; use exact_constant, "
                                  f"exact_linear or conservative")
 
+    @property
+    def differentiable(self) -> bool:
+        """Whether vjp and differentiable runs support it: not with the first-moment correction (the adjoint of
+        its regularised two-stage solve is not written; the row-sum solve's is)."""
+        return not self.needs_moments
+
     def properties(self) -> dict:
         """The declared properties as a plain dict (for tables and JSON)."""
         keep = ("exact_constant", "exact_linear", "conservative", "adjoint", "needs_grad_h", "needs_correction",
                 "needs_row_sum", "needs_moments", "pair_gradient", "closed_sets_only")
         props = {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
         props["flux_pair"] = self.flux_pair is not None
+        props["differentiable"] = self.differentiable
         return props
 
 
