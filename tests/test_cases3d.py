@@ -162,3 +162,82 @@ def test_hydrostatic_3d_pressure_after_a_short_run():
 def test_bad_input_is_one_clear_input_error(case, kw, match):
     with pytest.raises(InputError, match=match):
         warp_sph.simulate(case, max_steps=1, **kw)
+
+
+# ------------------------------------------------------------------ pressure gauges and SPHERIC benchmark 2
+
+
+@pytest.fixture
+def hydrostatic_with_gauges():
+    """A registered copy of hydrostatic_3d with two pressure gauges: mid-depth on the centre line, and one above
+    the water (dry)."""
+    import dataclasses
+
+    base = warp_sph.get_case("hydrostatic_3d")
+
+    def setup(p):
+        out = base.setup(p)
+        W = out.reference["w"]
+        out.probes = {"mid": np.array([0.5 * float(p["Lx"]), 0.5 * float(p["H"]), 0.5 * W]),
+                      "air": np.array([0.5 * float(p["Lx"]), 1.5 * float(p["H"]), 0.5 * W])}
+        return out
+
+    name = "test_hydrostatic_with_gauges"
+    warp_sph.register_case(dataclasses.replace(base, name=name, setup=setup))
+    yield name
+    warp_sph.unregister_case(name)
+
+
+def test_a_gauge_reads_the_hydrostatic_pressure(hydrostatic_with_gauges):
+    # the same run as test_hydrostatic_3d_pressure_after_a_short_run (pressure_l2 0.0068): the mid-depth gauge is
+    # the Shepard average of the fluid pressures (recomputed here from the final fields, to round-off), within 3 %
+    # of rho0 g H / 2 (measured 1.7 % low at t = 1: the compressed column's surface sits lower and the ramp's
+    # oscillation is not gone), zero before gravity acts, and the gauge above the water is dry (NaN)
+    import reference as ref
+
+    r = warp_sph.simulate(hydrostatic_with_gauges, dx=0.1, w=0.6, t_end=1.0, t_damp=0.5)
+    p = r.diagnostics["pressure_mid"]
+    f = r.fields
+    point = np.array([1.0, 0.45, 0.3])
+    rr = np.linalg.norm(f["x"] - point, axis=1)
+    wv = ref.W("wendland_c2", 3, rr, f["smoothing_length"]) * f["mass"] / f["density"]
+    assert r.status == "ok" and abs(p[0]) < 1e-12
+    assert p[-1] == pytest.approx(np.sum(wv * f["pressure"]) / np.sum(wv), rel=1e-10)
+    assert abs(p[-1] / (1.0 * 1.0 * 0.9 / 2) - 1) < 0.03
+    assert np.all(np.isnan(r.diagnostics["pressure_air"]))
+
+
+def test_spheric2_errors_of_the_measured_curves_themselves():
+    from warp_sph_schemes.wcsph.cases3d import _probe_errors, kleefsman_data
+
+    ref = kleefsman_data()
+    t1, p1 = ref[1]
+    assert len(t1) == 47 and len(ref[3][0]) == 49
+    assert p1.max() == pytest.approx(2.022) and t1[np.argmax(p1)] == pytest.approx(1.711)
+    e = _probe_errors(t1, p1, t1, p1, "p1")
+    assert e["p1_error"] == 0.0 and e["p1_peak_error"] == 0.0 and e["p1_impact_time_error"] == 0.0
+    # the same curve 0.1 later in t*: the impact error is the delay; 20 % higher: the peak error 0.2, the curve
+    # error 0.2 (every point 20 % off)
+    e = _probe_errors(t1 + 0.1, p1, t1, p1, "p1")
+    assert e["p1_impact_time_error"] == pytest.approx(0.1, abs=1e-9) and e["p1_peak_error"] == 0.0
+    assert 0.05 < e["p1_error"] < 1.0
+    e = _probe_errors(t1, 1.2 * p1, t1, p1, "p1")
+    assert e["p1_peak_error"] == pytest.approx(0.2) and e["p1_error"] == pytest.approx(0.2)
+    # a run that ends before the measured peak has no errors yet
+    assert np.isnan(_probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
+
+
+def test_spheric2_sets_up_and_refuses_what_does_not_fit():
+    # a few steps at dx = 1/16: the tank, the obstacle and the column built, the gauges dry (the water has not
+    # reached the obstacle at t = 0.02 s), no fluid outside the tank
+    r = warp_sph.simulate("dam_break_obstacle_3d", dx=1 / 16, t_end=0.02)
+    assert r.status == "ok" and r.measures["penetrated"] == 0
+    assert np.all(np.isnan(r.diagnostics["pressure_P1"]))
+    # column 20 x 9 x 16; walls, 3 layers: x- and x+ 3 x 19 x 22 each, floor 52 x 3 x 22, z- and z+ 52 x 16 x 3
+    # each (10 932), the obstacle 3 x 3 x 6
+    tank = 2 * 3 * 19 * 22 + 52 * 3 * 22 + 2 * 52 * 16 * 3
+    assert len(r.fields["x"]) == 20 * 9 * 16 and r.summary["wall_particles"] == tank + 3 * 3 * 6
+    with pytest.raises(InputError, match="must divide the tank's 1 m width"):
+        warp_sph.simulate("dam_break_obstacle_3d", dx=0.03)
+    with pytest.raises(InputError, match="obstacle's height"):
+        warp_sph.simulate("dam_break_obstacle_3d", dx=0.125)

@@ -92,7 +92,8 @@ class SPHALESolver(TankSolver):
         self._restrict_wall_rows(self.corr, self.ghk, self.corr_op, self.rowsum)  # (these run over every row)
         self._integration()
         self._args()
-        self.load([self.fluxk, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.ghk,
+        self.load([*self._probes(), self.fluxk, self.eos, self.health, self.diag_k, self.wallk, self.corr,
+                   self.corr_op, self.ghk,
                    self.reck, self.momk, self.surfk, self.shiftk, self.derive, self.pack, self.copy_vec,
                    *self.clock.kernels, *self.state_vector.kernels(),
                    *(self.rowsum.kernels if self.rowsum is not None else [])])

@@ -269,4 +269,141 @@ DAM_BREAK_3D = CaseSpec(
     primary="front_edge_error",
     reference="Martin & Moyce (1952); the 2-D case dam_break; docs/cases-3d.md")
 
-CASES = [TAYLOR_GREEN_3D, HYDROSTATIC_3D, DAM_BREAK_3D]
+# --------------------------------------------------------------------- SPHERIC benchmark 2: dam break, obstacle
+
+#: Kleefsman et al. (2005) / SPHERIC test 2, in the coordinates of ../shared/reference/theory.md §5 with y vertical:
+#: tank [0, 3.22] x [0, 1] x [0, 1] m (open top), water [0, 1.228] x [0, 0.55] x [0, 1], the box [2.42, 2.58] x
+#: [0, 0.161] x [0.3, 0.7] on the floor (its face toward the water at x = 2.42), gauges P1 / P3 on that face at
+#: heights 0.021 / 0.101 on the centre plane z = 0.5
+SPHERIC2 = {"tank": (3.22, 1.0, 1.0), "water": (1.228, 0.55, 1.0), "box_lo": (2.42, 0.0, 0.3),
+            "box_hi": (2.58, 0.161, 0.7), "P1": (2.42, 0.021, 0.5), "P3": (2.42, 0.101, 0.5)}
+#: the measured pressures (rows probe, t*, p*: t* = t sqrt(g/H), p* = p / (rho g H), H = 0.55; provenance in the
+#: file's header)
+KLEEFSMAN_FILE = "kleefsman2005_p1_p3.dat"
+#: the measured peaks: P1 2.022 at t* = 1.711, P3 1.217 at t* = 1.934 (the files' largest rows)
+
+
+@functools.lru_cache(maxsize=1)
+def kleefsman_data() -> dict:
+    """{1: (t*, p*) of P1, 3: (t*, p*) of P3} (read once)."""
+    table = np.loadtxt(resources.files(__package__).joinpath(KLEEFSMAN_FILE).read_text().splitlines())
+    return {k: (table[table[:, 0] == k, 1].copy(), table[table[:, 0] == k, 2].copy()) for k in (1, 3)}
+
+
+def _tank_walls(size, dx, layers):
+    """Wall particles in `layers` rows outside the tank [0, size] (open top), each wall's lattice anchored at its
+    own face (so that the far wall sits dx / 2 beyond the face whatever size / dx), edges and corners included."""
+    Lx, Ly, Lz = size
+    t = layers * dx
+    slabs = [([-t, -t, -t], [0.0, Ly, Lz + t]), ([Lx, -t, -t], [Lx + t, Ly, Lz + t]),  # x- and x+ walls
+             ([0.0, -t, -t], [Lx, 0.0, Lz + t]),  # the floor
+             ([0.0, 0.0, -t], [Lx, Ly, 0.0]), ([0.0, 0.0, Lz], [Lx, Ly, Lz + t])]  # z- and z+ walls
+    return np.concatenate([block(lo, hi, dx, 3) for lo, hi in slabs])
+
+
+def _sph2_check(p):
+    dx = float(p["dx"])
+    _fits("dam_break_obstacle_3d", dx, 0.161, "the obstacle's height", across=2)
+    k = 1.0 / dx
+    if abs(k - round(k)) > 1e-6 * k:
+        raise InputError(f"dam_break_obstacle_3d: dx = {dx:g} must divide the tank's 1 m width and height (so the "
+                         f"walls sit dx/2 from the fluid lattice on every side); use 1/n, e.g. 0.05, 0.04, 0.025, "
+                         f"0.02 or 0.01")
+
+
+def _obstacle_normals(pts, lo, hi):
+    """Unit normals into the fluid of particles filling an obstacle box on the floor: the outward normal of the
+    nearest exposed face (x-, x+, the top, z-, z+)."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    dist = np.stack([pts[:, 0] - lo[0], hi[0] - pts[:, 0], hi[1] - pts[:, 1], pts[:, 2] - lo[2], hi[2] - pts[:, 2]],
+                    axis=1)
+    faces = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0], [0, 0, 1.0]])
+    return faces[np.argmin(dist, axis=1)]
+
+
+def _sph2_setup(p):
+    dx, g = float(p["dx"]), float(p["g"])
+    G = SPHERIC2
+    H = G["water"][1]
+    fluid = block([0.0, 0.0, 0.0], G["water"], dx, 3)
+    tank = _tank_walls(G["tank"], dx, 3)
+    obstacle = block(G["box_lo"], G["box_hi"], dx, 3)
+    tank_n = wall_normals(tank, [0.0, 0.0, 0.0], [G["tank"][0], np.inf, G["tank"][2]])
+    walls = np.concatenate([tank, obstacle])
+    normals = np.concatenate([tank_n, _obstacle_normals(obstacle, G["box_lo"], G["box_hi"])])
+    c0 = float(p["c0"]) * np.sqrt(2 * g * H)
+    return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, periodic=(False, False, False),
+                      gravity=[0.0, -g, 0.0], nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0,
+                      diffusion=p["diffusion"], no_slip=False, wall_clamp=True, wall_n=normals,
+                      probes={"P1": G["P1"], "P3": G["P3"]}, reference={"H": H, "g": g})
+
+
+def _probe_errors(t_star, p_star, ref_t, ref_p, name):
+    """The errors of one gauge's history (t*, p*) against its measured curve: the mean |p*(t*_k) - p*_k| over the
+    measured points the run reached, over the mean |p*_k| there (the simulated history interpolated at the
+    measured times); the peak's relative error and its time; the impact time (the first t* where p* reaches 0.5)
+    minus the measured one, in t* units. NaN where the run does not reach the measured impact."""
+    out = {f"{name}_error": float("nan"), f"{name}_peak_error": float("nan"),
+           f"{name}_impact_time_error": float("nan"), f"{name}_peak": float("nan"), f"{name}_peak_time": float("nan")}
+    ok = np.isfinite(p_star)
+    t_star, p_star = t_star[ok], p_star[ok]
+    i_peak = int(np.argmax(ref_p))
+    if len(t_star) < 2 or t_star[-1] < ref_t[i_peak]:
+        return out
+    reach = ref_t <= t_star[-1]
+    sim = np.interp(ref_t[reach], t_star, p_star)
+    out[f"{name}_error"] = float(np.mean(np.abs(sim - ref_p[reach])) / np.mean(np.abs(ref_p[reach])))
+    k = int(np.argmax(p_star))
+    out[f"{name}_peak"], out[f"{name}_peak_time"] = float(p_star[k]), float(t_star[k])
+    out[f"{name}_peak_error"] = float(abs(p_star[k] / ref_p[i_peak] - 1.0))
+
+    def crossing(t, v):
+        j = int(np.argmax(v >= 0.5))
+        if v[j] < 0.5 or j == 0:
+            return float("nan")
+        return float(t[j - 1] + (0.5 - v[j - 1]) * (t[j] - t[j - 1]) / (v[j] - v[j - 1]))
+
+    out[f"{name}_impact_time_error"] = abs(crossing(t_star, p_star) - crossing(ref_t, ref_p))
+    return out
+
+
+def _sph2_errors(res, p):
+    """P1 and P3 against Kleefsman et al. (2005) (_probe_errors; the diagnostics rows' pressure_P1 / _P3 are the
+    Shepard averages of the fluid pressures in reach of each gauge, normalised by rho0 g H), and the fluid
+    particles outside the tank at the end (penetrated). The history is sampled every diag_every steps: pass a
+    small one (5 at dx 0.02) for the impact peak, which rises within ~10 ms."""
+    d = res.diagnostics
+    g, H = float(p["g"]), SPHERIC2["water"][1]
+    t_star = np.asarray(d["t"], dtype=float) * np.sqrt(g / H)
+    ref = kleefsman_data()
+    out = {}
+    for k in (1, 3):
+        series = np.asarray(d.get(f"pressure_P{k}", np.full(t_star.shape, np.nan)), dtype=float)
+        out.update(_probe_errors(t_star, series / (1000.0 * g * H), *ref[k], f"p{k}"))
+    x = np.asarray(res.fields["x"])
+    T = SPHERIC2["tank"]
+    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > np.asarray(T) + [0.0, np.inf, 0.0]), axis=1)))
+    return out
+
+
+DAM_BREAK_OBSTACLE_3D = CaseSpec(
+    name="dam_break_obstacle_3d", scheme="wcsph",
+    summary="SPHERIC benchmark 2: a 0.55 m water column released toward a box on the floor of a 3.22 m tank; the "
+            "pressures at the box's face (P1, P3) against Kleefsman et al. (2005)",
+    params={"dx": (0.05, "particle spacing (0.02: PySPH's and the benchmark's usual)"),
+            "t_end": (4.2, "end time in s (the measured curves end at t* = 17.6, t = 4.16 s)"),
+            "g": Param(9.81, "gravity", float, gt=0.0),
+            "c0": Param(10.0, "sound speed / sqrt(2 g H), H = 0.55 m", float, gt=0.0),
+            "alpha": Param(0.1, "artificial viscosity", float, low=0.0),
+            "nu": Param(0.0, "laminar viscosity", float, low=0.0),
+            "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str,
+                               choices=("none", "molteni", "antuono"))},
+    check=_sph2_check,
+    setup=_sph2_setup, errors=_sph2_errors,
+    error_names=("p1_error", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_peak_error",
+                 "p3_impact_time_error"),
+    measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated"), primary="p1_error",
+    reference="Kleefsman et al. (2005) J. Comput. Phys. 206:363 (SPHERIC test 2); measured P1, P3 in "
+              "schemes/wcsph/kleefsman2005_p1_p3.dat; docs/cases-3d.md")
+
+CASES = [TAYLOR_GREEN_3D, HYDROSTATIC_3D, DAM_BREAK_3D, DAM_BREAK_OBSTACLE_3D]

@@ -228,3 +228,40 @@ def diagnostics_kernel(dtype: str):
         out[b, 11] = strip
 
     return diag_partial
+
+
+@functools.cache
+def probe_kernel(kernel: str, dim: int, dtype: str):
+    """Pressure probes: thread k returns, at the point x_k, the Shepard average of the fluid pressures
+    sum_j p_j W(|x_k - x_j|, h_j) V_j / sum_j W V_j over the fluid particles j < nf in reach (V_j = m_j / rho_j;
+    a hash-grid query of the neighbour grid, so no pass over all particles), in float64; NaN where no fluid
+    particle is in reach (a dry probe). A probe on a wall face sees the fluid side only, as a pressure gauge
+    flush with the wall does."""
+    from warp_sph.kernels import kernel_functions
+    from warp_sph.neighbours import neighbour_context
+
+    T, vec, _ = warp_types(dtype)
+    F = wp.float64
+    kf = kernel_functions(kernel, dim, dtype)
+    ctx_t = neighbour_context(dtype)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def probe(ctx: ctx_t, x: wp.array(dtype=vec), p: wp.array(dtype=T), m: wp.array(dtype=T),
+              rho: wp.array(dtype=T), h: wp.array(dtype=T), nf: int, rho0: T, points: wp.array(dtype=vec),
+              out: wp.array(dtype=F)):
+        k = wp.tid()
+        xp = points[k]
+        s = F(0.0)
+        sw = F(0.0)
+        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius):
+            if j < nf:
+                r = wp.length(xp - x[j])
+                wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
+                s += wv * F(p[j])
+                sw += wv
+        if sw > F(0.0):
+            out[k] = s / sw
+        else:
+            out[k] = F(wp.nan)
+
+    return probe

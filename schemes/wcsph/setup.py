@@ -12,7 +12,8 @@ class WCSPHSetup:
     def __init__(self, dim, fluid_x, fluid_v, rho0, dx, wall_x=None, wall_v=None, box=None, periodic=None,
                  gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
                  no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
-                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False, wall_n=None):
+                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False, wall_n=None,
+                 probes=None):
         self.dim = int(dim)
         self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
         self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
@@ -39,6 +40,9 @@ class WCSPHSetup:
         self.density = density
         self.fluid_m = None if fluid_m is None else np.asarray(fluid_m, dtype=np.float64)
         self.variable_h = bool(variable_h)
+        # pressure gauges: name -> point; every diagnostics row gets pressure_<name> (the Shepard average of the
+        # fluid pressures in reach, elementwise.probe_kernel)
+        self.probes = {str(k): np.asarray(v, dtype=np.float64).reshape(self.dim) for k, v in (probes or {}).items()}
 
     def terms(self) -> tuple:
         t = []

@@ -284,6 +284,29 @@ class TankSolver(Solver):
     def extra_record(self, row: dict) -> None:
         """Add scheme-specific diagnostics to a row (default: nothing)."""
 
+    def _probes(self) -> list:
+        """The pressure gauges the case names (setup.probes): their kernel (to load with the scheme's), or []."""
+        names = list(self.setup.probes)
+        self.probe_names = names
+        self.probe_k = None
+        if not names:
+            return []
+        pts = np.zeros((len(names), 3))
+        pts[:, : self.dim] = np.stack([self.setup.probes[k] for k in names])
+        self.probe_x = wp.array(pts.astype(numpy_dtype(self.dtype)), dtype=self.vec, device=self.device)
+        self.probe_out = wp.zeros(len(names), dtype=wp.float64, device=self.device)
+        self.probe_k = elementwise.probe_kernel(self.kname, self.dim, self.dtype)
+        return [self.probe_k]
+
+    def _record_probes(self, row: dict) -> None:
+        if self.probe_k is None:
+            return
+        wp.launch(self.probe_k, dim=len(self.probe_names),
+                  inputs=[self.grid.context, self.x, self.p, self.m, self.rho, self.h, self.nf,
+                          self.T(self.setup.rho0), self.probe_x, self.probe_out], device=self.device)
+        for name, v in zip(self.probe_names, self.probe_out.numpy()):
+            row[f"pressure_{name}"] = float(v)
+
     def record(self) -> dict:
         """Reduced on the device in float64 per block of particles; the host reads 12 numbers per block."""
         wp.launch(self.diag_k, dim=self.diag_parts.shape[0], inputs=[self.nf, self.x, self.v, self.rho, self.m,
@@ -303,6 +326,7 @@ class TankSolver(Solver):
         row["column_y"] = float(P[:, 10].max())
         row["column_connected_y"] = self._connected_column()
         row["wall_depth"] = math.fsum(P[:, 11]) / self.strip_area
+        self._record_probes(row)
         self.extra_record(row)
         if self.rowsum is not None:  # the row residual max |rho_i| h_i the last step's iterations left
             row["row_sum_residual"] = self.rowsum.residual()
@@ -326,7 +350,8 @@ class WCSPHSolver(TankSolver):
         self._restrict_wall_rows(self.corr if self.n_corr > self.nf else None, self.ghk, self.corr_op, self.rowsum)
         self._integration()
         self._args()
-        self.load([self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr, self.corr_op, self.grho,
+        self.load([*self._probes(), self.inter, self.eos, self.health, self.diag_k, self.wallk, self.corr,
+                   self.corr_op, self.grho,
                    self.ghk, self.surfk, self.shiftk, self.sumk, self.h_kernel if self.setup.variable_h else None,
                    self.shift_corr, self.shift_grad, self.shift_pack, self.shift_apply,
                    *self.clock.kernels, *self.state_vector.kernels(),
