@@ -1,0 +1,128 @@
+"""SPHERIC benchmark 2, the dam break with an obstacle (Kleefsman et al. 2005; issue 18; docs/cases-3d.md).
+
+``run`` runs ``dam_break_obstacle_3d`` at each dx with one scheme and writes the gauges' histories (t, the
+pressures at P1 and P3, the front) with the run's record, errors and measures to docs/spheric2/SCHEME-DX.csv
+(``--out-dir`` elsewhere); ``table`` prints the errors of every stored run with the observed orders; ``plot`` draws
+p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
+
+    python docs/spheric2.py run --dx 0.05 [0.025 ...] [--scheme wcsph] [--diag-every 5] [--t-end 4.2]
+                                [--device cpu] [--set KEY=VALUE ...] [--out-dir DIR]
+    python docs/spheric2.py table [--dir DIR]
+    python docs/spheric2.py plot [--dir DIR] [--out docs/spheric2.png]
+"""
+
+import argparse
+import glob
+import json
+import os
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RUNS = os.path.join(HERE, "spheric2")
+ERRORS = ("p1_error", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_peak_error", "p3_impact_time_error")
+
+
+def _run(a):
+    import warp_sph
+    from warp_sph.simulation import guess_value
+
+    os.makedirs(a.out_dir, exist_ok=True)
+    for dx in a.dx:
+        kw = dict(dx=dx, t_end=a.t_end, diag_every=a.diag_every, device=a.device)
+        for item in a.set:
+            key, _, value = item.partition("=")
+            kw[key] = guess_value(value)
+        if a.scheme != "wcsph":
+            kw["scheme"] = a.scheme
+        r = warp_sph.simulate("dam_break_obstacle_3d", **kw)
+        d = r.diagnostics
+        rec = {"scheme": a.scheme, "dx": dx, "particles": r.particles, "walls": r.summary.get("wall_particles"),
+               "steps": r.steps, "t": r.time, "status": r.status, "run_time_s": round(r.run_time_s, 2),
+               "wall_time_s": round(r.wall_time_s, 2), "diag_every": a.diag_every, "device": a.device,
+               "operators": r.operators, "set": a.set, "errors": r.errors, "measures": r.measures}
+        path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}.csv")
+        nan = np.full(len(d["t"]), np.nan)
+        with open(path, "w") as f:
+            f.write("# " + json.dumps(rec, default=float) + "\n# t [s] p_P1 [Pa] p_P3 [Pa] front_x [m]\n")
+            for row in zip(d["t"], d.get("pressure_P1", nan), d.get("pressure_P3", nan), d["front_x"]):
+                f.write(" ".join(f"{v:.8g}" for v in row) + "\n")
+        print(json.dumps(rec, default=float), flush=True)
+        print("wrote", path, flush=True)
+
+
+def _load(directory):
+    out = []
+    for path in sorted(glob.glob(os.path.join(directory, "*.csv"))):
+        with open(path) as f:
+            rec = json.loads(f.readline()[2:])
+        out.append((rec, np.loadtxt(path, ndmin=2)))
+    return out
+
+
+def _table(a):
+    runs = _load(a.dir)
+    print("| scheme | dx | particles (fluid + walls) | steps | run [s] | " + " | ".join(ERRORS) + " | P1 peak (t*) |")
+    print("|---" * (6 + len(ERRORS)) + "|")
+    for rec, _ in runs:
+        e, m = rec["errors"], rec["measures"]
+        print(f"| {rec['scheme']} | {rec['dx']:g} | {rec['particles']} + {rec['walls']} | {rec['steps']} | "
+              f"{rec['run_time_s']} | " + " | ".join(f"{e[k]:.3g}" for k in ERRORS)
+              + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
+    by = {}
+    for rec, _ in runs:
+        by.setdefault(rec["scheme"], []).append(rec)
+    for scheme, recs in by.items():
+        recs.sort(key=lambda r: -r["dx"])
+        for k in ERRORS:
+            o = [np.log(r0["errors"][k] / r1["errors"][k]) / np.log(r0["dx"] / r1["dx"])
+                 for r0, r1 in zip(recs, recs[1:])]
+            print(f"  {scheme} {k}: observed orders " + ", ".join(f"{v:.2f}" for v in o))
+
+
+def _plot(a):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from warp_sph_schemes.wcsph.cases3d import kleefsman_data
+
+    g, H = 9.81, 0.55
+    ref = kleefsman_data()
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for ax, k, col in ((axes[0], 1, 1), (axes[1], 3, 2)):
+        ax.plot(*ref[k], "ko", ms=3, label="Kleefsman et al. (2005), measured")
+        for rec, data in _load(a.dir):
+            ax.plot(data[:, 0] * np.sqrt(g / H), data[:, col] / (1000 * g * H), lw=0.8,
+                    label=f"{rec['scheme']} dx {rec['dx']:g} ({rec['device']})")
+        ax.set_ylabel(f"P{k}: p / (rho g H)")
+        ax.set_ylim(-0.5, 3.0)
+        ax.legend(fontsize=7)
+    axes[1].set_xlabel("t sqrt(g / H)")
+    axes[0].set_title("SPHERIC benchmark 2: pressure on the obstacle's face")
+    fig.tight_layout()
+    fig.savefig(a.out, dpi=110)
+    print("wrote", a.out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--dx", type=float, nargs="+", required=True)
+    r.add_argument("--scheme", default="wcsph")
+    r.add_argument("--diag-every", type=int, default=5)
+    r.add_argument("--t-end", type=float, default=4.2)
+    r.add_argument("--device", default="cpu")
+    r.add_argument("--set", action="append", default=[])
+    r.add_argument("--out-dir", default=RUNS)
+    t = sub.add_parser("table")
+    t.add_argument("--dir", default=RUNS)
+    p = sub.add_parser("plot")
+    p.add_argument("--dir", default=RUNS)
+    p.add_argument("--out", default=os.path.join(HERE, "spheric2.png"))
+    a = ap.parse_args()
+    {"run": _run, "table": _table, "plot": _plot}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()
