@@ -40,7 +40,8 @@ def _run(a):
         rec = {"scheme": a.scheme, "dx": dx, "particles": r.particles, "walls": r.summary.get("wall_particles"),
                "steps": r.steps, "t": r.time, "status": r.status, "run_time_s": round(r.run_time_s, 2),
                "wall_time_s": round(r.wall_time_s, 2), "diag_every": a.diag_every, "device": a.device,
-               "operators": r.operators, "set": a.set, "errors": r.errors, "measures": r.measures}
+               "operators": r.operators, "set": a.set, "errors": r.errors, "measures": r.measures,
+               "failure": None if r.failure is None else str(r.failure)}
         path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}.csv")
         nan = np.full(len(d["t"]), np.nan)
         with open(path, "w") as f:

@@ -234,8 +234,8 @@ def test_spheric2_sets_up_and_refuses_what_does_not_fit():
     assert r.status == "ok" and r.measures["penetrated"] == 0
     assert np.all(np.isnan(r.diagnostics["pressure_P1"]))
     # column 20 x 9 x 16; walls, 3 layers: x- and x+ 3 x 19 x 22 each, floor 52 x 3 x 22, z- and z+ 52 x 16 x 3
-    # each (10 932), the obstacle 3 x 3 x 6
-    tank = 2 * 3 * 19 * 22 + 52 * 3 * 22 + 2 * 52 * 16 * 3
+    # each, the lid 58 x 3 x 22, the obstacle 3 x 3 x 6
+    tank = 2 * 3 * 19 * 22 + 52 * 3 * 22 + 2 * 52 * 16 * 3 + 58 * 3 * 22
     assert len(r.fields["x"]) == 20 * 9 * 16 and r.summary["wall_particles"] == tank + 3 * 3 * 6
     with pytest.raises(InputError, match="must divide the tank's 1 m width"):
         warp_sph.simulate("dam_break_obstacle_3d", dx=0.03)

@@ -272,7 +272,8 @@ DAM_BREAK_3D = CaseSpec(
 # --------------------------------------------------------------------- SPHERIC benchmark 2: dam break, obstacle
 
 #: Kleefsman et al. (2005) / SPHERIC test 2, in the coordinates of ../shared/reference/theory.md §5 with y vertical:
-#: tank [0, 3.22] x [0, 1] x [0, 1] m (open top), water [0, 1.228] x [0, 0.55] x [0, 1], the box [2.42, 2.58] x
+#: tank [0, 3.22] x [0, 1] x [0, 1] m (closed by a lid at its 1 m height: the run-up at the far and back walls
+#: reaches it after the impact, and a splash clearing an open top would leave the domain), water [0, 1.228] x [0, 0.55] x [0, 1], the box [2.42, 2.58] x
 #: [0, 0.161] x [0.3, 0.7] on the floor (its face toward the water at x = 2.42), gauges P1 / P3 on that face at
 #: heights 0.021 / 0.101 on the centre plane z = 0.5
 SPHERIC2 = {"tank": (3.22, 1.0, 1.0), "water": (1.228, 0.55, 1.0), "box_lo": (2.42, 0.0, 0.3),
@@ -291,13 +292,14 @@ def kleefsman_data() -> dict:
 
 
 def _tank_walls(size, dx, layers):
-    """Wall particles in `layers` rows outside the tank [0, size] (open top), each wall's lattice anchored at its
-    own face (so that the far wall sits dx / 2 beyond the face whatever size / dx), edges and corners included."""
+    """Wall particles in `layers` rows outside the closed tank [0, size], each wall's lattice anchored at its own
+    face (so that the far wall sits dx / 2 beyond the face whatever size / dx), edges and corners included."""
     Lx, Ly, Lz = size
     t = layers * dx
     slabs = [([-t, -t, -t], [0.0, Ly, Lz + t]), ([Lx, -t, -t], [Lx + t, Ly, Lz + t]),  # x- and x+ walls
              ([0.0, -t, -t], [Lx, 0.0, Lz + t]),  # the floor
-             ([0.0, 0.0, -t], [Lx, Ly, 0.0]), ([0.0, 0.0, Lz], [Lx, Ly, Lz + t])]  # z- and z+ walls
+             ([0.0, 0.0, -t], [Lx, Ly, 0.0]), ([0.0, 0.0, Lz], [Lx, Ly, Lz + t]),  # z- and z+ walls
+             ([-t, Ly, -t], [Lx + t, Ly + t, Lz + t])]  # the lid
     return np.concatenate([block(lo, hi, dx, 3) for lo, hi in slabs])
 
 
@@ -328,7 +330,7 @@ def _sph2_setup(p):
     fluid = block([0.0, 0.0, 0.0], G["water"], dx, 3)
     tank = _tank_walls(G["tank"], dx, 3)
     obstacle = block(G["box_lo"], G["box_hi"], dx, 3)
-    tank_n = wall_normals(tank, [0.0, 0.0, 0.0], [G["tank"][0], np.inf, G["tank"][2]])
+    tank_n = wall_normals(tank, [0.0, 0.0, 0.0], G["tank"])
     walls = np.concatenate([tank, obstacle])
     normals = np.concatenate([tank_n, _obstacle_normals(obstacle, G["box_lo"], G["box_hi"])])
     c0 = float(p["c0"]) * np.sqrt(2 * g * H)
@@ -382,7 +384,7 @@ def _sph2_errors(res, p):
         out.update(_probe_errors(t_star, series / (1000.0 * g * H), *ref[k], f"p{k}"))
     x = np.asarray(res.fields["x"])
     T = SPHERIC2["tank"]
-    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > np.asarray(T) + [0.0, np.inf, 0.0]), axis=1)))
+    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > np.asarray(T)), axis=1)))
     return out
 
 
