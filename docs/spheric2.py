@@ -6,7 +6,8 @@ pressures at P1 and P3, the front) with the run's record, errors and measures to
 p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
 
     python docs/spheric2.py run --dx 0.05 [0.025 ...] [--scheme wcsph] [--diag-every 5] [--t-end 4.2]
-                                [--device cpu] [--set KEY=VALUE ...] [--out-dir DIR]
+                                [--device cpu] [--set KEY=VALUE ...] [--slot SLOT=NAME ...] [--tag NAME]
+                                [--out-dir DIR]
     python docs/spheric2.py table [--dir DIR]
     python docs/spheric2.py plot [--dir DIR] [--out docs/spheric2.png]
 """
@@ -35,14 +36,16 @@ def _run(a):
             kw[key] = guess_value(value)
         if a.scheme != "wcsph":
             kw["scheme"] = a.scheme
-        r = warp_sph.simulate("dam_break_obstacle_3d", **kw)
+        ops = dict(item.partition("=")[::2] for item in a.slot) or None  # SLOT=NAME, as warp-sph run --slot
+        r = warp_sph.simulate("dam_break_obstacle_3d", operators=ops, **kw)
         d = r.diagnostics
         rec = {"scheme": a.scheme, "dx": dx, "particles": r.particles, "walls": r.summary.get("wall_particles"),
                "steps": r.steps, "t": r.time, "status": r.status, "run_time_s": round(r.run_time_s, 2),
                "wall_time_s": round(r.wall_time_s, 2), "diag_every": a.diag_every, "device": a.device,
-               "operators": r.operators, "set": a.set, "errors": r.errors, "measures": r.measures,
+               "operators": r.operators, "set": a.set + a.slot, "tag": a.tag, "errors": r.errors,
+               "measures": r.measures,
                "failure": None if r.failure is None else str(r.failure)}
-        path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}.csv")
+        path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}" + (f"-{a.tag}" if a.tag else "") + ".csv")
         nan = np.full(len(d["t"]), np.nan)
         with open(path, "w") as f:
             f.write("# " + json.dumps(rec, default=float) + "\n# t [s] p_P1 [Pa] p_P3 [Pa] front_x [m]\n")
@@ -67,12 +70,12 @@ def _table(a):
     print("|---" * (6 + len(ERRORS)) + "|")
     for rec, _ in runs:
         e, m = rec["errors"], rec["measures"]
-        print(f"| {rec['scheme']} | {rec['dx']:g} | {rec['particles']} + {rec['walls']} | {rec['steps']} | "
+        print(f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | {rec['particles']} + {rec['walls']} | {rec['steps']} | "
               f"{rec['run_time_s']} | " + " | ".join(f"{e[k]:.3g}" for k in ERRORS)
               + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
     by = {}
     for rec, _ in runs:
-        by.setdefault(rec["scheme"], []).append(rec)
+        by.setdefault(rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else ""), []).append(rec)
     for scheme, recs in by.items():
         recs.sort(key=lambda r: -r["dx"])
         for k in ERRORS:
@@ -115,6 +118,8 @@ def main():
     r.add_argument("--t-end", type=float, default=4.2)
     r.add_argument("--device", default="cpu")
     r.add_argument("--set", action="append", default=[])
+    r.add_argument("--slot", action="append", default=[], help="SLOT=NAME, an operator of the scheme")
+    r.add_argument("--tag", default="", help="a name for the variant (in the file name and the table)")
     r.add_argument("--out-dir", default=RUNS)
     t = sub.add_parser("table")
     t.add_argument("--dir", default=RUNS)
