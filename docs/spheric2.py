@@ -1,8 +1,9 @@
 """SPHERIC benchmark 2, the dam break with an obstacle (Kleefsman et al. 2005; issue 18; docs/cases-3d.md).
 
 ``run`` runs ``dam_break_obstacle_3d`` at each dx with one scheme and writes the gauges' histories (t, the
-pressures at P1 and P3, the front) with the run's record, errors and measures to docs/spheric2/SCHEME-DX.csv
-(``--out-dir`` elsewhere); ``table`` prints the errors of every stored run with the observed orders; ``plot`` draws
+pressures at P1 and P3, the front) with the run's record, errors and measures to docs/spheric2/SCHEME-DX[-TAG].csv
+(``--out-dir`` elsewhere); ``table`` prints the errors of every stored run (recomputed from its history by the
+case's function) with the observed orders; ``plot`` draws
 p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
 
     python docs/spheric2.py run --dx 0.05 [0.025 ...] [--scheme wcsph] [--diag-every 5] [--t-end 4.2]
@@ -21,7 +22,8 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RUNS = os.path.join(HERE, "spheric2")
-ERRORS = ("p1_error", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_peak_error", "p3_impact_time_error")
+ERRORS = ("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_error_late",
+          "p3_peak_error", "p3_impact_time_error")
 
 
 def _run(a):
@@ -64,17 +66,39 @@ def _load(directory):
     return out
 
 
+def _recompute(rec, data):
+    """The case's errors and measures from a stored history (the case's own function, so a file written before a
+    fix of it reads the same as a fresh run)."""
+    from warp_sph_schemes.wcsph.cases3d import _probe_errors, kleefsman_data
+
+    g, H = 9.81, 0.55
+    ref = kleefsman_data()
+    t_star = data[:, 0] * np.sqrt(g / H)
+    out = {}
+    for k, col in ((1, 1), (3, 2)):
+        out.update(_probe_errors(t_star, data[:, col] / (1000.0 * g * H), *ref[k], f"p{k}"))
+    rec["errors"] = {k: out[k] for k in ERRORS}
+    rec["measures"] = {**rec.get("measures", {}), **{k: v for k, v in out.items() if k not in ERRORS}}
+
+
 def _table(a):
     runs = _load(a.dir)
+    for rec, data in runs:
+        if rec["status"] == "ok":
+            _recompute(rec, data)
     print("| scheme | dx | particles (fluid + walls) | steps | run [s] | " + " | ".join(ERRORS) + " | P1 peak (t*) |")
     print("|---" * (6 + len(ERRORS)) + "|")
     for rec, _ in runs:
         e, m = rec["errors"], rec["measures"]
-        print(f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | {rec['particles']} + {rec['walls']} | {rec['steps']} | "
-              f"{rec['run_time_s']} | " + " | ".join(f"{e[k]:.3g}" for k in ERRORS)
-              + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
+        head = (f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | "
+                f"{rec['particles']} + {rec['walls']} | {rec['steps']} | {rec['run_time_s']} | ")
+        if rec["status"] != "ok":
+            f = rec.get("failure") or ""
+            print(head + f"{rec['status']} at t = {rec['t']:.3g} s: {f[:120]} |" + " |" * (len(ERRORS) - 1))
+            continue
+        print(head + " | ".join(f"{e[k]:.3g}" for k in ERRORS) + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
     by = {}
-    for rec, _ in runs:
+    for rec, _ in (r for r in runs if r[0]["status"] == "ok"):
         by.setdefault(rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else ""), []).append(rec)
     for scheme, recs in by.items():
         recs.sort(key=lambda r: -r["dx"])
@@ -97,7 +121,9 @@ def _plot(a):
         ax.plot(*ref[k], "ko", ms=3, label="Kleefsman et al. (2005), measured")
         for rec, data in _load(a.dir):
             ax.plot(data[:, 0] * np.sqrt(g / H), data[:, col] / (1000 * g * H), lw=0.8,
-                    label=f"{rec['scheme']} dx {rec['dx']:g} ({rec['device']})")
+                    label=f"{rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} dx {rec['dx']:g} "
+                          f"({rec['device']}" + (f"; {rec['status']} at t = {rec['t']:.2f} s)" if rec["status"] != "ok"
+                                                 else ")"))
         ax.set_ylabel(f"P{k}: p / (rho g H)")
         ax.set_ylim(-0.5, 3.0)
         ax.legend(fontsize=7)

@@ -223,6 +223,11 @@ def test_spheric2_errors_of_the_measured_curves_themselves():
     assert 0.05 < e["p1_error"] < 1.0
     e = _probe_errors(t1, 1.2 * p1, t1, p1, "p1")
     assert e["p1_peak_error"] == pytest.approx(0.2) and e["p1_error"] == pytest.approx(0.2)
+    assert e["p1_error_late"] == pytest.approx(0.2)
+    # a spike at the impact alone: the late error does not see it
+    spike = p1 + np.where(np.abs(t1 - 1.711) < 0.01, 5.0, 0.0)
+    e = _probe_errors(t1, spike, t1, p1, "p1")
+    assert e["p1_error"] > 0.05 and e["p1_error_late"] == 0.0
     # a run that ends before the measured peak has no errors yet
     assert np.isnan(_probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
 

@@ -340,12 +340,18 @@ def _sph2_setup(p):
                       probes={"P1": G["P1"], "P3": G["P3"]}, reference={"H": H, "g": g})
 
 
+#: the late window of the gauges' errors: t* >= 3 (t >= 0.71 s), after the impact's transient
+LATE_T_STAR = 3.0
+
+
 def _probe_errors(t_star, p_star, ref_t, ref_p, name):
     """The errors of one gauge's history (t*, p*) against its measured curve: the mean |p*(t*_k) - p*_k| over the
     measured points the run reached, over the mean |p*_k| there (the simulated history interpolated at the
-    measured times); the peak's relative error and its time; the impact time (the first t* where p* reaches 0.5)
+    measured times), and the same over the points after the impact's transient (t* >= LATE_T_STAR: the flow
+    around the obstacle, not the acoustic spikes of the impact, which a weakly-compressible run resolves only in
+    their timing); the peak's relative error and its time; the impact time (the first t* where p* reaches 0.5)
     minus the measured one, in t* units. NaN where the run does not reach the measured impact."""
-    out = {f"{name}_error": float("nan"), f"{name}_peak_error": float("nan"),
+    out = {f"{name}_error": float("nan"), f"{name}_error_late": float("nan"), f"{name}_peak_error": float("nan"),
            f"{name}_impact_time_error": float("nan"), f"{name}_peak": float("nan"), f"{name}_peak_time": float("nan")}
     ok = np.isfinite(p_star)
     t_star, p_star = t_star[ok], p_star[ok]
@@ -355,14 +361,22 @@ def _probe_errors(t_star, p_star, ref_t, ref_p, name):
     reach = ref_t <= t_star[-1]
     sim = np.interp(ref_t[reach], t_star, p_star)
     out[f"{name}_error"] = float(np.mean(np.abs(sim - ref_p[reach])) / np.mean(np.abs(ref_p[reach])))
+    late = ref_t[reach] >= LATE_T_STAR
+    if late.any():
+        out[f"{name}_error_late"] = float(np.mean(np.abs(sim[late] - ref_p[reach][late])) /
+                                          np.mean(np.abs(ref_p[reach][late])))
     k = int(np.argmax(p_star))
     out[f"{name}_peak"], out[f"{name}_peak_time"] = float(p_star[k]), float(t_star[k])
     out[f"{name}_peak_error"] = float(abs(p_star[k] / ref_p[i_peak] - 1.0))
 
     def crossing(t, v):
+        # (a gauge whose first wet sample is already above 0.5 was reached between that sample and the one before:
+        # its time, within a sampling interval)
         j = int(np.argmax(v >= 0.5))
-        if v[j] < 0.5 or j == 0:
+        if v[j] < 0.5:
             return float("nan")
+        if j == 0:
+            return float(t[0])
         return float(t[j - 1] + (0.5 - v[j - 1]) * (t[j] - t[j - 1]) / (v[j] - v[j - 1]))
 
     out[f"{name}_impact_time_error"] = abs(crossing(t_star, p_star) - crossing(ref_t, ref_p))
@@ -402,8 +416,8 @@ DAM_BREAK_OBSTACLE_3D = CaseSpec(
                                choices=("none", "molteni", "antuono"))},
     check=_sph2_check,
     setup=_sph2_setup, errors=_sph2_errors,
-    error_names=("p1_error", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_peak_error",
-                 "p3_impact_time_error"),
+    error_names=("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_error_late",
+                 "p3_peak_error", "p3_impact_time_error"),
     measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated"), primary="p1_error",
     reference="Kleefsman et al. (2005) J. Comput. Phys. 206:363 (SPHERIC test 2); measured P1, P3 in "
               "schemes/wcsph/kleefsman2005_p1_p3.dat; docs/cases-3d.md")
