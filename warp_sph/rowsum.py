@@ -614,7 +614,12 @@ class RowSumSolver:
             self.m_scalars = wp.zeros(4, dtype=wp.float64, device=self.device)
             self.m_nb = blocks(N)
             self.m_partials = wp.zeros(self.m_nb, dtype=wp.float64, device=self.device)
-            self.m_stop_rel = 1e-24 if dtype == "float64" else 1e-10
+            # stage 1 stops where r.z falls below m_stop_rel times the r.z of the moment target alone (W I_d over
+            # the diagonal: the scale of the problem, not of the first residual, which is round-off on a lattice):
+            # a regularised solution to 1e-6 (float64) / 1e-4 (float32) of the target in norm, far inside the
+            # regularisation's own effect
+            self.m_stop_rel = 1e-12 if dtype == "float64" else 1e-8
+            self.dim = int(dim)
             self._m_reference = False
             ma = self.m_args = moment_args(dtype)()
             ma.w, ma.h, ma.q, ma.n, ma.rows = w, h, self.q, n, self.rows
@@ -689,8 +694,14 @@ class RowSumSolver:
         wp.launch(self.start_k, dim=self.N, inputs=[self.m_rhs, self.m_diag, self.m_dq, self.m_r, self.m_z,
                                                     self.m_p], device=d)
         self._dot(self.m_r, self.m_z, 0, self.N, self.m_partials, self.m_scalars)
-        if not self._m_reference:
-            wp.launch(self.stop_k, dim=1, inputs=[self.m_scalars, wp.float64(self.m_stop_rel)], device=d)
+        if not self._m_reference:  # the first prepare (at set-up, host reads allowed): the stopping level
+            mask = self.mask.numpy() != 0
+            diag = self.m_diag.numpy().astype(np.float64)[self.n:].reshape(3, self.n)[: self.dim, mask]
+            w2 = self.w.numpy().astype(np.float64)[mask] ** 2
+            level = self.m_stop_rel * float(np.sum(w2[None, :] / diag))
+            sc = self.m_scalars.numpy()
+            sc[3] = max(level, 1e-300)
+            self.m_scalars.assign(sc)
             self._m_reference = True
 
     def iterate_moments(self, iterations: int) -> None:
