@@ -105,9 +105,9 @@ def test_shallow_water_converges_where_the_smoothing_lengths_vary():
     e = [warp_sph.simulate("stoker", operators={"flux": LINEAR[0]}, dx=dx, **kw).errors for dx in (0.025, 0.0125)]
     assert e[1]["h_l1"] < 0.6 * e[0]["h_l1"] and e[1]["h_l1"] < 1e-3
     assert e[1]["middle_depth_error"] < 1e-4 and e[1]["middle_velocity_error"] < 1e-4
+    # Ritter at dx 0.0125 under half the rows-only operator's 0.000829 (its floor) and the front within 2 %
     r = warp_sph.simulate("ritter", operators={"flux": LINEAR[0]}, dx=0.0125, **kw).errors
-    c = warp_sph.simulate("ritter", operators={"flux": "lacome_consistent"}, dx=0.0125, **kw).errors
-    assert r["h_l1"] < 0.5 * c["h_l1"] and r["front_error"] < 0.02
+    assert r["h_l1"] < 4e-4 and r["front_error"] < 0.02
 
 
 def test_wcsph_runs_the_linear_pair_on_moving_particles():

@@ -40,7 +40,7 @@ import warp as wp
 
 from .adjoint import refuse_undifferentiable, tape_nbytes
 from .errors import InputError
-from .simulation import build_solver, get_case, get_scheme
+from .simulation import _resolve, build_solver, get_case, get_scheme
 
 
 @dataclass
@@ -145,8 +145,8 @@ def gradient_of_run(case: str, loss: Callable, wrt=None, steps: int = 20, checkp
     sspec = get_scheme(scheme or get_case(case).scheme)
     if "neighbour_skin" in sspec.params and "neighbour_skin" not in params:
         params = dict(params, neighbour_skin=0.0)  # the differentiable passes walk the grid: no list to fill
+    refuse_undifferentiable(*_resolve(case, scheme, operators, dict(params))[3].values())  # before anything is built
     solver = build_solver(case, scheme, operators, **params)
-    refuse_undifferentiable(*solver.operators.values())
     make = getattr(solver, "adjoint_model", None)
     if make is None:
         raise InputError(f"scheme {solver.scheme_name!r} has no differentiable run (its solver offers no "

@@ -53,7 +53,7 @@ from .errors import ConvergenceError, InputError
 from .factory import context_func, inputs_for, particle_inputs_struct
 from .gather import gather_kernel, pair_geometry
 from .kernels import kernel_functions
-from .registry import operator_info
+from .registry import OPERATORS, operator_info
 from .timestep import BLOCK, blocks, failure_recorder, register_failure
 from .types import warp_types
 
@@ -78,8 +78,33 @@ def row_sum_args(dtype: str):
     return RowSumArgs
 
 
-@functools.cache
+def flux_owner(operator: str) -> str:
+    """The operator whose name keys the row-sum kernels of `operator`: a weak / strong pair shares one flux pair
+    gradient, so one set of solver kernels (the first name of the two), compiled once for both."""
+    spec = operator_info(operator)
+    partner = spec.adjoint
+    if partner and partner in OPERATORS and operator_info(partner).flux_pair is spec.flux_pair:
+        return min(spec.name, partner)
+    return spec.name
+
+
 def row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+    """See :func:`_row_sum_kernel` (keyed by the flux pair's owner, :func:`flux_owner`)."""
+    return _row_sum_kernel(flux_owner(operator), kernel, dim, tuple(periodic), dtype, ordered)
+
+
+def residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+    """See :func:`_residual_kernel` (keyed by the flux pair's owner, :func:`flux_owner`)."""
+    return _residual_kernel(flux_owner(operator), kernel, dim, tuple(periodic), dtype, ordered)
+
+
+def moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+    """See :func:`_moment_kernel` (keyed by the flux pair's owner, :func:`flux_owner`)."""
+    return _moment_kernel(flux_owner(operator), kernel, dim, tuple(periodic), dtype, ordered)
+
+
+@functools.cache
+def _row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
     """rho_i(q) = sum_j w_j A_ij (the operator's flux pair with the current q), the diagonal w_i sum_j w_j psi_ij of
     M and the Shepard test that decides which rows are solved for; writes rhs = -w_i rho_i (0 on free rows), diag,
     mask."""
@@ -146,7 +171,7 @@ def residual_args(dtype: str):
 
 
 @functools.cache
-def residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+def _residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
     """The backward-enabled residual F_i = w_i rho_i(q) = w_i sum_j w_j A_ij of the row-sum system on the rows
     solved for, as a function of the geometry (x, h, w, grad h, B) at a fixed q: what the implicit-function adjoint
     of the solve differentiates (dL/dtheta = -lambda . dF/dtheta with M lambda = dL/dq, see
@@ -380,7 +405,7 @@ def _columns(x: wp.array(dtype=Any), n: int, k: int):
 
 
 @functools.cache
-def moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
+def _moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
     """Stage 1's system at the current (q, Q): per particle the row sum b_i = sum_j w_j A_ij, the first moments
     M_i = sum_j w_j A_ij x_ji^T, the diagonal of K (w_i sum_j w_j psi_ij for q, w_i sum_j w_j psi_ij x_ji,c^2 for
     column c of Q) and the Shepard test; writes rhs = -w_i (b_i, M_i - I) - mu D y and diag = (1 + mu) D."""
