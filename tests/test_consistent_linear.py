@@ -118,3 +118,14 @@ def test_wcsph_runs_the_linear_pair_on_moving_particles():
     r = warp_sph.simulate("taylor_green", operators=ops, dx=1 / 16, jitter=0.2)
     d = warp_sph.simulate("taylor_green", dx=1 / 16, jitter=0.2)
     assert r.status == "ok" and r.errors["velocity_l1_vector"] < 1.15 * d.errors["velocity_l1_vector"]
+
+
+def test_a_weak_and_strong_pair_compiles_one_set_of_solver_kernels():
+    # the row-sum and moment kernels are keyed by the flux pair's owner: the partners share them (compile time)
+    from warp_sph import rowsum
+
+    args = ("wendland_c2", 2, (True, True), "float64", True)
+    assert rowsum.flux_owner(LINEAR[1]) == LINEAR[0] and rowsum.flux_owner("lacome") == "lacome"
+    assert rowsum.row_sum_kernel(LINEAR[1], *args) is rowsum.row_sum_kernel(LINEAR[0], *args)
+    assert rowsum.moment_kernel(LINEAR[1], *args) is rowsum.moment_kernel(LINEAR[0], *args)
+    assert rowsum.row_sum_kernel("lacome_consistent_strong", *args) is not rowsum.row_sum_kernel(LINEAR[0], *args)
