@@ -405,7 +405,9 @@ def _sph2_errors(res, p):
 DAM_BREAK_OBSTACLE_3D = CaseSpec(
     name="dam_break_obstacle_3d", scheme="wcsph",
     summary="SPHERIC benchmark 2: a 0.55 m water column released toward a box on the floor of a 3.22 m tank; the "
-            "pressures at the box's face (P1, P3) against Kleefsman et al. (2005)",
+            "pressures at the box's face (P1, P3) against Kleefsman et al. (2005); run it with divergence=classic, "
+            "pressure_gradient=conservative and wall_artificial_viscosity=normal (the default renormalised pair "
+            "lets fluid through the floor after the impact: docs/cases-3d.md)",
     params={"dx": (0.05, "particle spacing (0.02: PySPH's and the benchmark's usual)"),
             "t_end": (4.2, "end time in s (the measured curves end at t* = 17.6, t = 4.16 s)"),
             "g": Param(9.81, "gravity", float, gt=0.0),
