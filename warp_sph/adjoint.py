@@ -30,8 +30,8 @@ import warp as wp
 
 from . import factory
 from .errors import ConvergenceError, InputError
-from .registry import OPERATORS, operator_info
-from .rowsum import SolveReport, residual_args, residual_kernel
+from .registry import operator_info
+from .rowsum import SolveReport, refuse_undifferentiable, residual_args, residual_kernel
 
 
 @dataclass
@@ -224,15 +224,6 @@ def _finite(name: str, a: np.ndarray, n: int) -> None:
     if not np.all(np.isfinite(a)):
         bad = int(np.argwhere(~np.isfinite(a.reshape(n, -1)))[0][0])
         raise InputError(f"{name} contain non-finite entries (first at particle {bad})")
-
-
-def refuse_undifferentiable(*names) -> None:
-    """InputError naming the first gradient operator among `names` (others are skipped) that has no adjoint."""
-    for name in names:
-        if name in OPERATORS and not operator_info(name).differentiable:
-            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (its "
-                             f"two regularised stages); differentiate lacome_consistent instead, or run {name} "
-                             f"without gradients")
 
 
 def operator_vjp(ev, operator: str, values, cotangent, with_grad_h: bool = True,

@@ -38,8 +38,9 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from .adjoint import refuse_undifferentiable, tape_nbytes
+from .adjoint import tape_nbytes
 from .errors import InputError
+from .rowsum import refuse_undifferentiable
 from .simulation import _resolve, build_solver, get_case, get_scheme
 
 

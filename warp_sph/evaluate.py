@@ -22,7 +22,7 @@ from .kernels import get_kernel
 from .neighbours import CellOrder, NeighbourGrid
 from .particles import Particles
 from .registry import operator_info
-from .rowsum import RowSumSolver, SolveReport
+from .rowsum import RowSumSolver, SolveReport, moment_regularisation
 from .types import warp_types
 
 #: the skin of an Evaluator's neighbour list (a fraction of the search radius): the set does not move, so any
@@ -141,10 +141,7 @@ class Evaluator:
         self.row_sum_tol = float(row_sum_tol if row_sum_tol is not None else
                                  (1e-12 if self.dtype == "float64" else 1e-5))
         self.row_sum_maxiter = int(row_sum_maxiter)
-        if not float(moment_mu) > 0.0:
-            raise InputError(f"moment_mu must be positive (got {moment_mu!r}): it regularises the first-moment "
-                             f"correction of consistent_linear, whose exact system is singular; default 1e-2")
-        self.moment_mu = float(moment_mu)
+        self.moment_mu = moment_regularisation(moment_mu)
         self.surface_threshold = float(surface_threshold if surface_threshold is not None else
                                        (0.0 if all(self.periodic) else 0.8))
         self._rowsum: dict = {}  # flux-pair func -> (solver, report)

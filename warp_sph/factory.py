@@ -9,6 +9,7 @@ are off unless ``differentiable=True``.
 """
 
 import functools
+from typing import Any
 
 import warp as wp
 
@@ -104,6 +105,35 @@ def particle_inputs_struct(dtype: str):
     return ParticleInputs
 
 
+@wp.func
+def correction_columns(q: wp.array(dtype=Any), n: int, k: int):
+    """Q_k of a first-moment correction array (n vectors q, then the columns of the Q: column c of Q_k at
+    q[(c + 1) n + k], warp_sph.rowsum.correction_slots)."""
+    return wp.matrix_from_cols(q[n + k], q[2 * n + k], q[3 * n + k])
+
+
+@wp.func
+def set_correction_columns(q: wp.array(dtype=Any), n: int, k: int, Q: Any):
+    """Store Q as Q_k of a first-moment correction array (the inverse of correction_columns)."""
+    Qt = wp.transpose(Q)
+    q[n + k] = Qt[0]
+    q[2 * n + k] = Qt[1]
+    q[3 * n + k] = Qt[2]
+
+
+@wp.func
+def odd_image(v: Any):
+    """A correction vector's mirror image across a wall normal to x (a ghost's q): its x component flipped."""
+    return type(v)(-v[0], v[1], v[2])
+
+
+@wp.func
+def mirror_matrix(Q: Any):
+    """S Q S, S = diag(-1, 1, 1): a first-moment matrix's mirror image across a wall normal to x (a ghost's Q)."""
+    Qt = wp.transpose(Q)
+    return wp.matrix_from_cols(-odd_image(Qt[0]), odd_image(Qt[1]), odd_image(Qt[2]))
+
+
 @functools.cache
 def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: bool = False,
                          needs_Q: bool = False):
@@ -125,8 +155,7 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
         if wp.static(needs_q):
             s.q = q[k]
         if wp.static(needs_Q):
-            m = q.shape[0] // 4
-            s.Q = wp.matrix_from_cols(q[m + k], q[2 * m + k], q[3 * m + k])
+            s.Q = correction_columns(q, q.shape[0] // 4, k)
         return s
 
     return particle_inputs

@@ -44,13 +44,13 @@ times their initial error per solve.
 import functools
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import warp as wp
 
 from .errors import ConvergenceError, InputError
-from .factory import context_func, inputs_for, particle_inputs_struct
+from .factory import (context_func, correction_columns, inputs_for, mirror_matrix, odd_image,
+                      particle_inputs_struct)
 from .gather import gather_kernel, pair_geometry
 from .kernels import kernel_functions
 from .registry import OPERATORS, operator_info
@@ -76,6 +76,25 @@ def row_sum_args(dtype: str):
         mask: wp.array(dtype=wp.int32)  # 1: the row is solved for (complete support)
 
     return RowSumArgs
+
+
+def moment_regularisation(mu) -> float:
+    """The first-moment correction's regularisation, checked: a positive number (InputError otherwise)."""
+    if not float(mu) > 0.0:
+        raise InputError(f"moment_mu must be positive (got {mu!r}): it regularises the first-moment correction "
+                         f"(consistent_linear), whose exact system is singular and, on irregular sets, infeasible; "
+                         f"the default is 1e-2")
+    return float(mu)
+
+
+def refuse_undifferentiable(*names) -> None:
+    """InputError naming the first gradient operator among `names` (others, e.g. Laplacians, are skipped) that has
+    no adjoint: the first-moment correction's two regularised stages have none here."""
+    for name in names:
+        if name in OPERATORS and not operator_info(name).differentiable:
+            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (its "
+                             f"two regularised stages); differentiate lacome_consistent instead, or run {name} "
+                             f"without gradients")
 
 
 def flux_owner(operator: str) -> str:
@@ -273,8 +292,7 @@ def matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ordered: b
             if a.reflect != 0:
                 m = a.mother[p.j - a.rows]
                 if a.mask[m] != 0:
-                    xm = a.x[m]
-                    xj = vec(-xm[0], xm[1], xm[2])
+                    xj = odd_image(a.x[m])
         elif a.mask[p.j] != 0:
             xj = a.x[p.j]
         s.s = s.s + (a.w[p.j] * psi) * (s.xi - xj)
@@ -398,12 +416,6 @@ def moment_args(dtype: str):
     return MomentArgs
 
 
-@wp.func
-def _columns(x: wp.array(dtype=Any), n: int, k: int):
-    # Q_k of a correction array: its columns are x[n + k], x[2 n + k], x[3 n + k]
-    return wp.matrix_from_cols(x[n + k], x[2 * n + k], x[3 * n + k])
-
-
 @functools.cache
 def _moment_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
     """Stage 1's system at the current (q, Q): per particle the row sum b_i = sum_j w_j A_ij, the first moments
@@ -520,7 +532,7 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
     def init(a: Args, i: int):
         s = Acc()
         s.xi = a.x[i]
-        s.Xi = _columns(a.x, a.n, i)
+        s.Xi = correction_columns(a.x, a.n, i)
         return s
 
     @wp.func
@@ -532,13 +544,11 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
             if a.reflect != 0:
                 m = a.mother[p.j - a.rows]
                 if a.mask[m] != 0:
-                    xm = a.x[m]
-                    xj = vec(-xm[0], xm[1], xm[2])
-                    S = wp.diag(vec(T(-1.0), T(1.0), T(1.0)))
-                    Xj = S * _columns(a.x, a.n, m) * S
+                    xj = odd_image(a.x[m])
+                    Xj = mirror_matrix(correction_columns(a.x, a.n, m))
         elif a.mask[p.j] != 0:
             xj = a.x[p.j]
-            Xj = _columns(a.x, a.n, p.j)
+            Xj = correction_columns(a.x, a.n, p.j)
         xji = -p.x_ij
         dA = psi * (s.xi - xj + (s.Xi + Xj) * xji)
         wj = a.w[p.j]
@@ -626,11 +636,8 @@ class RowSumSolver:
         m.w, m.mask, m.x, m.out, m.rows = w, self.mask, self.p, self.Mp, self.rows
         m.reflect = int(mirror_of is not None)
         m.mother = mirror_of if mirror_of is not None else wp.zeros(1, dtype=wp.int32, device=self.device)
-        self.moment_mu = float(moment_mu)
+        self.moment_mu = moment_regularisation(moment_mu)
         if self.moments:  # stage 1: 4 vectors per particle (q and the columns of Q)
-            if not self.moment_mu > 0.0:
-                raise InputError(f"{operator}: moment_mu must be positive (got {moment_mu!r}): the exact first-moment "
-                                 f"system is singular and, on irregular sets, infeasible; 1e-2 is the default")
             N = self.N = 4 * n
             self.mk = moment_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
             self.mmvk = moment_matvec_kernel(kernel, dim, tuple(periodic), dtype, ordered)
@@ -754,7 +761,8 @@ class RowSumSolver:
         return float(err.max()), float(np.sqrt(np.mean(err * err)))
 
     def _solve_moments(self, grad_h, B, maxiter: int, check_every: int, after_apply) -> int:
-        """Stage 1 to its stopping level (r.z down by m_stop_rel from the cold start); returns the iterations."""
+        """Stage 1 to its stopping level (r.z below m_stop_rel times the moment target's, set by the first
+        prepare_moments); returns the iterations."""
         self.prepare_moments(grad_h, B)
         it = 0
         while it < maxiter:
@@ -850,9 +858,7 @@ class RowSumSolver:
         through q_i - q_j) and so is what the solution is used for, so CG's solution serves. Returns
         (lambda, SolveReport) with the residual |r| / |g| (tol: relative, default 1e-12 in float64, 1e-5 in
         float32). Not for the first-moment correction (its two regularised stages have no such adjoint here)."""
-        if self.moments:
-            raise InputError(f"{self.operator}: differentiation through the first-moment correction is not "
-                             f"implemented (its two regularised stages); differentiate lacome_consistent instead")
+        refuse_undifferentiable(self.operator)
         t0 = time.perf_counter()
         d, n = self.device, self.n
         T, vec, _ = warp_types(self.dtype)

@@ -199,15 +199,10 @@ def ghost_mirror_kernel(dtype: str):
         if with_B != 0:
             B[nf + g] = B[m]
         if with_q != 0:
-            qm = q[m]
-            q[nf + g] = vec(-qm[0], qm[1], qm[2])
+            q[nf + g] = factory.odd_image(q[m])
         if with_q == 2:
             n = q.shape[0] // 4
-            c0 = q[n + m]
-            q[n + nf + g] = vec(c0[0], -c0[1], -c0[2])
-            for c in range(2, 4):
-                col = q[c * n + m]
-                q[c * n + nf + g] = vec(-col[0], col[1], col[2])
+            factory.set_correction_columns(q, n, nf + g, factory.mirror_matrix(factory.correction_columns(q, n, m)))
 
     return ghost_mirror
 
