@@ -1,8 +1,9 @@
 """Which part of the neighbour list's refill a CUDA conditional graph node accepts (issue #14): the A/B of
 bench/cuda_conditional.py failed on an H200 at graph instantiation ("invalid argument" in
 wp_cuda_graph_create_exec) with the grid build and the list fill in one wp.capture_if body. Here each piece is
-captured alone in a conditional body, instantiated and replayed: a plain kernel, the point scaling, Warp's
-HashGrid.build, the list fill, and the whole refill.
+captured alone in a conditional body, instantiated and replayed: a plain kernel, Warp's HashGrid.build (the
+piece that failed on the H200 of 2026-12-24, which is why the library's grid is now its own), the library's
+gated cell build, the list fill, and the whole refill.
 
     python bench/conditional_probe.py [--n 100000]
 """
@@ -24,7 +25,7 @@ def main():
     import warp as wp
 
     import warp_sph
-    from warp_sph.neighbours import NeighbourGrid, scale_points_kernel
+    from warp_sph.neighbours import NeighbourGrid
 
     warp_sph.config.init()
     dev = wp.get_device(a.device)
@@ -39,6 +40,7 @@ def main():
     x = wp.array(pts, dtype=wp.vec3f, device=dev)
     grid = NeighbourGrid(x, 2, 2.6 * dx, 2.0, [[0, 1], [0, 1]], (True, True), "float32", a.device, skin=0.15)
     flag = wp.ones(1, dtype=wp.int32, device=dev)
+    hg = wp.HashGrid(*grid.dims, device=dev)
 
     @wp.kernel
     def bump(a_: wp.array(dtype=wp.int32)):
@@ -47,9 +49,8 @@ def main():
     counter = wp.zeros(1, dtype=wp.int32, device=dev)
     pieces = {
         "plain kernel": lambda: wp.launch(bump, dim=1, inputs=[counter], device=dev),
-        "point scaling": lambda: wp.launch(scale_points_kernel("float32"), dim=grid.n,
-                                           inputs=[x, grid.context.inv_cell, grid._scaled], device=dev),
-        "HashGrid.build": lambda: grid.grid.build(grid._scaled, 1.0),
+        "HashGrid.build": lambda: hg.build(x, grid.radius),
+        "cell build": lambda: grid._build_grid(x, flag),
         "list fill": lambda: grid._fill(x),
         "whole refill": lambda: grid._refill(x),
     }

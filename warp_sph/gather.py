@@ -1,7 +1,7 @@
 # NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
 """The one gather-kernel builder: every neighbour loop of the library is a call to :func:`gather_kernel`.
 
-The builder owns the loop — the thread -> particle map (cell order), the hash-grid query, the optional candidate
+The builder owns the loop — the thread -> particle map (cell order), the walk over the grid's cells, the optional candidate
 filter, the one neighbour test (minimum image, r < R max(h_i, h_j)), the launch offset of split CPU launches —
 and takes the pass's physics as three ``wp.func``s and a struct of its arrays:
 
@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from .launch import launch_gather
-from .neighbours import neighbour_context, neighbour_test_func, particle_index_func
+from .neighbours import cell_funcs, neighbour_context, neighbour_test_func, particle_index_func
 from .types import warp_types
 
 
@@ -140,6 +140,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
     index = particle_index_func(dtype, ordered)
+    _, cell_index, cell_range = cell_funcs(dtype)
     Pair = pair_geometry(dtype)
     filtered = candidate is not None
     accept = candidate if filtered else _accept_all
@@ -176,23 +177,29 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                     p.h_j = hj
                     acc = pair(args, p, acc)
                 return acc
-        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
-            if wp.static(filtered):
-                if not accept(args, i, j):
-                    continue
-            hj = h[j]
-            inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
-            if not inside:
-                continue  # (not an if-block around the pair: the accumulator is then rebound unconditionally)
-            p = Pair()
-            p.i = i
-            p.j = j
-            p.x_ij = xij
-            p.r2 = r2
-            p.r = wp.sqrt(r2)
-            p.h_i = hi
-            p.h_j = hj
-            acc = pair(args, p, acc)
+        lo, hi_c = cell_range(ctx, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius)
+        for cz in range(lo[2], hi_c[2] + 1):
+            for cy in range(lo[1], hi_c[1] + 1):
+                for cx in range(lo[0], hi_c[0] + 1):
+                    c = cell_index(ctx, cx, cy, cz)
+                    for s in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
+                        j = ctx.cell_ids[s]
+                        if wp.static(filtered):
+                            if not accept(args, i, j):
+                                continue
+                        hj = h[j]
+                        inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+                        if not inside:
+                            continue  # (not an if-block around the pair: the accumulator is then rebound always)
+                        p = Pair()
+                        p.i = i
+                        p.j = j
+                        p.x_ij = xij
+                        p.r2 = r2
+                        p.r = wp.sqrt(r2)
+                        p.h_i = hi
+                        p.h_j = hj
+                        acc = pair(args, p, acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):

@@ -1,17 +1,25 @@
 # NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
-"""Neighbour search on ``wp.HashGrid``: the loop context, the candidate test, the grid and the cell order.
+"""Neighbour search on a uniform cell grid: the loop context, the candidate test, the grid and the cell order.
 
 The grid works in scaled coordinates with unit cells: axis a is divided by its own cell width w_a, so every axis
-can tile its box exactly. A periodic axis of length L gets n_a = floor(L / r) cells of width L / n_a >= r; Warp's
-hash wraps cell coordinates modulo the grid dimension, so a query near one face visits the cells of the opposite
+can tile its box exactly. A periodic axis of length L gets n_a = floor(L / r) cells of width L / n_a >= r; cell
+coordinates wrap modulo the grid dimension, so a query near one face visits the cells of the opposite
 face and the minimum image (compiled into the loop per periodic axis) gives the right separation. Bounded axes
 get cells of width >= r and one empty cell of padding each side, so the wrap of the hash lands in empty cells. In
 2-D the grid has one z layer (1-D: one y and z layer). Pairs interact when r_ij < R max(h_i, h_j) (two-sided
 search for variable h).
 
+The grid is this module's own (not ``wp.HashGrid``), laid out and walked as Warp's is — cells numbered x fastest,
+then y, then z, a query visiting them in that order and a cell's points in increasing index — so that the
+candidates come in the same order (the same sums, bit for bit). It is built by a counting sort in Warp kernels
+(count per cell, a prefix sum, a scatter, each cell's points put in index order), every kernel gated by a device
+flag: a neighbour list's grid is rebuilt only with the list, and while the flag is down the build costs a few
+empty launches, with no host synchronisation and no conditional graph node (a ``wp.HashGrid`` build sorts every
+step inside a captured graph: Warp's build cannot sit in a conditional node's body, bench/conditional_probe.py).
+
 Every neighbour loop is built by :func:`warp_sph.gather.gather_kernel` from the pieces defined here: the
-:func:`neighbour_context` struct it receives, the thread -> particle map :func:`particle_index_func` and the one
-candidate filter :func:`neighbour_test_func`.
+:func:`neighbour_context` struct it receives, the thread -> particle map :func:`particle_index_func`, the cell
+walk :func:`cell_funcs` and the one candidate filter :func:`neighbour_test_func`.
 """
 
 import functools
@@ -25,7 +33,10 @@ import warp as wp
 from .errors import InputError
 from .types import warp_types
 
-MAX_CELLS = 1 << 24  # caps grid memory (8 bytes per cell); coarser cells only add candidates
+MAX_CELLS = 1 << 24  # caps grid memory (about 8 bytes per cell); coarser cells only add candidates
+#: the grid's prefix sum over cells: each thread sums (then scans) this many consecutive entries, one level per
+#: factor, the top level (<= SCAN_BLOCK entries) on one thread
+SCAN_BLOCK = 128
 #: cells per search radius along each axis (1: cells of width >= r, 3 x 3 (x 3) cells walked per query; 2: width
 #: >= r / 2, 5 x 5 (x 5) cells, fewer candidates). A periodic axis keeps 1 where 2 would leave fewer than
 #: 2 CELL_DIVISIONS + 1 cells (a query must not wrap onto a cell twice). Read when a grid is built (bench/targets.py
@@ -49,7 +60,11 @@ def neighbour_context(dtype: str):
 
     @wp.struct
     class NeighbourContext:
-        grid: wp.uint64
+        # the grid (NeighbourGrid): cell c (cell_funcs' numbering) holds the points cell_ids[cell_start[c] ..
+        # cell_start[c + 1] - 1] in increasing index; dims cells along x, y, z
+        cell_start: wp.array(dtype=wp.int32)
+        cell_ids: wp.array(dtype=wp.int32)
+        dims: wp.vec3i
         inv_cell: vec  # grid coordinates = cw_mul(x, inv_cell), unit cells
         query_radius: T  # search radius in grid coordinates
         box_len: vec  # periodic box lengths (used on periodic axes only)
@@ -66,7 +81,7 @@ def neighbour_context(dtype: str):
     return NeighbourContext
 
 
-_CONTEXT_FIELDS = ("grid", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap")
+_CONTEXT_FIELDS = ("cell_start", "cell_ids", "dims", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap")
 
 
 def with_offset(ctx, offset: int):
@@ -89,7 +104,7 @@ def particle_index_func(dtype: str, ordered: bool):
     def particle_index(ctx: ctx_t, t: int, first: int):
         if wp.static(ordered):
             return first + t + ctx.offset
-        return wp.hash_grid_point_id(ctx.grid, t + ctx.offset)
+        return ctx.cell_ids[t + ctx.offset]
 
     return particle_index
 
@@ -136,16 +151,173 @@ def neighbour_test_func(dtype: str, periodic: tuple):
 
 
 @functools.cache
-def scale_points_kernel(dtype: str):
-    """Grid coordinates of the points: cw_mul(x, inv_cell) (the grid has unit cells)."""
+def cell_funcs(dtype: str):
+    """(cell_coord, cell_index, cell_range): the grid's numbering and walk, wp.funcs of every loop over cells.
+
+    cell_coord(v) = floor(v) as an int (v a scaled coordinate; NaN and coordinates beyond 1e9 cells land in a
+    finite cell, so that a blown-up particle cannot index outside the grid); cell_index(ctx, cx, cy, cz) = the
+    linear index of a cell, coordinates wrapped modulo dims, x fastest, then y, then z; cell_range(ctx, p, r) = the
+    first and last cell coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
+    per axis (a wide query visits each cell once). A query walks z, then y, then x from first to last, and each
+    cell's points in increasing index: the order of Warp's hash-grid query."""
     T, vec, _ = warp_types(dtype)
+    ctx_t = neighbour_context(dtype)
+
+    @wp.func
+    def cell_coord(v: T):
+        c = v
+        if not (c > T(-1.0e9)):  # (NaN too)
+            c = T(-1.0e9)
+        if c > T(1.0e9):
+            c = T(1.0e9)
+        return int(wp.floor(c))
+
+    @wp.func
+    def wrap(c: int, n: int):
+        k = c % n
+        if k < 0:
+            k += n
+        return k
+
+    @wp.func
+    def cell_index(ctx: ctx_t, cx: int, cy: int, cz: int):
+        return (wrap(cz, ctx.dims[2]) * ctx.dims[1] + wrap(cy, ctx.dims[1])) * ctx.dims[0] + wrap(cx, ctx.dims[0])
+
+    @wp.func
+    def last_cell(first: int, last: int, n: int):
+        if last - first >= n:
+            return first + n - 1
+        return last
+
+    @wp.func
+    def cell_range(ctx: ctx_t, p: vec, r: T):
+        x0 = cell_coord(p[0] - r)
+        y0 = cell_coord(p[1] - r)
+        z0 = cell_coord(p[2] - r)
+        x1 = last_cell(x0, cell_coord(p[0] + r), ctx.dims[0])
+        y1 = last_cell(y0, cell_coord(p[1] + r), ctx.dims[1])
+        z1 = last_cell(z0, cell_coord(p[2] + r), ctx.dims[2])
+        return wp.vec3i(x0, y0, z0), wp.vec3i(x1, y1, z1)
+
+    return cell_coord, cell_index, cell_range
+
+
+@functools.cache
+def cell_build_kernels(dtype: str):
+    """(count, block_sum, block_scan, scatter, order_cells): the grid's counting sort, every kernel returning at
+    once where flag[0] == 0. count: each point's cell, and the points per cell (integer atomics: the counts do not
+    depend on the order); block_sum / block_scan: the prefix sum of the counts, one level per SCAN_BLOCK
+    (block_sum: each thread sums its block of src into dst; block_scan: each thread writes the exclusive prefix of
+    its block of src, starting from offset[its block], into dst, and the last one the total into dst[n]);
+    scatter: each point into its cell's range, taking the counts back to 0 (the next build's start); order_cells:
+    each cell's points in increasing index (the scatter's order depends on thread timing, this one does not)."""
+    T, vec, _ = warp_types(dtype)
+    ctx_t = neighbour_context(dtype)
+    cell_coord, cell_index, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def scale_points(x: wp.array(dtype=vec), inv_cell: vec, xs: wp.array(dtype=vec)):
+    def count(flag: wp.array(dtype=wp.int32), ctx: ctx_t, x: wp.array(dtype=vec), cell_of: wp.array(dtype=wp.int32),
+              counts: wp.array(dtype=wp.int32)):
         i = wp.tid()
-        xs[i] = wp.cw_mul(x[i], inv_cell)
+        if flag[0] == 0:
+            return
+        s = wp.cw_mul(x[i], ctx.inv_cell)
+        c = cell_index(ctx, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+        cell_of[i] = c
+        wp.atomic_add(counts, c, 1)
 
-    return scale_points
+    @wp.kernel(enable_backward=False, module="unique")
+    def block_sum(flag: wp.array(dtype=wp.int32), src: wp.array(dtype=wp.int32), n: int, block: int,
+                  dst: wp.array(dtype=wp.int32)):
+        b = wp.tid()
+        if flag[0] == 0:
+            return
+        total = int(0)
+        for k in range(b * block, wp.min(n, (b + 1) * block)):
+            total += src[k]
+        dst[b] = total
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def block_scan(flag: wp.array(dtype=wp.int32), src: wp.array(dtype=wp.int32), n: int, block: int,
+                   offset: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+        b = wp.tid()
+        if flag[0] == 0:
+            return
+        run = offset[b]
+        end = wp.min(n, (b + 1) * block)
+        for k in range(b * block, end):
+            dst[k] = run
+            run += src[k]
+        if end == n:
+            dst[n] = run
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def scatter(flag: wp.array(dtype=wp.int32), cell_of: wp.array(dtype=wp.int32),
+                cell_start: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
+                cell_ids: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if flag[0] == 0:
+            return
+        c = cell_of[i]
+        k = wp.atomic_sub(counts, c, 1)
+        cell_ids[cell_start[c] + k - 1] = i
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def order_cells(flag: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
+                    cell_ids: wp.array(dtype=wp.int32)):
+        c = wp.tid()
+        if flag[0] == 0:
+            return
+        a = cell_start[c]
+        for k in range(a + 1, cell_start[c + 1]):  # insertion sort: a cell holds a few dozen points
+            v = cell_ids[k]
+            m = k - 1
+            while m >= a:  # (the read only where m >= a: Warp's `and` evaluates both sides)
+                u = cell_ids[m]
+                if u <= v:
+                    break
+                cell_ids[m + 1] = u
+                m -= 1
+            cell_ids[m + 1] = v
+
+    return count, block_sum, block_scan, scatter, order_cells
+
+
+class CellGrid:
+    """The grid's arrays for n points over ncell cells and its build (cell_build_kernels), gated by a flag."""
+
+    def __init__(self, n: int, ncell: int, device: str):
+        self.n, self.ncell, self.device = n, ncell, device
+        self.cell_of = wp.zeros(max(1, n), dtype=wp.int32, device=device)
+        self.counts = wp.zeros(ncell, dtype=wp.int32, device=device)  # 0 between builds
+        self.cell_start = wp.zeros(ncell + 1, dtype=wp.int32, device=device)
+        self.cell_ids = wp.array(np.arange(max(1, n), dtype=np.int32), dtype=wp.int32, device=device)
+        # the prefix sum's levels: sizes[0] = ncell, then one entry per SCAN_BLOCK of the level below
+        self.sizes = [ncell]
+        while self.sizes[-1] > SCAN_BLOCK:
+            self.sizes.append(-(-self.sizes[-1] // SCAN_BLOCK))
+        self.sums = [self.counts] + [wp.zeros(m, dtype=wp.int32, device=device) for m in self.sizes[1:]]
+        self.offsets = [self.cell_start] + [wp.zeros(m + 1, dtype=wp.int32, device=device) for m in self.sizes[1:]]
+        self._top = wp.zeros(1, dtype=wp.int32, device=device)
+
+    def build(self, flag, ctx, x, dtype: str) -> None:
+        count, block_sum, block_scan, scatter, order_cells = cell_build_kernels(dtype)
+        dev, B = self.device, SCAN_BLOCK
+        if self.n == 0:
+            return
+        wp.launch(count, dim=self.n, inputs=[flag, ctx, x, self.cell_of, self.counts], device=dev)
+        for k in range(1, len(self.sizes)):
+            wp.launch(block_sum, dim=self.sizes[k], inputs=[flag, self.sums[k - 1], self.sizes[k - 1], B,
+                                                            self.sums[k]], device=dev)
+        top = len(self.sizes) - 1  # one block: scanned by one thread from offset 0
+        wp.launch(block_scan, dim=1, inputs=[flag, self.sums[top], self.sizes[top], self.sizes[top] + 1,
+                                             self._top, self.offsets[top]], device=dev)
+        for k in range(top, 0, -1):
+            wp.launch(block_scan, dim=self.sizes[k], inputs=[flag, self.sums[k - 1], self.sizes[k - 1], B,
+                                                             self.offsets[k], self.offsets[k - 1]], device=dev)
+        wp.launch(scatter, dim=self.n, inputs=[flag, self.cell_of, self.cell_start, self.counts, self.cell_ids],
+                  device=dev)
+        wp.launch(order_cells, dim=self.ncell, inputs=[flag, self.cell_start, self.cell_ids], device=dev)
 
 
 def free_memory(device: str):
@@ -165,7 +337,7 @@ class ListDoesNotFit(InputError):
 
 
 class NeighbourGrid:
-    """A HashGrid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
+    """A cell grid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
     passes iterate a neighbour list; where that list would not fit (2^29 particles or more, or more than half of the
     device's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
     says why and a warning is issued."""
@@ -238,10 +410,12 @@ class NeighbourGrid:
                 cell[a] *= 2.0
         self.dims = tuple(int(d) for d in dims)
         self.cell = cell
-        self.grid = wp.HashGrid(*self.dims, device=device, dtype=T)
-        self._scaled = wp.empty(n, dtype=vec, device=device)
+        self.cells = CellGrid(n, int(np.prod(self.dims)), device)
+        self._always = wp.ones(1, dtype=wp.int32, device=device)  # the build's gate where it runs every time
         ctx = neighbour_context(dtype)()
-        ctx.grid = self.grid.id
+        ctx.cell_start = self.cells.cell_start
+        ctx.cell_ids = self.cells.cell_ids
+        ctx.dims = wp.vec3i(*self.dims)
         ctx.inv_cell = vec(*(1.0 / cell))
         # with a list the grid is rebuilt only with the list (below): its points may then have moved by up to
         # skin r / 2 since, so a query (a row over the list's capacity) reaches that much farther
@@ -272,9 +446,9 @@ class NeighbourGrid:
     # together while the flag is down (launch.when: on the CPU a sub-plan of the recorded step that its replay
     # runs after reading the flag; the grid's build was ~15 % of a listed CPU step, the idle fill's hand-off to a
     # second thread another ~5 %): between refills the grid's points are where the list was filled, within skin
-    # r / 2 of where they are, and its queries reach that much farther (query_radius). On CUDA both run every step
-    # (the fill returns at once when the flag is down) unless WARP_SPH_CUDA_CONDITIONAL=1 makes them a conditional
-    # node of the captured chunk (not yet measured on a GPU).
+    # r / 2 of where they are, and its queries reach that much farther (query_radius). On CUDA the build's and
+    # the fill's kernels are launched every step and return at once while the flag is down (or, with
+    # WARP_SPH_CUDA_CONDITIONAL=1, sit in a conditional node of the captured chunk).
 
     def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
         T, vec, _ = warp_types(self.dtype)
@@ -318,8 +492,8 @@ class NeighbourGrid:
 
     def _fill_at(self, positions_wp) -> None:
         """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
-        self._build_grid(positions_wp)
         self.invalidate()
+        self._build_grid(positions_wp)
         self._fill(positions_wp)
         self._stale.zero_()
 
@@ -361,15 +535,13 @@ class NeighbourGrid:
         return {"skin": self.skin, "capacity": int(self.context.cap), "rebuilds": int(self.rebuilds.numpy()[0]),
                 "rows_over_capacity": int((count > self.context.cap).sum())}
 
-    def _build_grid(self, positions_wp) -> None:
-        wp.launch(scale_points_kernel(self.dtype), dim=self.n,
-                  inputs=[positions_wp, self.context.inv_cell, self._scaled], device=self.device)
-        self.grid.build(self._scaled, 1.0)
+    def _build_grid(self, positions_wp, flag=None) -> None:
+        """The cells of these positions; with a flag, only where flag[0] != 0 (on the device: no host read)."""
+        self.cells.build(self._always if flag is None else flag, self.context, positions_wp, self.dtype)
 
     def build(self, positions_wp) -> None:
-        """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list (and on the
-        CPU rebuild the grid only then: launch.when) where a particle has moved by more than half of it (no host
-        synchronisation)."""
+        """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list and rebuild
+        the grid only where a particle has moved by more than half of it (no host synchronisation)."""
         if not self.listed:
             self._build_grid(positions_wp)
             return
@@ -382,7 +554,7 @@ class NeighbourGrid:
         wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
 
     def _refill(self, positions_wp) -> None:
-        self._build_grid(positions_wp)
+        self._build_grid(positions_wp, self._stale)
         self._fill(positions_wp)
 
 
@@ -396,6 +568,7 @@ def list_kernels(dtype: str, periodic: tuple):
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
+    _, cell_index, cell_range = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
@@ -411,17 +584,23 @@ def list_kernels(dtype: str, periodic: tuple):
         t = wp.tid() + ctx.offset  # (a piece of a launch split over CPU threads starts at ctx.offset)
         if stale[0] == 0:
             return
-        i = wp.hash_grid_point_id(ctx.grid, t)
+        i = ctx.cell_ids[t]
         xi = x[i]
         k = int(0)
         own = i >= split  # such a row keeps only the j below the split
-        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), query_radius):
-            if j != i and not (own and j >= split):
-                d = separation(xi, x[j], ctx.box_len)
-                if wp.dot(d, d) < list_r2:
-                    if k < ctx.cap:
-                        ctx.nbr[k, i] = j
-                    k += 1
+        lo, hi = cell_range(ctx, wp.cw_mul(xi, ctx.inv_cell), query_radius)
+        for cz in range(lo[2], hi[2] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cx in range(lo[0], hi[0] + 1):
+                    c = cell_index(ctx, cx, cy, cz)
+                    for s in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
+                        j = ctx.cell_ids[s]
+                        if j != i and not (own and j >= split):
+                            d = separation(xi, x[j], ctx.box_len)
+                            if wp.dot(d, d) < list_r2:
+                                if k < ctx.cap:
+                                    ctx.nbr[k, i] = j
+                                k += 1
         ctx.count[i] = k
         x_ref[i] = xi
 
@@ -443,26 +622,18 @@ def list_kernels(dtype: str, periodic: tuple):
 
 @functools.cache
 def cell_key_kernel(dtype: str):
-    """key[i] = group << 30 | the linear index of i's grid cell (as the HashGrid numbers cells: x fastest, then y,
+    """key[i] = group << 30 | the linear index of i's grid cell (cell_funcs' numbering: x fastest, then y,
     then z, wrapped modulo the grid dimensions), group = 0 for i < split and 1 after; value[i] = i."""
     T, vec, _ = warp_types(dtype)
-
-    @wp.func
-    def wrap(c: int, n: int):
-        k = c % n
-        if k < 0:
-            k += n
-        return k
+    ctx_t = neighbour_context(dtype)
+    cell_coord, cell_index, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def cell_key(x: wp.array(dtype=vec), inv_cell: vec, dims: wp.vec3i, split: int, keys: wp.array(dtype=wp.int32),
+    def cell_key(ctx: ctx_t, x: wp.array(dtype=vec), split: int, keys: wp.array(dtype=wp.int32),
                  values: wp.array(dtype=wp.int32)):
         i = wp.tid()
-        s = wp.cw_mul(x[i], inv_cell)
-        cx = wrap(int(wp.floor(s[0])), dims[0])
-        cy = wrap(int(wp.floor(s[1])), dims[1])
-        cz = wrap(int(wp.floor(s[2])), dims[2])
-        key = (cz * dims[1] + cy) * dims[0] + cx
+        s = wp.cw_mul(x[i], ctx.inv_cell)
+        key = cell_index(ctx, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
         if i >= split:
             key += 1 << 30
         keys[i] = key
@@ -521,10 +692,8 @@ class CellOrder:
 
     def apply(self, x) -> None:
         """Sort by the cells of the positions x (a registered array or one in the same slot order)."""
-        ctx = self.grid.context
-        dims = wp.vec3i(*self.grid.dims)
         wp.launch(cell_key_kernel(self.grid.dtype), dim=self.n,
-                  inputs=[x, ctx.inv_cell, dims, self.split, self._keys, self._perm], device=self.device)
+                  inputs=[self.grid.context, x, self.split, self._keys, self._perm], device=self.device)
         wp.utils.radix_sort_pairs(self._keys, self._perm, self.n, end_bit=self._end_bit)
         perm = self._perm[: self.n]
         for a, kind in self.arrays.values():

@@ -234,16 +234,17 @@ def diagnostics_kernel(dtype: str):
 def probe_kernel(kernel: str, dim: int, dtype: str):
     """Pressure probes: thread k returns, at the point x_k, the Shepard average of the fluid pressures
     sum_j p_j W(|x_k - x_j|, h_j) V_j / sum_j W V_j over the fluid particles j < nf in reach (V_j = m_j / rho_j;
-    a hash-grid query of the neighbour grid, so no pass over all particles), in float64; NaN where no fluid
+    a query of the neighbour grid's cells, so no pass over all particles), in float64; NaN where no fluid
     particle is in reach (a dry probe). A probe on a wall face sees the fluid side only, as a pressure gauge
     flush with the wall does."""
     from warp_sph.kernels import kernel_functions
-    from warp_sph.neighbours import neighbour_context
+    from warp_sph.neighbours import cell_funcs, neighbour_context
 
     T, vec, _ = warp_types(dtype)
     F = wp.float64
     kf = kernel_functions(kernel, dim, dtype)
     ctx_t = neighbour_context(dtype)
+    _, cell_index, cell_range = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def probe(ctx: ctx_t, x: wp.array(dtype=vec), p: wp.array(dtype=T), m: wp.array(dtype=T),
@@ -253,12 +254,18 @@ def probe_kernel(kernel: str, dim: int, dtype: str):
         xp = points[k]
         s = F(0.0)
         sw = F(0.0)
-        for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius):
-            if j < nf:
-                r = wp.length(xp - x[j])
-                wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
-                s += wv * F(p[j])
-                sw += wv
+        lo, hi = cell_range(ctx, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius)
+        for cz in range(lo[2], hi[2] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cx in range(lo[0], hi[0] + 1):
+                    c = cell_index(ctx, cx, cy, cz)
+                    for q in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
+                        j = ctx.cell_ids[q]
+                        if j < nf:
+                            r = wp.length(xp - x[j])
+                            wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
+                            s += wv * F(p[j])
+                            sw += wv
         if sw > F(0.0):
             out[k] = s / sw
         else:
