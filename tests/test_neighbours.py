@@ -1,4 +1,4 @@
-"""HashGrid neighbour search against brute force: identical pair sets in 1/2/3-D, periodic, bounded
+"""The cell grid's neighbour search against brute force: identical pair sets in 1/2/3-D, periodic, bounded
 and mixed axes, uniform and variable h, negative coordinates."""
 
 import numpy as np
@@ -102,3 +102,87 @@ def test_a_dam_break_is_the_same_run_with_finer_cells(monkeypatch):
     for k in ("x", "velocity", "density"):
         scale = np.abs(a.fields[k]).max()
         assert scale > 0 and np.abs(a.fields[k] - b.fields[k]).max() <= 1e-6 * scale, k
+
+
+def _grid(p, skin=0.0):
+    import warp_sph.config
+    from warp_sph.neighbours import NeighbourGrid
+
+    warp_sph.config.init()
+    import warp as wp
+
+    x3 = np.zeros((p.n, 3))
+    x3[:, : p.dim] = p.positions
+    x = wp.array(x3, dtype=wp.vec3d, device="cpu")
+    R = warp_sph.get_kernel("wendland_c2").support
+    g = NeighbourGrid(x, p.dim, R * float(np.max(p.h)), R, p.box, p.periodic, "float64", "cpu", skin=skin)
+    return g, x
+
+
+def _cells(g):
+    start = g.cells.cell_start.numpy().copy()  # (copies: on the CPU numpy() is a view of the device array)
+    ids = g.cells.cell_ids.numpy()[: g.n].copy()
+    return start, ids
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("periodic", [False, True])
+def test_cell_grid_is_the_hash_grid_walked_in_its_order(dim, periodic):
+    """The grid's counting sort gives each cell its points in increasing index, numbered as Warp's HashGrid numbers
+    cells (x fastest, wrapped): its point order is the one wp.HashGrid.build gives (bit-identical sums depend on
+    it), and every point sits in the cell of its position."""
+    import warp as wp
+
+    p = _cloud(7 + dim + periodic, dim, periodic, True, n=[0, 400, 600][dim - 1])
+    g, x = _grid(p)
+    g.build(x)
+    start, ids = _cells(g)
+    assert np.array_equal(np.sort(ids), np.arange(p.n))  # a permutation
+    assert start[0] == 0 and start[-1] == p.n and np.all(np.diff(start) >= 0)
+    scaled = x.numpy() * np.asarray(g.context.inv_cell)
+    d = np.asarray(g.dims)
+    c = np.floor(scaled).astype(int) % d
+    lin = (c[:, 2] * d[1] + c[:, 1]) * d[0] + c[:, 0]
+    for k in range(len(start) - 1):
+        seg = ids[start[k]: start[k + 1]]
+        assert np.all(np.diff(seg) > 0) and np.all(lin[seg] == k)
+    hg = wp.HashGrid(*g.dims, device="cpu", dtype=wp.float64)
+    hg.build(wp.array(scaled, dtype=wp.vec3d, device="cpu"), 1.0)
+
+    @wp.kernel
+    def point_ids(grid: wp.uint64, out: wp.array(dtype=wp.int32)):
+        t = wp.tid()
+        out[t] = wp.hash_grid_point_id(grid, t)
+
+    out = wp.zeros(p.n, dtype=wp.int32, device="cpu")
+    wp.launch(point_ids, dim=p.n, inputs=[hg.id, out], device="cpu")
+    assert np.array_equal(out.numpy(), ids)
+
+
+def test_cell_grid_build_is_gated_and_repeatable():
+    """A build with the flag down leaves the cells as they were (what lets a neighbour list's grid be rebuilt only
+    with the list, on the device); the per-cell counts return to zero after every build, so the next one starts
+    clean; a NaN position lands in some cell instead of indexing outside the grid."""
+    import warp as wp
+
+    p = _cloud(3, 2, False, False, n=300)
+    g, x = _grid(p)
+    g.build(x)
+    start0, ids0 = _cells(g)
+    moved = x.numpy().copy()
+    moved[:, 0] = moved[::-1, 0].copy()
+    x.assign(moved)
+    g._build_grid(x, wp.zeros(1, dtype=wp.int32, device="cpu"))
+    assert np.array_equal(_cells(g)[1], ids0) and np.array_equal(_cells(g)[0], start0)
+    assert not g.cells.counts.numpy().any()
+    g.build(x)
+    start1, ids1 = _cells(g)
+    assert not np.array_equal(ids1, ids0) and not g.cells.counts.numpy().any()
+    g.build(x)
+    assert np.array_equal(_cells(g)[1], ids1)  # the same order whatever the scatter's timing
+    bad = moved.copy()
+    bad[5] = np.nan
+    x.assign(bad)
+    g.build(x)
+    start2, ids2 = _cells(g)
+    assert start2[-1] == p.n and np.array_equal(np.sort(ids2), np.arange(p.n))
