@@ -103,20 +103,19 @@ def neighbour_test_ad_func(dtype: str, periodic: tuple):
     Warp's adjoint of an in-place component store (d[a] = d[a] - L round(d[a] / L)) keeps the old component's
     adjoint as well as passing it on, which doubles dL/dx along periodic axes; this form has none."""
     T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
     per = tuple(periodic) + (False,) * (3 - len(periodic))
     mask = vec(*[T(1.0) if a else T(0.0) for a in per])
     keep = vec(*[T(0.0) if a else T(1.0) for a in per])
 
     @wp.func
-    def neighbour_test_ad(ctx: ctx_t, i: int, j: int, xi: vec, hi: T, xj: vec, hj: T):
+    def neighbour_test_ad(box_len: vec, support: T, i: int, j: int, xi: vec, hi: T, xj: vec, hj: T):
         d = xi - xj
         if wp.static(any(per)):
-            box = wp.cw_mul(mask, ctx.box_len) + keep  # 1 on bounded axes: no division by an unused length
+            box = wp.cw_mul(mask, box_len) + keep  # 1 on bounded axes: no division by an unused length
             s = wp.cw_div(d, box)
             d = d - wp.cw_mul(mask, wp.cw_mul(box, vec(wp.round(s[0]), wp.round(s[1]), wp.round(s[2]))))
         r2 = wp.dot(d, d)
-        rc = ctx.support * wp.max(hi, hj)
+        rc = support * wp.max(hi, hj)
         return j != i and r2 < rc * rc, d, r2
 
     return neighbour_test_ad
@@ -140,7 +139,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
     index = particle_index_func(dtype, ordered)
-    _, cell_index, cell_range = cell_funcs(dtype)
+    _, _, cell_range, row_span = cell_funcs(dtype)
     Pair = pair_geometry(dtype)
     filtered = candidate is not None
     accept = candidate if filtered else _accept_all
@@ -155,6 +154,8 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
         # such a call copies the pass's argument struct per candidate where the compiler does not inline it
         # (measured: a float64 dam break 33 % slower).
         acc = init(args, i)
+        box_len = ctx.box_len
+        support = ctx.support
         if wp.static(listed):
             c = ctx.count[i]
             if c <= ctx.cap:
@@ -164,7 +165,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                         if not accept(args, i, j):
                             continue
                     hj = h[j]
-                    inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+                    inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
                     if not inside:
                         continue
                     p = Pair()
@@ -177,18 +178,26 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                     p.h_j = hj
                     acc = pair(args, p, acc)
                 return acc
-        lo, hi_c = cell_range(ctx, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius)
+        dims = ctx.dims
+        cell_start = ctx.cell_start
+        cell_ids = ctx.cell_ids
+        lo, hi_c = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius)
         for cz in range(lo[2], hi_c[2] + 1):
             for cy in range(lo[1], hi_c[1] + 1):
-                for cx in range(lo[0], hi_c[0] + 1):
-                    c = cell_index(ctx, cx, cy, cz)
-                    for s in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
-                        j = ctx.cell_ids[s]
+                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi_c[0], cy, cz)
+                for part in range(2):
+                    sb = b0
+                    se = e0
+                    if part == 1:
+                        sb = b1
+                        se = e1
+                    for s in range(sb, se):
+                        j = cell_ids[s]
                         if wp.static(filtered):
                             if not accept(args, i, j):
                                 continue
                         hj = h[j]
-                        inside, xij, r2 = test(ctx, i, j, xi, hi, x[j], hj)
+                        inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
                         if not inside:
                             continue  # (not an if-block around the pair: the accumulator is then rebound always)
                         p = Pair()

@@ -131,17 +131,17 @@ def separation_func(dtype: str, periodic: tuple):
 
 @functools.cache
 def neighbour_test_func(dtype: str, periodic: tuple):
-    """(ctx, i, j, x_i, h_i, x_j, h_j) -> (inside, x_ij, r^2): j != i and r_ij < R max(h_i, h_j), minimum image
-    on the periodic axes. The one candidate filter of every neighbour loop."""
+    """(box_len, R, i, j, x_i, h_i, x_j, h_j) -> (inside, x_ij, r^2): j != i and r_ij < R max(h_i, h_j), minimum
+    image on the periodic axes (the context's box_len and support: not the struct, which a call per candidate
+    would copy). The one candidate filter of every neighbour loop."""
     T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
 
     @wp.func
-    def neighbour_test(ctx: ctx_t, i: int, j: int, xi: vec, hi: T, xj: vec, hj: T):
-        xij = separation(xi, xj, ctx.box_len)
+    def neighbour_test(box_len: vec, support: T, i: int, j: int, xi: vec, hi: T, xj: vec, hj: T):
+        xij = separation(xi, xj, box_len)
         r2 = wp.dot(xij, xij)
-        rc = ctx.support * wp.max(hi, hj)
+        rc = support * wp.max(hi, hj)
         return j != i and r2 < rc * rc, xij, r2
 
     return neighbour_test
@@ -155,13 +155,15 @@ def cell_funcs(dtype: str):
     """(cell_coord, cell_index, cell_range): the grid's numbering and walk, wp.funcs of every loop over cells.
 
     cell_coord(v) = floor(v) as an int (v a scaled coordinate; NaN and coordinates beyond 1e9 cells land in a
-    finite cell, so that a blown-up particle cannot index outside the grid); cell_index(ctx, cx, cy, cz) = the
-    linear index of a cell, coordinates wrapped modulo dims, x fastest, then y, then z; cell_range(ctx, p, r) = the
+    finite cell, so that a blown-up particle cannot index outside the grid); cell_index(dims, cx, cy, cz) = the
+    linear index of a cell, coordinates wrapped modulo dims, x fastest, then y, then z; cell_range(dims, p, r) = the
     first and last cell coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
-    per axis (a wide query visits each cell once). A query walks z, then y, then x from first to last, and each
-    cell's points in increasing index: the order of Warp's hash-grid query."""
+    per axis (a wide query visits each cell once); row_span(dims, cell_start, x0, x1, cy, cz) = the one or two
+    ranges of sorted ids that hold the points of cells x0..x1 of a row (begin, end, begin, end). A query walks z, then y, then x from first to last, and each
+    cell's points in increasing index: the order of Warp's hash-grid query. They take the grid's dims (ctx.dims),
+    not the context: a struct argument is copied per call where the compiler does not inline it (on the CPU a
+    dam break ran 35-45 % slower with the context passed per cell and per candidate)."""
     T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
 
     @wp.func
     def cell_coord(v: T):
@@ -180,8 +182,8 @@ def cell_funcs(dtype: str):
         return k
 
     @wp.func
-    def cell_index(ctx: ctx_t, cx: int, cy: int, cz: int):
-        return (wrap(cz, ctx.dims[2]) * ctx.dims[1] + wrap(cy, ctx.dims[1])) * ctx.dims[0] + wrap(cx, ctx.dims[0])
+    def cell_index(dims: wp.vec3i, cx: int, cy: int, cz: int):
+        return (wrap(cz, dims[2]) * dims[1] + wrap(cy, dims[1])) * dims[0] + wrap(cx, dims[0])
 
     @wp.func
     def last_cell(first: int, last: int, n: int):
@@ -190,16 +192,28 @@ def cell_funcs(dtype: str):
         return last
 
     @wp.func
-    def cell_range(ctx: ctx_t, p: vec, r: T):
+    def cell_range(dims: wp.vec3i, p: vec, r: T):
         x0 = cell_coord(p[0] - r)
         y0 = cell_coord(p[1] - r)
         z0 = cell_coord(p[2] - r)
-        x1 = last_cell(x0, cell_coord(p[0] + r), ctx.dims[0])
-        y1 = last_cell(y0, cell_coord(p[1] + r), ctx.dims[1])
-        z1 = last_cell(z0, cell_coord(p[2] + r), ctx.dims[2])
+        x1 = last_cell(x0, cell_coord(p[0] + r), dims[0])
+        y1 = last_cell(y0, cell_coord(p[1] + r), dims[1])
+        z1 = last_cell(z0, cell_coord(p[2] + r), dims[2])
         return wp.vec3i(x0, y0, z0), wp.vec3i(x1, y1, z1)
 
-    return cell_coord, cell_index, cell_range
+    @wp.func
+    def row_span(dims: wp.vec3i, cell_start: wp.array(dtype=wp.int32), x0: int, x1: int, cy: int, cz: int):
+        # cells x0..x1 of row (cy, cz) are consecutive in the numbering, so their points are one range of the
+        # sorted ids (two where the row wraps on a periodic x axis: first x0..end, then 0..x1), in the order a
+        # cell-by-cell walk visits them
+        row = cell_index(dims, 0, cy, cz)
+        a = wrap(x0, dims[0])
+        b = wrap(x1, dims[0])
+        if a <= b:
+            return cell_start[row + a], cell_start[row + b + 1], 0, 0
+        return cell_start[row + a], cell_start[row + dims[0]], cell_start[row], cell_start[row + b + 1]
+
+    return cell_coord, cell_index, cell_range, row_span
 
 
 @functools.cache
@@ -213,7 +227,7 @@ def cell_build_kernels(dtype: str):
     each cell's points in increasing index (the scatter's order depends on thread timing, this one does not)."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
-    cell_coord, cell_index, _ = cell_funcs(dtype)
+    cell_coord, cell_index, _, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def count(flag: wp.array(dtype=wp.int32), ctx: ctx_t, x: wp.array(dtype=vec), cell_of: wp.array(dtype=wp.int32),
@@ -222,7 +236,7 @@ def cell_build_kernels(dtype: str):
         if flag[0] == 0:
             return
         s = wp.cw_mul(x[i], ctx.inv_cell)
-        c = cell_index(ctx, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+        c = cell_index(ctx.dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
         cell_of[i] = c
         wp.atomic_add(counts, c, 1)
 
@@ -568,7 +582,7 @@ def list_kernels(dtype: str, periodic: tuple):
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
-    _, cell_index, cell_range = cell_funcs(dtype)
+    _, _, cell_range, row_span = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
@@ -588,13 +602,21 @@ def list_kernels(dtype: str, periodic: tuple):
         xi = x[i]
         k = int(0)
         own = i >= split  # such a row keeps only the j below the split
-        lo, hi = cell_range(ctx, wp.cw_mul(xi, ctx.inv_cell), query_radius)
+        dims = ctx.dims
+        cell_start = ctx.cell_start
+        cell_ids = ctx.cell_ids
+        lo, hi = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), query_radius)
         for cz in range(lo[2], hi[2] + 1):
             for cy in range(lo[1], hi[1] + 1):
-                for cx in range(lo[0], hi[0] + 1):
-                    c = cell_index(ctx, cx, cy, cz)
-                    for s in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
-                        j = ctx.cell_ids[s]
+                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
+                for part in range(2):
+                    sb = b0
+                    se = e0
+                    if part == 1:
+                        sb = b1
+                        se = e1
+                    for s in range(sb, se):
+                        j = cell_ids[s]
                         if j != i and not (own and j >= split):
                             d = separation(xi, x[j], ctx.box_len)
                             if wp.dot(d, d) < list_r2:
@@ -626,14 +648,14 @@ def cell_key_kernel(dtype: str):
     then z, wrapped modulo the grid dimensions), group = 0 for i < split and 1 after; value[i] = i."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
-    cell_coord, cell_index, _ = cell_funcs(dtype)
+    cell_coord, cell_index, _, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def cell_key(ctx: ctx_t, x: wp.array(dtype=vec), split: int, keys: wp.array(dtype=wp.int32),
                  values: wp.array(dtype=wp.int32)):
         i = wp.tid()
         s = wp.cw_mul(x[i], ctx.inv_cell)
-        key = cell_index(ctx, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+        key = cell_index(ctx.dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
         if i >= split:
             key += 1 << 30
         keys[i] = key

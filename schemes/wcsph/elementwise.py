@@ -244,7 +244,7 @@ def probe_kernel(kernel: str, dim: int, dtype: str):
     F = wp.float64
     kf = kernel_functions(kernel, dim, dtype)
     ctx_t = neighbour_context(dtype)
-    _, cell_index, cell_range = cell_funcs(dtype)
+    _, _, cell_range, row_span = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def probe(ctx: ctx_t, x: wp.array(dtype=vec), p: wp.array(dtype=T), m: wp.array(dtype=T),
@@ -254,13 +254,21 @@ def probe_kernel(kernel: str, dim: int, dtype: str):
         xp = points[k]
         s = F(0.0)
         sw = F(0.0)
-        lo, hi = cell_range(ctx, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius)
+        dims = ctx.dims
+        cell_start = ctx.cell_start
+        cell_ids = ctx.cell_ids
+        lo, hi = cell_range(dims, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius)
         for cz in range(lo[2], hi[2] + 1):
             for cy in range(lo[1], hi[1] + 1):
-                for cx in range(lo[0], hi[0] + 1):
-                    c = cell_index(ctx, cx, cy, cz)
-                    for q in range(ctx.cell_start[c], ctx.cell_start[c + 1]):
-                        j = ctx.cell_ids[q]
+                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
+                for part in range(2):
+                    sb = b0
+                    se = e0
+                    if part == 1:
+                        sb = b1
+                        se = e1
+                    for q in range(sb, se):
+                        j = cell_ids[q]
                         if j < nf:
                             r = wp.length(xp - x[j])
                             wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
