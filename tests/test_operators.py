@@ -59,6 +59,42 @@ def _declared(op, prop, p):
     return getattr(spec, prop) and (all(p.periodic) or prop not in spec.closed_sets_only)
 
 
+def _stalled(err, op):
+    """A row-sum operator's solve refused a random set because it stalled at its round-off floor (random 1-D sets
+    with gaps need corrections |q| ~ 500: CG stalls at ~1.5e-12 against the default 1e-12): a refusal with its
+    message is the library's answer there (test_row_sum_stall_is_refused_with_the_fix), so the properties are
+    checked where the solve succeeds. Any other failure is one."""
+    assert warp_sph.operator_info(op).needs_row_sum and "stalled" in str(err), (op, str(err))
+
+
+#: a 1-D set hypothesis found (rounded to 4 digits): gaps wider than some supports, so the row-sum correction of
+#: lacome_consistent needs |q| ~ 500 and CG stalls at a residual of 1.47e-12 in float64
+GAPPED_1D = (
+    [0.0473, 0.1062, 0.1158, 0.1193, 0.1257, 0.1771, 0.1885, 0.2354, 0.247, 0.2558, 0.2618, 0.2669, 0.2737, 0.3357,
+     0.3427, 0.407, 0.4073, 0.5281, 0.529, 0.5493, 0.5563, 0.6, 0.6002, 0.6218, 0.6278, 0.6507, 0.6573, 0.668, 0.6928,
+     0.7097, 0.7255, 0.8637, 0.8788, 0.9659],
+    [0.032, 0.0282, 0.0375, 0.034, 0.0319, 0.0368, 0.0373, 0.0253, 0.0314, 0.0379, 0.0323, 0.0283, 0.022, 0.0265,
+     0.0251, 0.0306, 0.0283, 0.0279, 0.0372, 0.0274, 0.0261, 0.0275, 0.022, 0.025, 0.0212, 0.0294, 0.0373, 0.0365,
+     0.0349, 0.0359, 0.0347, 0.0232, 0.0249, 0.0283],
+    [0.0354, 0.0431, 0.0385, 0.0283, 0.0395, 0.0438, 0.0381, 0.0237, 0.0364, 0.0462, 0.0446, 0.0352, 0.0286, 0.0327,
+     0.0437, 0.0294, 0.0302, 0.0439, 0.0327, 0.045, 0.0465, 0.0344, 0.0239, 0.0474, 0.0242, 0.0319, 0.0342, 0.0404,
+     0.0418, 0.0481, 0.0476, 0.03, 0.04, 0.033])
+
+
+def test_row_sum_stall_is_refused_with_the_fix():
+    """Where CG cannot reach the tolerance (its round-off floor is above it), the solve stops as stalled within a
+    few hundred iterations (not after row_sum_maxiter), and the refusal says the residual it reached, why, and the
+    tolerance that works; with that tolerance the same set solves."""
+    x, w, h = (np.array(a) for a in GAPPED_1D)
+    p = warp_sph.Particles(x, w, h, box=[[0.0, 1.0]], periodic=False)
+    with pytest.raises(ConvergenceError, match=r"stalled at residual 1\.\d+e-12 after \d+ CG iterations.*"
+                                               r"round-off floor.*pass a row_sum_tol above 1\.5e-12") as e:
+        warp_sph.Evaluator(p).row_sum("lacome_consistent")
+    assert int(str(e.value).split(" after ")[1].split()[0]) < 1000
+    q, rep = warp_sph.Evaluator(p, row_sum_tol=2e-12).row_sum("lacome_consistent")
+    assert rep.converged and not rep.stalled and rep.residual <= 2e-12 and rep.q_max > 100
+
+
 def _ref_grad_h(p):
     if p.grad_h is not None:
         return p.grad_h
@@ -73,7 +109,11 @@ def test_agrees_with_numpy_reference(p):
     f = rng.standard_normal(p.n)
     gh = _ref_grad_h(p)
     for op in OPS:
-        got = ev.gradient(f, op)
+        try:
+            got = ev.gradient(f, op)
+        except ConvergenceError as e:
+            _stalled(e, op)
+            continue
         want = ref.gradient(op, "wendland_c2", p.positions, p.volumes, p.h, f, p.box, p.periodic, grad_h=gh)
         scale = np.abs(want).max() + 1e-300
         assert np.max(np.abs(got - want)) <= SOLVED.get(op, 1e-11) * scale, op
@@ -115,11 +155,8 @@ def test_conservation_of_conservative_operators(p):
             continue
         try:
             D = ev.gradient(f, op)
-        except ConvergenceError:
-            # the row-sum solve refused this set (on a random 1-D set of 33 particles CG stalled at 1.6e-12 against
-            # its tolerance 1e-12): a refusal with its message is the library's answer there, and the strong form's
-            # conservation needs the solved row sums, so the property is checked where the solve succeeds
-            assert warp_sph.operator_info(op).needs_row_sum, op
+        except ConvergenceError as e:
+            _stalled(e, op)  # the strong form's conservation needs the solved row sums
             continue
         defect = np.linalg.norm((w[:, None] * D).sum(0)) / (w * np.linalg.norm(D, axis=1)).sum()
         assert defect <= 1e-12, op

@@ -233,6 +233,13 @@ class Evaluator:
             solver = RowSumSolver(operator, self.kernel, self.dim, self.periodic, self.dtype, self.grid, self.x,
                                   self.h, self.w, self.surface_threshold, self.reorder, moment_mu=self.moment_mu)
             report = solver.solve(gh, B, self.row_sum_tol, self.row_sum_maxiter)
+            if report.stalled:
+                raise ConvergenceError(
+                    f"{operator}: the row-sum correction stalled at residual {report.residual:.3g} after "
+                    f"{report.iterations} CG iterations, above row_sum_tol = {self.row_sum_tol:g}: the round-off "
+                    f"floor of this set's correction (|q| up to {report.q_max:.3g}: nearly disconnected clusters of "
+                    f"particles need a large one); pass a row_sum_tol above {report.residual:.2g}, or fill the "
+                    f"gaps in the set")
             if not report.converged:
                 raise ConvergenceError(
                     f"{operator}: the row-sum correction did not converge: residual {report.residual:.3g} after "

@@ -42,6 +42,7 @@ times their initial error per solve.
 """
 
 import functools
+import math
 import time
 from dataclasses import dataclass
 
@@ -572,12 +573,21 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
     return gather_kernel("moment_matvec", dtype, periodic, ordered, Args, init, pair, finish)
 
 
+#: a CG cycle of the row solve restarts from the true residual after this many checks (check_every iterations
+#: each) without halving its best recursive residual; two cycles in a row that do not halve the true residual end
+#: the solve as stalled (SolveReport.stalled)
+STALL_CHECKS = 20
+
+
 @dataclass
 class SolveReport:
     """What a row-sum solve did: iterations, the final residual max_i |sum_j w_j A_ij| h_i over the solved rows,
     the rows solved for and left free (truncated supports), the seconds it took; with the first-moment correction
     also stage 1's iterations and the first-moment error after both stages, max and RMS over the solved rows of
-    |sum_j w_j A_ij x_ji^T - I| (Frobenius norm; dimensionless)."""
+    |sum_j w_j A_ij x_ji^T - I| (Frobenius norm; dimensionless). stalled: the residual stopped falling above the
+    tolerance (two restart cycles in a row that did not halve the true residual): the attainable accuracy of this
+    set in this precision, the round-off of a large correction (``q_max``, the largest |q_i|) — more iterations
+    would not help, a looser tolerance would."""
 
     iterations: int
     residual: float
@@ -588,6 +598,8 @@ class SolveReport:
     moment_iterations: int = 0
     moment_residual: float = 0.0
     moment_rms: float = 0.0
+    stalled: bool = False
+    q_max: float = 0.0
 
 
 class RowSumSolver:
@@ -802,13 +814,22 @@ class RowSumSolver:
         t0 = time.perf_counter()
         mit = self._solve_moments(grad_h, B, maxiter, check_every, after_apply) if self.moments else 0
         it = 0
+        prev, slow = math.inf, 0
         while True:
             self.prepare(grad_h, B)
             res = self.residual()
-            if res <= tol or it >= maxiter:
+            slow = slow + 1 if res > 0.5 * prev else 0
+            prev = res
+            if res <= tol or it >= maxiter or slow >= 2:
                 break
-            start = it
-            while it < maxiter and (it == start or self.residual() > tol):
+            start, best, flat = it, math.inf, 0
+            while it < maxiter and flat < STALL_CHECKS:
+                if it > start:
+                    r = self.residual()
+                    if r <= tol:
+                        break
+                    flat = flat + 1 if r > 0.5 * best else 0  # no halving of the best in STALL_CHECKS checks:
+                    best = min(best, r)  # restart from the true residual (the outer loop decides if it stalled)
                 k = min(check_every, maxiter - it)
                 self.iterate(k)
                 it += k
@@ -818,8 +839,9 @@ class RowSumSolver:
         mask = self.mask.numpy()
         mres = self.moment_residual(grad_h, B) if self.moments else (0.0, 0.0)
         wp.synchronize_device(self.device)
+        q_max = float(np.abs(self.q.numpy()[: self.n]).max()) if self.n else 0.0
         return SolveReport(it, res, int(mask.sum()), int(self.n - mask.sum()), time.perf_counter() - t0,
-                           res <= tol, mit, *mres)
+                           res <= tol, mit, *mres, stalled=res > tol and slow >= 2, q_max=q_max)
 
     def update(self, grad_h, B, iterations: int, after_apply=None) -> None:
         """Warm-started device iterations from the last correction (a moving set's right-hand side): stage 1 (if
@@ -843,10 +865,12 @@ class RowSumSolver:
         if self.report is None:
             self.report = self.solve(grad_h, B, start_tol, start_maxiter)
             if not self.report.converged:
+                why = (f"it stalled at the round-off floor of a correction with |q| up to {self.report.q_max:.3g}"
+                       if self.report.stalled else "check the set for isolated particles")
                 raise ConvergenceError(
                     f"{self.operator}: the row-sum correction of the initial particles did not converge (residual "
-                    f"{self.report.residual:.3g} after {self.report.iterations} iterations); check the set for "
-                    f"isolated particles")
+                    f"{self.report.residual:.3g} after {self.report.iterations} iterations, tolerance "
+                    f"{start_tol:g}): {why}; fill the gaps in the set or choose another operator")
             return
         self.update(grad_h, B, iterations)
 
