@@ -574,8 +574,8 @@ def moment_matvec_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, ord
 
 
 #: a CG cycle of the row solve restarts from the true residual after this many checks (check_every iterations
-#: each) without halving its best recursive residual; two cycles in a row that do not halve the true residual end
-#: the solve as stalled (SolveReport.stalled)
+#: each) without halving its best recursive residual, where that residual is near round-off (_roundoff_level);
+#: two cycles in a row that do not halve the true residual end the solve as stalled (SolveReport.stalled)
 STALL_CHECKS = 20
 
 
@@ -823,13 +823,15 @@ class RowSumSolver:
             if res <= tol or it >= maxiter or slow >= 2:
                 break
             start, best, flat = it, math.inf, 0
-            while it < maxiter and flat < STALL_CHECKS:
+            while it < maxiter:
                 if it > start:
                     r = self.residual()
                     if r <= tol:
                         break
-                    flat = flat + 1 if r > 0.5 * best else 0  # no halving of the best in STALL_CHECKS checks:
-                    best = min(best, r)  # restart from the true residual (the outer loop decides if it stalled)
+                    flat = flat + 1 if r > 0.5 * best else 0
+                    best = min(best, r)
+                    if flat >= STALL_CHECKS and r <= self._roundoff_level():
+                        break  # a plateau at round-off: restart from the true residual (the loop above decides)
                 k = min(check_every, maxiter - it)
                 self.iterate(k)
                 it += k
@@ -842,6 +844,13 @@ class RowSumSolver:
         q_max = float(np.abs(self.q.numpy()[: self.n]).max()) if self.n else 0.0
         return SolveReport(it, res, int(mask.sum()), int(self.n - mask.sum()), time.perf_counter() - t0,
                            res <= tol, mit, *mres, stalled=res > tol and slow >= 2, q_max=q_max)
+
+    def _roundoff_level(self) -> float:
+        """A generous bound of the residual's round-off floor: 1e4 eps (1 + max |q + dq|) (the row sums add terms of
+        the size of the correction; eps of the solve's dtype). Reads q (only where a cycle has plateaued)."""
+        n = self.n
+        q_max = float((np.abs(self.q.numpy()[:n]) + np.abs(self.dq.numpy()[:n])).max()) if n else 0.0  # q + dq
+        return 1e4 * float(np.finfo(np.float32 if self.T == wp.float32 else np.float64).eps) * (1.0 + q_max)
 
     def update(self, grad_h, B, iterations: int, after_apply=None) -> None:
         """Warm-started device iterations from the last correction (a moving set's right-hand side): stage 1 (if
