@@ -185,30 +185,24 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
         for cz in range(lo[2], hi_c[2] + 1):
             for cy in range(lo[1], hi_c[1] + 1):
                 b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi_c[0], cy, cz)
-                for part in range(2):
-                    sb = b0
-                    se = e0
-                    if part == 1:
-                        sb = b1
-                        se = e1
-                    for s in range(sb, se):
-                        j = cell_ids[s]
-                        if wp.static(filtered):
-                            if not accept(args, i, j):
-                                continue
-                        hj = h[j]
-                        inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
-                        if not inside:
-                            continue  # (not an if-block around the pair: the accumulator is then rebound always)
-                        p = Pair()
-                        p.i = i
-                        p.j = j
-                        p.x_ij = xij
-                        p.r2 = r2
-                        p.r = wp.sqrt(r2)
-                        p.h_i = hi
-                        p.h_j = hj
-                        acc = pair(args, p, acc)
+                for s in range(b0, e0 + e1 - b1):
+                    j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
+                    if wp.static(filtered):
+                        if not accept(args, i, j):
+                            continue
+                    hj = h[j]
+                    inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
+                    if not inside:
+                        continue  # (not an if-block around the pair: the accumulator is then rebound always)
+                    p = Pair()
+                    p.i = i
+                    p.j = j
+                    p.x_ij = xij
+                    p.r2 = r2
+                    p.r = wp.sqrt(r2)
+                    p.h_i = hi
+                    p.h_j = hj
+                    acc = pair(args, p, acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):

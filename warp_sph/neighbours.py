@@ -159,7 +159,8 @@ def cell_funcs(dtype: str):
     linear index of a cell, coordinates wrapped modulo dims, x fastest, then y, then z; cell_range(dims, p, r) = the
     first and last cell coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
     per axis (a wide query visits each cell once); row_span(dims, cell_start, x0, x1, cy, cz) = the one or two
-    ranges of sorted ids that hold the points of cells x0..x1 of a row (begin, end, begin, end). A query walks z, then y, then x from first to last, and each
+    ranges of sorted ids that hold the points of cells x0..x1 of a row (b0, e0, b1, e1): a walk visits ids
+    s in [b0, e0 + e1 - b1), id cell_ids[s] for s < e0, else cell_ids[s - e0 + b1]. A query walks z, then y, then x from first to last, and each
     cell's points in increasing index: the order of Warp's hash-grid query. They take the grid's dims (ctx.dims),
     not the context: a struct argument is copied per call where the compiler does not inline it (on the CPU a
     dam break ran 35-45 % slower with the context passed per cell and per candidate)."""
@@ -176,6 +177,8 @@ def cell_funcs(dtype: str):
 
     @wp.func
     def wrap(c: int, n: int):
+        if c >= 0 and c < n:  # (the usual case: no integer division)
+            return c
         k = c % n
         if k < 0:
             k += n
@@ -609,20 +612,14 @@ def list_kernels(dtype: str, periodic: tuple):
         for cz in range(lo[2], hi[2] + 1):
             for cy in range(lo[1], hi[1] + 1):
                 b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
-                for part in range(2):
-                    sb = b0
-                    se = e0
-                    if part == 1:
-                        sb = b1
-                        se = e1
-                    for s in range(sb, se):
-                        j = cell_ids[s]
-                        if j != i and not (own and j >= split):
-                            d = separation(xi, x[j], ctx.box_len)
-                            if wp.dot(d, d) < list_r2:
-                                if k < ctx.cap:
-                                    ctx.nbr[k, i] = j
-                                k += 1
+                for s in range(b0, e0 + e1 - b1):
+                    j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
+                    if j != i and not (own and j >= split):
+                        d = separation(xi, x[j], ctx.box_len)
+                        if wp.dot(d, d) < list_r2:
+                            if k < ctx.cap:
+                                ctx.nbr[k, i] = j
+                            k += 1
         ctx.count[i] = k
         x_ref[i] = xi
 

@@ -261,19 +261,13 @@ def probe_kernel(kernel: str, dim: int, dtype: str):
         for cz in range(lo[2], hi[2] + 1):
             for cy in range(lo[1], hi[1] + 1):
                 b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
-                for part in range(2):
-                    sb = b0
-                    se = e0
-                    if part == 1:
-                        sb = b1
-                        se = e1
-                    for q in range(sb, se):
-                        j = cell_ids[q]
-                        if j < nf:
-                            r = wp.length(xp - x[j])
-                            wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
-                            s += wv * F(p[j])
-                            sw += wv
+                for q in range(b0, e0 + e1 - b1):
+                    j = cell_ids[wp.where(q < e0, q, q - e0 + b1)]
+                    if j < nf:
+                        r = wp.length(xp - x[j])
+                        wv = F(kf.W(r, h[j]) * m[j] / (rho0 + rho[j]))  # rho holds rho - rho0
+                        s += wv * F(p[j])
+                        sw += wv
         if sw > F(0.0):
             out[k] = s / sw
         else:
