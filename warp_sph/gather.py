@@ -1,9 +1,9 @@
 # NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
 """The one gather-kernel builder: every neighbour loop of the library is a call to :func:`gather_kernel`.
 
-The builder owns the loop — the thread -> particle map (cell order), the walk over the grid's cells, the optional candidate
-filter, the one neighbour test (minimum image, r < R max(h_i, h_j)), the launch offset of split CPU launches —
-and takes the pass's physics as three ``wp.func``s and a struct of its arrays:
+The builder owns the loop — the thread -> particle map (cell order), the walk over the grid's cells, the optional
+candidate filter, the one neighbour test (minimum image, r < R max(h_i, h_j)), the launch offset of split CPU
+launches — and takes the pass's physics as three ``wp.func``s and a struct of its arrays:
 
     acc = init(args, i)                 per particle i, before its neighbours (load what the pairs read of i)
     acc = pair(args, p, acc)            per interacting pair, p = Pair(i, j, x_ij, r2, r, h_i, h_j)

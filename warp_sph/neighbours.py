@@ -81,7 +81,8 @@ def neighbour_context(dtype: str):
     return NeighbourContext
 
 
-_CONTEXT_FIELDS = ("cell_start", "cell_ids", "dims", "inv_cell", "query_radius", "box_len", "support", "count", "nbr", "cap")
+_CONTEXT_FIELDS = ("cell_start", "cell_ids", "dims", "inv_cell", "query_radius", "box_len", "support", "count", "nbr",
+                   "cap")
 
 
 def with_offset(ctx, offset: int):
@@ -152,7 +153,8 @@ def neighbour_test_func(dtype: str, periodic: tuple):
 
 @functools.cache
 def cell_funcs(dtype: str):
-    """(cell_coord, cell_index, cell_range): the grid's numbering and walk, wp.funcs of every loop over cells.
+    """(cell_coord, cell_index, cell_range, row_span): the grid's numbering and walk, wp.funcs of every loop over
+    cells.
 
     cell_coord(v) = floor(v) as an int (v a scaled coordinate; NaN and coordinates beyond 1e9 cells land in a
     finite cell, so that a blown-up particle cannot index outside the grid); cell_index(dims, cx, cy, cz) = the
@@ -160,10 +162,11 @@ def cell_funcs(dtype: str):
     first and last cell coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
     per axis (a wide query visits each cell once); row_span(dims, cell_start, x0, x1, cy, cz) = the one or two
     ranges of sorted ids that hold the points of cells x0..x1 of a row (b0, e0, b1, e1): a walk visits ids
-    s in [b0, e0 + e1 - b1), id cell_ids[s] for s < e0, else cell_ids[s - e0 + b1]. A query walks z, then y, then x from first to last, and each
-    cell's points in increasing index: the order of Warp's hash-grid query. They take the grid's dims (ctx.dims),
-    not the context: a struct argument is copied per call where the compiler does not inline it (on the CPU a
-    dam break ran 35-45 % slower with the context passed per cell and per candidate)."""
+    s in [b0, e0 + e1 - b1), the id cell_ids[s] for s < e0, else cell_ids[s - e0 + b1]. A query walks z, then
+    y, then the row's cells from first to last, each cell's points in increasing index: the order of Warp's
+    hash-grid query. They take the grid's dims (ctx.dims), not the context: a struct argument is copied per call
+    where the compiler does not inline it (on the CPU a dam break ran 35-45 % slower with the context passed per
+    cell and per candidate)."""
     T, vec, _ = warp_types(dtype)
 
     @wp.func
