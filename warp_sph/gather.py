@@ -45,6 +45,27 @@ def pair_geometry(dtype: str):
     return Pair
 
 
+@functools.cache
+def pair_maker(dtype: str):
+    """make_pair(i, j, x_ij, r2, h_i, h_j) -> Pair (r = sqrt(r2)): the builder's one construction of a pair."""
+    T, vec, _ = warp_types(dtype)
+    Pair = pair_geometry(dtype)
+
+    @wp.func
+    def make_pair(i: int, j: int, xij: vec, r2: T, hi: T, hj: T):
+        p = Pair()
+        p.i = i
+        p.j = j
+        p.x_ij = xij
+        p.r2 = r2
+        p.r = wp.sqrt(r2)
+        p.h_i = hi
+        p.h_j = hj
+        return p
+
+    return make_pair
+
+
 class GatherKernel:
     """A built gather kernel and how to launch it."""
 
@@ -140,7 +161,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
     index = particle_index_func(dtype, ordered)
     _, _, cell_range, row_span = cell_funcs(dtype)
-    Pair = pair_geometry(dtype)
+    make_pair = pair_maker(dtype)
     filtered = candidate is not None
     accept = candidate if filtered else _accept_all
 
@@ -168,15 +189,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                     inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
                     if not inside:
                         continue
-                    p = Pair()
-                    p.i = i
-                    p.j = j
-                    p.x_ij = xij
-                    p.r2 = r2
-                    p.r = wp.sqrt(r2)
-                    p.h_i = hi
-                    p.h_j = hj
-                    acc = pair(args, p, acc)
+                    acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
                 return acc
         dims = ctx.dims
         cell_start = ctx.cell_start
@@ -194,15 +207,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                     inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
                     if not inside:
                         continue  # (not an if-block around the pair: the accumulator is then rebound always)
-                    p = Pair()
-                    p.i = i
-                    p.j = j
-                    p.x_ij = xij
-                    p.r2 = r2
-                    p.r = wp.sqrt(r2)
-                    p.h_i = hi
-                    p.h_j = hj
-                    acc = pair(args, p, acc)
+                    acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
