@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import warp_sph
+from conftest import DEVICE
 
 
 def _cloud(seed, dim, periodic, variable_h, n=120, lo=-3.0, hi=-1.0):
@@ -113,9 +114,9 @@ def _grid(p, skin=0.0):
 
     x3 = np.zeros((p.n, 3))
     x3[:, : p.dim] = p.positions
-    x = wp.array(x3, dtype=wp.vec3d, device="cpu")
+    x = wp.array(x3, dtype=wp.vec3d, device=DEVICE)
     R = warp_sph.get_kernel("wendland_c2").support
-    g = NeighbourGrid(x, p.dim, R * float(np.max(p.h)), R, p.box, p.periodic, "float64", "cpu", skin=skin)
+    g = NeighbourGrid(x, p.dim, R * float(np.max(p.h)), R, p.box, p.periodic, "float64", DEVICE, skin=skin)
     return g, x
 
 
@@ -146,16 +147,16 @@ def test_cell_grid_is_the_hash_grid_walked_in_its_order(dim, periodic):
     for k in range(len(start) - 1):
         seg = ids[start[k]: start[k + 1]]
         assert np.all(np.diff(seg) > 0) and np.all(lin[seg] == k)
-    hg = wp.HashGrid(*g.dims, device="cpu", dtype=wp.float64)
-    hg.build(wp.array(scaled, dtype=wp.vec3d, device="cpu"), 1.0)
+    hg = wp.HashGrid(*g.dims, device=DEVICE, dtype=wp.float64)
+    hg.build(wp.array(scaled, dtype=wp.vec3d, device=DEVICE), 1.0)
 
     @wp.kernel
     def point_ids(grid: wp.uint64, out: wp.array(dtype=wp.int32)):
         t = wp.tid()
         out[t] = wp.hash_grid_point_id(grid, t)
 
-    out = wp.zeros(p.n, dtype=wp.int32, device="cpu")
-    wp.launch(point_ids, dim=p.n, inputs=[hg.id, out], device="cpu")
+    out = wp.zeros(p.n, dtype=wp.int32, device=DEVICE)
+    wp.launch(point_ids, dim=p.n, inputs=[hg.id, out], device=DEVICE)
     assert np.array_equal(out.numpy(), ids)
 
 
@@ -172,7 +173,7 @@ def test_cell_grid_build_is_gated_and_repeatable():
     moved = x.numpy().copy()
     moved[:, 0] = moved[::-1, 0].copy()
     x.assign(moved)
-    g._build_grid(x, wp.zeros(1, dtype=wp.int32, device="cpu"))
+    g._build_grid(x, wp.zeros(1, dtype=wp.int32, device=DEVICE))
     assert np.array_equal(_cells(g)[1], ids0) and np.array_equal(_cells(g)[0], start0)
     assert not g.cells.counts.numpy().any()
     g.build(x)
