@@ -16,7 +16,7 @@ import warp as wp
 from . import factory
 from .adjoint import Adjoints, operator_vjp
 from .config import init, numpy_dtype, resolve_device, resolve_dtype
-from .errors import ConvergenceError, InputError, check_support
+from .errors import InputError, check_support
 from .gather import pair_counts, pair_list
 from .kernels import get_kernel
 from .neighbours import CellOrder, NeighbourGrid
@@ -233,18 +233,9 @@ class Evaluator:
             solver = RowSumSolver(operator, self.kernel, self.dim, self.periodic, self.dtype, self.grid, self.x,
                                   self.h, self.w, self.surface_threshold, self.reorder, moment_mu=self.moment_mu)
             report = solver.solve(gh, B, self.row_sum_tol, self.row_sum_maxiter)
-            if report.stalled:
-                raise ConvergenceError(
-                    f"{operator}: the row-sum correction stalled at residual {report.residual:.3g} after "
-                    f"{report.iterations} CG iterations, above row_sum_tol = {self.row_sum_tol:g}: the round-off "
-                    f"floor of this set's correction (|q| up to {report.q_max:.3g}: nearly disconnected clusters of "
-                    f"particles need a large one); pass a row_sum_tol above {report.residual:.2g}, or fill the "
-                    f"gaps in the set")
             if not report.converged:
-                raise ConvergenceError(
-                    f"{operator}: the row-sum correction did not converge: residual {report.residual:.3g} after "
-                    f"{report.iterations} CG iterations (tolerance {self.row_sum_tol:g}); raise row_sum_maxiter, "
-                    f"loosen row_sum_tol, or check the set for isolated particles")
+                raise report.refusal(operator, self.row_sum_tol, "row_sum_tol", "raise row_sum_maxiter, loosen "
+                                     "row_sum_tol, or check the set for isolated particles")
             self._rowsum[key] = (solver, report)
         solver, report = self._rowsum[key]
         return solver.q, report

@@ -601,6 +601,22 @@ class SolveReport:
     stalled: bool = False
     q_max: float = 0.0
 
+    def refusal(self, operator: str, tol: float, knob, advice: str) -> ConvergenceError:
+        """The ConvergenceError of this solve where it did not converge: where it stalled, the residual reached,
+        why, and (knob: the caller's tolerance parameter, where the user sets it) the tolerance that works; else
+        the caller's advice."""
+        if self.stalled:
+            fix = (f"pass a {knob} above {self.residual:.2g}, or fill the gaps in the set" if knob else
+                   "fill the gaps in the set or choose another operator")
+            return ConvergenceError(
+                f"{operator}: the row-sum correction stalled at residual {self.residual:.3g} after "
+                f"{self.iterations} CG iterations, above {knob or 'the tolerance'} = {tol:g}: the round-off floor "
+                f"of this set's correction (|q| up to {self.q_max:.3g}: nearly disconnected clusters of particles "
+                f"need a large one); {fix}")
+        return ConvergenceError(
+            f"{operator}: the row-sum correction did not converge: residual {self.residual:.3g} after "
+            f"{self.iterations} CG iterations (tolerance {tol:g}); {advice}")
+
 
 class RowSumSolver:
     """The row-sum correction q of one operator on one particle set (grid, positions x, smoothing lengths h, weights
@@ -841,16 +857,20 @@ class RowSumSolver:
         mask = self.mask.numpy()
         mres = self.moment_residual(grad_h, B) if self.moments else (0.0, 0.0)
         wp.synchronize_device(self.device)
-        q_max = float(np.abs(self.q.numpy()[: self.n]).max()) if self.n else 0.0
         return SolveReport(it, res, int(mask.sum()), int(self.n - mask.sum()), time.perf_counter() - t0,
-                           res <= tol, mit, *mres, stalled=res > tol and slow >= 2, q_max=q_max)
+                           res <= tol, mit, *mres, stalled=res > tol and slow >= 2, q_max=self._q_max())
+
+    def _q_max(self, with_dq: bool = False) -> float:
+        """max_i |q_i| (component-wise; with_dq: a bound of |q_i + dq_i| in mid-cycle). Reads the device."""
+        if not self.n:
+            return 0.0
+        a = np.abs(self.q.numpy()[: self.n])
+        return float((a + np.abs(self.dq.numpy()[: self.n])).max() if with_dq else a.max())
 
     def _roundoff_level(self) -> float:
         """A generous bound of the residual's round-off floor: 1e4 eps (1 + max |q + dq|) (the row sums add terms of
         the size of the correction; eps of the solve's dtype). Reads q (only where a cycle has plateaued)."""
-        n = self.n
-        q_max = float((np.abs(self.q.numpy()[:n]) + np.abs(self.dq.numpy()[:n])).max()) if n else 0.0  # q + dq
-        return 1e4 * float(np.finfo(np.float32 if self.T == wp.float32 else np.float64).eps) * (1.0 + q_max)
+        return 1e4 * float(np.finfo(self.dtype).eps) * (1.0 + self._q_max(with_dq=True))
 
     def update(self, grad_h, B, iterations: int, after_apply=None) -> None:
         """Warm-started device iterations from the last correction (a moving set's right-hand side): stage 1 (if
@@ -874,12 +894,8 @@ class RowSumSolver:
         if self.report is None:
             self.report = self.solve(grad_h, B, start_tol, start_maxiter)
             if not self.report.converged:
-                why = (f"it stalled at the round-off floor of a correction with |q| up to {self.report.q_max:.3g}"
-                       if self.report.stalled else "check the set for isolated particles")
-                raise ConvergenceError(
-                    f"{self.operator}: the row-sum correction of the initial particles did not converge (residual "
-                    f"{self.report.residual:.3g} after {self.report.iterations} iterations, tolerance "
-                    f"{start_tol:g}): {why}; fill the gaps in the set or choose another operator")
+                raise self.report.refusal(self.operator, start_tol, None, "check the initial particles for isolated "
+                                                                          "ones")
             return
         self.update(grad_h, B, iterations)
 

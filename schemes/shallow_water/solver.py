@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import ConvergenceError, InputError, check_choice, check_support
+from warp_sph.errors import InputError, check_choice, check_support
 from warp_sph.factory import correction_args, correction_kernel, gradient_args, gradient_kernel
 from warp_sph.gather import pair_counts
 from warp_sph.integrators import StateVar, StateVector
@@ -299,9 +299,8 @@ class ShallowWaterSolver(Solver):
         rep = rs.solve(self.grad_h, self.B_op, self.row_sum_tol, self.row_sum_maxiter,
                        after_apply=lambda: self._mirror(with_q=True))
         if not rep.converged:
-            raise ConvergenceError(f"{self.spec.name}: the row-sum correction did not converge on this particle set "
-                                   f"(residual {rep.residual:.3g} after {rep.iterations} iterations, tolerance "
-                                   f"{self.row_sum_tol:g})")
+            raise rep.refusal(self.spec.name, self.row_sum_tol, "row_sum_tol", "loosen row_sum_tol or check the set "
+                              "for isolated particles")
         self.row_sum_report = rep
 
     def rates(self) -> None:
