@@ -160,7 +160,7 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
     index = particle_index_func(dtype, ordered)
-    _, _, cell_range, row_span = cell_funcs(dtype)
+    _, cell_range, row_span = cell_funcs(dtype)
     make_pair = pair_maker(dtype)
     filtered = candidate is not None
     accept = candidate if filtered else _accept_all

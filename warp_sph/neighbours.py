@@ -153,13 +153,12 @@ def neighbour_test_func(dtype: str, periodic: tuple):
 
 @functools.cache
 def cell_funcs(dtype: str):
-    """(cell_coord, cell_index, cell_range, row_span): the grid's numbering and walk, wp.funcs of every loop over
-    cells.
+    """(point_cell, cell_range, row_span): the grid's numbering and walk, wp.funcs of every loop over cells.
 
-    cell_coord(v) = floor(v) as an int (v a scaled coordinate; NaN and coordinates beyond 1e9 cells land in a
-    finite cell, so that a blown-up particle cannot index outside the grid); cell_index(dims, cx, cy, cz) = the
-    linear index of a cell, coordinates wrapped modulo dims, x fastest, then y, then z; cell_range(dims, p, r) = the
-    first and last cell coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
+    point_cell(dims, inv_cell, x) = the linear index of the cell of point x: its scaled coordinates floored
+    (NaN and coordinates beyond 1e9 cells land in a finite cell, so that a blown-up particle cannot index outside
+    the grid), wrapped modulo dims, x fastest, then y, then z; cell_range(dims, p, r) = the first and last cell
+    coordinates (vec3i) of a query of radius r about the scaled point p, at most dims cells
     per axis (a wide query visits each cell once); row_span(dims, cell_start, x0, x1, cy, cz) = the one or two
     ranges of sorted ids that hold the points of cells x0..x1 of a row (b0, e0, b1, e1): a walk visits ids
     s in [b0, e0 + e1 - b1), the id cell_ids[s] for s < e0, else cell_ids[s - e0 + b1]. A query walks z, then
@@ -219,7 +218,13 @@ def cell_funcs(dtype: str):
             return cell_start[row + a], cell_start[row + b + 1], 0, 0
         return cell_start[row + a], cell_start[row + dims[0]], cell_start[row], cell_start[row + b + 1]
 
-    return cell_coord, cell_index, cell_range, row_span
+    @wp.func
+    def point_cell(dims: wp.vec3i, inv_cell: vec, x: vec):
+        # the cell of a point (the grid's build and the cell order: one definition)
+        s = wp.cw_mul(x, inv_cell)
+        return cell_index(dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+
+    return point_cell, cell_range, row_span
 
 
 @functools.cache
@@ -233,7 +238,7 @@ def cell_build_kernels(dtype: str):
     each cell's points in increasing index (the scatter's order depends on thread timing, this one does not)."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
-    cell_coord, cell_index, _, _ = cell_funcs(dtype)
+    point_cell, _, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def count(flag: wp.array(dtype=wp.int32), ctx: ctx_t, x: wp.array(dtype=vec), cell_of: wp.array(dtype=wp.int32),
@@ -241,8 +246,7 @@ def cell_build_kernels(dtype: str):
         i = wp.tid()
         if flag[0] == 0:
             return
-        s = wp.cw_mul(x[i], ctx.inv_cell)
-        c = cell_index(ctx.dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+        c = point_cell(ctx.dims, ctx.inv_cell, x[i])
         cell_of[i] = c
         wp.atomic_add(counts, c, 1)
 
@@ -306,8 +310,8 @@ def cell_build_kernels(dtype: str):
 class CellGrid:
     """The grid's arrays for n points over ncell cells and its build (cell_build_kernels), gated by a flag."""
 
-    def __init__(self, n: int, ncell: int, device: str):
-        self.n, self.ncell, self.device = n, ncell, device
+    def __init__(self, n: int, ncell: int, dtype: str, device: str):
+        self.n, self.ncell, self.dtype, self.device = n, ncell, dtype, device
         self.cell_of = wp.zeros(max(1, n), dtype=wp.int32, device=device)
         self.counts = wp.zeros(ncell, dtype=wp.int32, device=device)  # 0 between builds
         self.cell_start = wp.zeros(ncell + 1, dtype=wp.int32, device=device)
@@ -320,8 +324,8 @@ class CellGrid:
         self.offsets = [self.cell_start] + [wp.zeros(m + 1, dtype=wp.int32, device=device) for m in self.sizes[1:]]
         self._top = wp.zeros(1, dtype=wp.int32, device=device)
 
-    def build(self, flag, ctx, x, dtype: str) -> None:
-        count, block_sum, block_scan, scatter, order_cells = cell_build_kernels(dtype)
+    def build(self, flag, ctx, x) -> None:
+        count, block_sum, block_scan, scatter, order_cells = cell_build_kernels(self.dtype)
         dev, B = self.device, SCAN_BLOCK
         if self.n == 0:
             return
@@ -430,7 +434,7 @@ class NeighbourGrid:
                 cell[a] *= 2.0
         self.dims = tuple(int(d) for d in dims)
         self.cell = cell
-        self.cells = CellGrid(n, int(np.prod(self.dims)), device)
+        self.cells = CellGrid(n, int(np.prod(self.dims)), dtype, device)
         self._always = wp.ones(1, dtype=wp.int32, device=device)  # the build's gate where it runs every time
         ctx = neighbour_context(dtype)()
         ctx.cell_start = self.cells.cell_start
@@ -512,8 +516,8 @@ class NeighbourGrid:
 
     def _fill_at(self, positions_wp) -> None:
         """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
-        self.invalidate()
         self._build_grid(positions_wp)
+        self.invalidate()
         self._fill(positions_wp)
         self._stale.zero_()
 
@@ -557,7 +561,7 @@ class NeighbourGrid:
 
     def _build_grid(self, positions_wp, flag=None) -> None:
         """The cells of these positions; with a flag, only where flag[0] != 0 (on the device: no host read)."""
-        self.cells.build(self._always if flag is None else flag, self.context, positions_wp, self.dtype)
+        self.cells.build(self._always if flag is None else flag, self.context, positions_wp)
 
     def build(self, positions_wp) -> None:
         """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list and rebuild
@@ -588,7 +592,7 @@ def list_kernels(dtype: str, periodic: tuple):
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
-    _, _, cell_range, row_span = cell_funcs(dtype)
+    _, cell_range, row_span = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
@@ -648,14 +652,13 @@ def cell_key_kernel(dtype: str):
     then z, wrapped modulo the grid dimensions), group = 0 for i < split and 1 after; value[i] = i."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
-    cell_coord, cell_index, _, _ = cell_funcs(dtype)
+    point_cell, _, _ = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def cell_key(ctx: ctx_t, x: wp.array(dtype=vec), split: int, keys: wp.array(dtype=wp.int32),
                  values: wp.array(dtype=wp.int32)):
         i = wp.tid()
-        s = wp.cw_mul(x[i], ctx.inv_cell)
-        key = cell_index(ctx.dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
+        key = point_cell(ctx.dims, ctx.inv_cell, x[i])
         if i >= split:
             key += 1 << 30
         keys[i] = key

@@ -244,7 +244,7 @@ def probe_kernel(kernel: str, dim: int, dtype: str):
     F = wp.float64
     kf = kernel_functions(kernel, dim, dtype)
     ctx_t = neighbour_context(dtype)
-    _, _, cell_range, row_span = cell_funcs(dtype)
+    _, cell_range, row_span = cell_funcs(dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def probe(ctx: ctx_t, x: wp.array(dtype=vec), p: wp.array(dtype=T), m: wp.array(dtype=T),
