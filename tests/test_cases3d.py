@@ -228,6 +228,15 @@ def test_spheric2_errors_of_the_measured_curves_themselves():
     spike = p1 + np.where(np.abs(t1 - 1.711) < 0.01, 5.0, 0.0)
     e = _probe_errors(t1, spike, t1, p1, "p1")
     assert e["p1_error"] > 0.05 and e["p1_error_late"] == 0.0
+    # a dry gauge (the probe's NaN before the water arrives) reads 0, and the first wet sample, here a spike of
+    # 10 at the impact, is not carried back to t* = 0: the error is the measured pre-impact values and the spike's
+    before = (t1 < 1.6) & (p1 < 0.05)
+    first_wet = int(np.argmax(~before))
+    run = np.where(before, np.nan, p1)
+    run[first_wet] = 10.0
+    e = _probe_errors(t1, run, t1, p1, "p1")
+    expected = (np.sum(p1[before]) + 10.0 - p1[first_wet]) / len(t1) / np.mean(p1)
+    assert before.sum() == 4 and e["p1_error"] == pytest.approx(expected, rel=1e-12)
     # a run that ends before the measured peak has no errors yet
     assert np.isnan(_probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
 

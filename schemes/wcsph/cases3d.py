@@ -350,7 +350,11 @@ def _probe_errors(t_star, p_star, ref_t, ref_p, name):
     measured times), and the same over the points after the impact's transient (t* >= LATE_T_STAR: the flow
     around the obstacle, not the acoustic spikes of the impact, which a weakly-compressible run resolves only in
     their timing); the peak's relative error and its time; the impact time (the first t* where p* reaches 0.5)
-    minus the measured one, in t* units. NaN where the run does not reach the measured impact."""
+    minus the measured one, in t* units. NaN where the run does not reach the measured impact. A dry gauge (no
+    fluid within reach: the probe's NaN) reads the ambient pressure, the zero of p*, as the measured gauge does
+    before the water arrives (interpolating over the dry samples would instead carry the first wet value, often
+    the impact's spike, back to t* = 0)."""
+    p_star = np.where(np.isnan(p_star), 0.0, p_star)
     out = {f"{name}_error": float("nan"), f"{name}_error_late": float("nan"), f"{name}_peak_error": float("nan"),
            f"{name}_impact_time_error": float("nan"), f"{name}_peak": float("nan"), f"{name}_peak_time": float("nan")}
     ok = np.isfinite(p_star)
