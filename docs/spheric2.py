@@ -46,7 +46,7 @@ def _run(a):
                "wall_time_s": round(r.wall_time_s, 2), "diag_every": a.diag_every, "device": a.device,
                "operators": r.operators, "set": a.set + a.slot, "tag": a.tag, "errors": r.errors,
                "measures": r.measures,
-               "failure": None if r.failure is None else str(r.failure)}
+               "failure": None if r.failure is None else str(r.failure), "escaped": _escaped(r)}
         path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}" + (f"-{a.tag}" if a.tag else "") + ".csv")
         nan = np.full(len(d["t"]), np.nan)
         with open(path, "w") as f:
@@ -55,6 +55,17 @@ def _run(a):
                 f.write(" ".join(f"{v:.8g}" for v in row) + "\n")
         print(json.dumps(rec, default=float), flush=True)
         print("wrote", path, flush=True)
+
+
+def _escaped(r, at_most=20):
+    """The fluid particles outside the tank at the end (the case's `penetrated` measure counts them): position and
+    velocity of each (at most `at_most`), so that a run tells where its leak is without keeping the end state."""
+    from warp_sph_schemes.wcsph.cases3d import SPHERIC2
+
+    x = np.asarray(r.fields["x"], dtype=float)
+    v = np.asarray(r.fields.get("velocity", np.full_like(x, np.nan)), dtype=float)
+    out = np.flatnonzero(np.any((x < 0.0) | (x > np.asarray(SPHERIC2["tank"])), axis=1))[:at_most]
+    return [{"x": x[i].round(5).tolist(), "v": v[i].round(4).tolist()} for i in out]
 
 
 def _load(directory):
