@@ -151,7 +151,7 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
     limit = limiter_funcs(dtype)[limiter]
     damp = dissipation_funcs(dtype)[dissipation]
     pressure, density_deviation = density_funcs(dtype)
-    sound_speed = tait_funcs(dtype)[0]
+    sound_speed, sound_speed_p = tait_funcs(dtype)[:2]
     laminar_viscosity = pair_terms(dtype, False)[0]
     gravity = "gravity" in terms
     laminar = "laminar_viscosity" in terms
@@ -204,9 +204,9 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
         return s
 
     @wp.func
-    def star(phys: physics_struct(dtype), dL: T, uL: T, pL: T, dR: T, uR: T, pR: T):
-        us, ps, ds = solve(phys, dL, uL, pL, dR, uR, pR)
-        cbar = half * (sound_speed(phys, dL) + sound_speed(phys, dR))
+    def star(phys: physics_struct(dtype), dL: T, uL: T, pL: T, cL: T, dR: T, uR: T, pR: T, cR: T):
+        us, ps, ds = solve(phys, dL, uL, pL, cL, dR, uR, pR, cR)
+        cbar = half * (cL + cR)
         pbar = half * (pL + pR)
         return us, pbar + damp(uL - uR, cbar) * (ps - pbar), ds
 
@@ -232,7 +232,7 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
             if wp.static(across_normal):
                 nw = a.wall_n[j]
                 uRn = wp.dot(s.v - (two * wp.dot(s.v - vj, nw)) * nw, nv)
-            us, ps, ds = star(a.phys, s.d, uLn, s.p, dj, uRn, pj)
+            us, ps, ds = star(a.phys, s.d, uLn, s.p, s.c, dj, uRn, pj, sound_speed(a.phys, dj))
             s.mom = s.mom + (two * wj * ps) * A
         else:
             uL = s.v
@@ -241,6 +241,8 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
             pR = pj
             dL = s.d
             dR = dj
+            cL = s.c
+            cR = T(0.0)
             if wp.static(muscl):
                 dx = -q.x_ij  # x_j - x_i
                 sj0 = a.slope[j, 0]
@@ -257,7 +259,11 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
                                      limit(wp.dot(sj3, dx), ju[2]))
                 dL = density_deviation(a.phys, pL)
                 dR = density_deviation(a.phys, pR)
-            us, ps, ds = star(a.phys, dL, wp.dot(uL, nv), pL, dR, wp.dot(uR, nv), pR)
+                cL = sound_speed_p(a.phys, dL, pL)  # the reconstructed states' densities came from their pressures
+                cR = sound_speed_p(a.phys, dR, pR)
+            else:
+                cR = sound_speed(a.phys, dj)
+            us, ps, ds = star(a.phys, dL, wp.dot(uL, nv), pL, cL, dR, wp.dot(uR, nv), pR, cR)
             ub = half * (uL + uR)
             uE = us * nv + (ub - wp.dot(ub, nv) * nv)
             rel = wp.dot(uE - half * (s.v0 + v0j), A)  # (u_E - v0_ij).A_ij

@@ -44,8 +44,10 @@ SOLVERS = ("acoustic", "exact")
 
 @functools.cache
 def tait_funcs(dtype: str):
-    """(sound_speed, log1p, expm1_x): c(rho') = c0 (1 + rho'/rho0)^((gamma-1)/2); log1p and expm1(y)/y accurate for
-    small arguments (Goldberg's and Kahan's forms)."""
+    """(sound_speed, sound_speed_p, log1p, expm1_x): c(rho') = c0 (1 + rho'/rho0)^((gamma-1)/2); the same from a
+    state's pressure and density, c = sqrt(gamma (p - p_bg + B) / rho) (equal on the EOS, without its log and exp:
+    for states whose density came from their pressure, such as reconstructed ones); log1p and expm1(y)/y accurate
+    for small arguments (Goldberg's and Kahan's forms)."""
     T = warp_types(dtype)[0]
     P = physics_struct(dtype)
     log1p = log1p_func(dtype)
@@ -65,22 +67,27 @@ def tait_funcs(dtype: str):
     def sound_speed(phys: P, d: T):
         return phys.c0 * wp.exp(T(0.5) * (phys.gamma - T(1.0)) * log1p(d / phys.rho0))
 
-    return sound_speed, log1p, expm1_x
+    @wp.func
+    def sound_speed_p(phys: P, d: T, p: T):
+        return wp.sqrt(wp.max(phys.gamma * (p - phys.p_bg + phys.tait_B), T(0.0)) / (phys.rho0 + d))
+
+    return sound_speed, sound_speed_p, log1p, expm1_x
 
 
 @functools.cache
 def solver_func(name: str, dtype: str):
-    """wp.func (phys, dL, uL, pL, dR, uR, pR) -> (u*, p*, d*) of one solver (d: density deviations)."""
+    """wp.func (phys, dL, uL, pL, cL, dR, uR, pR, cR) -> (u*, p*, d*) of one solver (d: density deviations, c: the
+    states' sound speeds, computed once by the caller)."""
     check_choice("riemann", name, SOLVERS)
     T = warp_types(dtype)[0]
     P = physics_struct(dtype)
     pressure, density_deviation = density_funcs(dtype)
-    sound_speed, log1p, expm1_x = tait_funcs(dtype)
+    sound_speed, _, log1p, expm1_x = tait_funcs(dtype)
     half = T(0.5)
 
     @wp.func
-    def acoustic(phys: P, dL: T, uL: T, pL: T, dR: T, uR: T, pR: T):
-        Z = half * ((phys.rho0 + dL) * sound_speed(phys, dL) + (phys.rho0 + dR) * sound_speed(phys, dR))
+    def acoustic(phys: P, dL: T, uL: T, pL: T, cL: T, dR: T, uR: T, pR: T, cR: T):
+        Z = half * ((phys.rho0 + dL) * cL + (phys.rho0 + dR) * cR)
         us = half * (uL + uR) + (pL - pR) / (T(2.0) * Z)
         ps = half * (pL + pR) + half * Z * (uL - uR)
         return us, ps, density_deviation(phys, ps)
@@ -112,10 +119,8 @@ def solver_func(name: str, dtype: str):
         return f, df
 
     @wp.func
-    def exact(phys: P, dL: T, uL: T, pL: T, dR: T, uR: T, pR: T):
-        us0, ps0, d = acoustic(phys, dL, uL, pL, dR, uR, pR)
-        cL = sound_speed(phys, dL)
-        cR = sound_speed(phys, dR)
+    def exact(phys: P, dL: T, uL: T, pL: T, cL: T, dR: T, uR: T, pR: T, cR: T):
+        us0, ps0, d = acoustic(phys, dL, uL, pL, cL, dR, uR, pR, cR)
         du = uR - uL
         floor = T(-0.9) * phys.rho0
         for _k in range(NEWTON_ITERATIONS):
@@ -135,13 +140,15 @@ def star_kernel(name: str, dtype: str):
     T = warp_types(dtype)[0]
     P = physics_struct(dtype)
     pressure = density_funcs(dtype)[0]
+    sound_speed = tait_funcs(dtype)[0]
     solve = solver_func(name, dtype)
 
     @wp.kernel(enable_backward=False, module="unique")
     def star(phys: P, dL: wp.array(dtype=T), uL: wp.array(dtype=T), dR: wp.array(dtype=T), uR: wp.array(dtype=T),
              us: wp.array(dtype=T), ps: wp.array(dtype=T), ds: wp.array(dtype=T)):
         i = wp.tid()
-        a, b, c = solve(phys, dL[i], uL[i], pressure(phys, dL[i]), dR[i], uR[i], pressure(phys, dR[i]))
+        a, b, c = solve(phys, dL[i], uL[i], pressure(phys, dL[i]), sound_speed(phys, dL[i]), dR[i], uR[i],
+                        pressure(phys, dR[i]), sound_speed(phys, dR[i]))
         us[i] = a
         ps[i] = b
         ds[i] = c
