@@ -60,11 +60,12 @@ def _run(a):
 def _escaped(r, at_most=20):
     """The fluid particles outside the tank at the end (the case's `penetrated` measure counts them): position and
     velocity of each (at most `at_most`), so that a run tells where its leak is without keeping the end state."""
+    from warp_sph_schemes.wcsph.cases import outside_tank
     from warp_sph_schemes.wcsph.cases3d import SPHERIC2
 
     x = np.asarray(r.fields["x"], dtype=float)
     v = np.asarray(r.fields.get("velocity", np.full_like(x, np.nan)), dtype=float)
-    out = np.flatnonzero(np.any((x < 0.0) | (x > np.asarray(SPHERIC2["tank"])), axis=1))[:at_most]
+    out = np.flatnonzero(outside_tank(x, SPHERIC2["tank"]))[:at_most]
     return [{"x": x[i].round(5).tolist(), "v": v[i].round(4).tolist()} for i in out]
 
 

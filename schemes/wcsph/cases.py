@@ -350,6 +350,12 @@ def _series(d, key, shape):
     return values if values.shape == shape else np.full(shape, np.nan)
 
 
+def outside_tank(x, size) -> np.ndarray:
+    """Boolean (N,): the particles of positions x (N, d) whose centre lies outside the tank [0, size] on some axis
+    (size a number or one per axis): the `penetrated` measures count them."""
+    return np.any((x < 0.0) | (x > np.asarray(size)), axis=1)
+
+
 def _db_errors(res, p):
     """front_error: the front as the largest particle centre x (PySPH's), against Martin & Moyce's a = 2.25 in
     points with T <= 3; front_edge_error: the fluid edge (the largest centre x among the particles on the floor,
@@ -374,8 +380,7 @@ def _db_errors(res, p):
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
-    x = np.asarray(res.fields["x"])[:, :2]
-    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > float(p["tank"]) * a), axis=1)))
+    out["penetrated"] = int(outside_tank(np.asarray(res.fields["x"])[:, :2], float(p["tank"]) * a).sum())
     for k, Tk in enumerate(DB_TIMES, 1):
         ok = T[-1] >= Tk
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")

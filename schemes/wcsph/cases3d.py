@@ -25,7 +25,7 @@ import numpy as np
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
 from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, _db_errors, _fits,
-                    _hs_errors, _jitter, vortex_params)
+                    _hs_errors, _jitter, outside_tank, vortex_params)
 from .setup import WCSPHSetup, block, wall_normals, walls_around
 
 #: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
@@ -400,9 +400,7 @@ def _sph2_errors(res, p):
     for k in (1, 3):
         series = np.asarray(d.get(f"pressure_P{k}", np.full(t_star.shape, np.nan)), dtype=float)
         out.update(_probe_errors(t_star, series / (1000.0 * g * H), *ref[k], f"p{k}"))
-    x = np.asarray(res.fields["x"])
-    T = SPHERIC2["tank"]
-    out["penetrated"] = int(np.sum(np.any((x < 0.0) | (x > np.asarray(T)), axis=1)))
+    out["penetrated"] = int(outside_tank(np.asarray(res.fields["x"]), SPHERIC2["tank"]).sum())
     return out
 
 
