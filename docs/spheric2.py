@@ -3,13 +3,15 @@
 ``run`` runs ``dam_break_obstacle_3d`` at each dx with one scheme and writes the gauges' histories (t, the
 pressures at P1 and P3, the front) with the run's record, errors and measures to docs/spheric2/SCHEME-DX[-TAG].csv
 (``--out-dir`` elsewhere); ``table`` prints the errors of every stored run (recomputed from its history by the
-case's function) with the observed orders; ``plot`` draws
+case's function) with the observed orders; ``profile`` prints the mean pressure of every gauge (P1, P3 and the profile upstream of each along the face's
+normal) over windows after the impact, with the measured means; ``plot`` draws
 p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
 
     python docs/spheric2.py run --dx 0.05 [0.025 ...] [--scheme wcsph] [--diag-every 5] [--t-end 4.2]
                                 [--device cpu] [--set KEY=VALUE ...] [--slot SLOT=NAME ...] [--tag NAME]
                                 [--out-dir DIR]
     python docs/spheric2.py table [--dir DIR]
+    python docs/spheric2.py profile [--dir DIR]
     python docs/spheric2.py plot [--dir DIR] [--out docs/spheric2.png]
 """
 
@@ -29,6 +31,7 @@ ERRORS = ("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", 
 def _run(a):
     import warp_sph
     from warp_sph.simulation import guess_value
+    from warp_sph_schemes.wcsph.cases3d import spheric2_gauges
 
     os.makedirs(a.out_dir, exist_ok=True)
     for dx in a.dx:
@@ -49,9 +52,13 @@ def _run(a):
                "failure": None if r.failure is None else str(r.failure), "escaped": _escaped(r)}
         path = os.path.join(a.out_dir, f"{a.scheme}-{dx:g}" + (f"-{a.tag}" if a.tag else "") + ".csv")
         nan = np.full(len(d["t"]), np.nan)
+        extra = [k for k in spheric2_gauges() if k not in ("P1", "P3")]  # the profile gauges, after the front
         with open(path, "w") as f:
-            f.write("# " + json.dumps(rec, default=float) + "\n# t [s] p_P1 [Pa] p_P3 [Pa] front_x [m]\n")
-            for row in zip(d["t"], d.get("pressure_P1", nan), d.get("pressure_P3", nan), d["front_x"]):
+            f.write("# " + json.dumps(rec, default=float) + "\n# t [s] p_P1 [Pa] p_P3 [Pa] front_x [m] " +
+                    " ".join(f"p_{k} [Pa]" for k in extra) + "\n")
+            cols = [d["t"], d.get("pressure_P1", nan), d.get("pressure_P3", nan), d["front_x"],
+                    *(d.get(f"pressure_{k}", nan) for k in extra)]
+            for row in zip(*cols):
                 f.write(" ".join(f"{v:.8g}" for v in row) + "\n")
         print(json.dumps(rec, default=float), flush=True)
         print("wrote", path, flush=True)
@@ -70,11 +77,13 @@ def _escaped(r, at_most=20):
 
 
 def _load(directory):
+    """[(record, history, column names)] of every stored run (older files have the first four columns only)."""
     out = []
     for path in sorted(glob.glob(os.path.join(directory, "*.csv"))):
         with open(path) as f:
             rec = json.loads(f.readline()[2:])
-        out.append((rec, np.loadtxt(path, ndmin=2)))
+            names = [w.split(" [")[0] for w in f.readline()[2:].replace("] ", "]|").strip().split("|")]
+        out.append((rec, np.loadtxt(path, ndmin=2), names))
     return out
 
 
@@ -95,12 +104,12 @@ def _recompute(rec, data):
 
 def _table(a):
     runs = _load(a.dir)
-    for rec, data in runs:
+    for rec, data, _ in runs:
         if rec["status"] == "ok":
             _recompute(rec, data)
     print("| scheme | dx | particles (fluid + walls) | steps | run [s] | " + " | ".join(ERRORS) + " | P1 peak (t*) |")
     print("|---" * (6 + len(ERRORS)) + "|")
-    for rec, _ in runs:
+    for rec, _, _ in runs:
         e, m = rec["errors"], rec["measures"]
         head = (f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | "
                 f"{rec['particles']} + {rec['walls']} | {rec['steps']} | {rec['run_time_s']} | ")
@@ -110,7 +119,7 @@ def _table(a):
             continue
         print(head + " | ".join(f"{e[k]:.3g}" for k in ERRORS) + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
     by = {}
-    for rec, _ in (r for r in runs if r[0]["status"] == "ok"):
+    for rec, _, _ in (r for r in runs if r[0]["status"] == "ok"):
         by.setdefault(rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else ""), []).append(rec)
     for scheme, recs in by.items():
         recs.sort(key=lambda r: -r["dx"])
@@ -118,6 +127,42 @@ def _table(a):
             o = [np.log(r0["errors"][k] / r1["errors"][k]) / np.log(r0["dx"] / r1["dx"])
                  for r0, r1 in zip(recs, recs[1:])]
             print(f"  {scheme} {k}: observed orders " + ", ".join(f"{v:.2f}" for v in o))
+
+
+#: the windows of the profile table, in t*: after the impact's transient, the flow round the obstacle, the rest
+WINDOWS = ((3.0, 5.0), (5.0, 8.0), (8.0, 17.6))
+
+
+def _window_means(t, v):
+    return [float(np.mean(v[w])) if (w := (t >= lo) & (t < hi)).any() else float("nan") for lo, hi in WINDOWS]
+
+
+def _profile(a):
+    """Mean p* of every gauge (P1, P3 and their upstream profile) over the windows, per stored run that has the
+    profile columns, with the measured gauge's mean over the same window (the mean of its points there): whether a
+    change with dx is local to the face (the gauge's footprint) or in the flow upstream too."""
+    g, H = 9.81, 0.55
+    from warp_sph_schemes.wcsph.cases3d import kleefsman_data
+
+    ref = kleefsman_data()
+    heads = " | ".join(f"t* [{lo:g}, {hi:g})" for lo, hi in WINDOWS)
+    print(f"| run | dx | gauge | {heads} |")
+    print("|---" * (3 + len(WINDOWS)) + "|")
+    for k in (1, 3):
+        rt, rp = ref[k]
+        means = _window_means(rt, rp)
+        print(f"| measured | | P{k} | " + " | ".join(f"{v:.3f}" for v in means) + " |")
+    for rec, data, names in _load(a.dir):
+        if rec["status"] != "ok" or len(names) <= 4:
+            continue
+        t_star = data[:, 0] * np.sqrt(g / H)
+        for c, name in enumerate(names):
+            if not name.startswith("p_"):
+                continue
+            p_star = np.where(np.isnan(data[:, c]), 0.0, data[:, c]) / (1000.0 * g * H)  # a dry gauge reads 0
+            means = _window_means(t_star, p_star)
+            print(f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | {name[2:]} | " +
+                  " | ".join(f"{v:.3f}" for v in means) + " |")
 
 
 def _plot(a):
@@ -131,7 +176,7 @@ def _plot(a):
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for ax, k, col in ((axes[0], 1, 1), (axes[1], 3, 2)):
         ax.plot(*ref[k], "ko", ms=3, label="Kleefsman et al. (2005), measured")
-        for rec, data in _load(a.dir):
+        for rec, data, _ in _load(a.dir):
             ax.plot(data[:, 0] * np.sqrt(g / H), data[:, col] / (1000 * g * H), lw=0.8,
                     label=f"{rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} dx {rec['dx']:g} "
                           f"({rec['device']}" + (f"; {rec['status']} at t = {rec['t']:.2f} s)" if rec["status"] != "ok"
@@ -161,11 +206,13 @@ def main():
     r.add_argument("--out-dir", default=RUNS)
     t = sub.add_parser("table")
     t.add_argument("--dir", default=RUNS)
+    q = sub.add_parser("profile")
+    q.add_argument("--dir", default=RUNS)
     p = sub.add_parser("plot")
     p.add_argument("--dir", default=RUNS)
     p.add_argument("--out", default=os.path.join(HERE, "spheric2.png"))
     a = ap.parse_args()
-    {"run": _run, "table": _table, "plot": _plot}[a.cmd](a)
+    {"run": _run, "table": _table, "profile": _profile, "plot": _plot}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -247,6 +247,11 @@ def test_spheric2_sets_up_and_refuses_what_does_not_fit():
     r = warp_sph.simulate("dam_break_obstacle_3d", dx=1 / 16, t_end=0.02)
     assert r.status == "ok" and r.measures["penetrated"] == 0
     assert np.all(np.isnan(r.diagnostics["pressure_P1"]))
+    # the profile gauges upstream of P1 and P3 along the face's normal are recorded too (dry as well)
+    from warp_sph_schemes.wcsph.cases3d import spheric2_gauges
+    gauges = spheric2_gauges()
+    assert len(gauges) == 10 and gauges["P1-40mm"] == pytest.approx((2.38, 0.021, 0.5))
+    assert all(np.all(np.isnan(r.diagnostics[f"pressure_{k}"])) for k in gauges)
     # column 20 x 9 x 16; walls, 3 layers: x- and x+ 3 x 19 x 22 each, floor 52 x 3 x 22, z- and z+ 52 x 16 x 3
     # each, the lid 58 x 3 x 22, the obstacle 3 x 3 x 6
     tank = 2 * 3 * 19 * 22 + 52 * 3 * 22 + 2 * 52 * 16 * 3 + 58 * 3 * 22

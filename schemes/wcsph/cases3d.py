@@ -278,6 +278,21 @@ DAM_BREAK_3D = CaseSpec(
 #: heights 0.021 / 0.101 on the centre plane z = 0.5
 SPHERIC2 = {"tank": (3.22, 1.0, 1.0), "water": (1.228, 0.55, 1.0), "box_lo": (2.42, 0.0, 0.3),
             "box_hi": (2.58, 0.161, 0.7), "P1": (2.42, 0.021, 0.5), "P3": (2.42, 0.101, 0.5)}
+#: extra gauges upstream of P1 and P3 along the face's normal, at these distances [m] from the face (named
+#: P1-10mm, ...): the pressure profile in front of the face, which tells a gauge's footprint (a flush gauge's Shepard
+#: average reaches ~2h into the fluid, so its value depends on dx through the stagnation gradient) from a change
+#: of the flow itself; recorded only, no error of the case reads them
+SPHERIC2_PROFILE = (0.01, 0.02, 0.04, 0.08)
+
+
+def spheric2_gauges() -> dict:
+    """The gauges of dam_break_obstacle_3d: P1, P3 on the face, and each moved upstream by SPHERIC2_PROFILE."""
+    out = {}
+    for k in ("P1", "P3"):
+        out[k] = SPHERIC2[k]
+        for d in SPHERIC2_PROFILE:
+            out[f"{k}-{round(d * 1000)}mm"] = (SPHERIC2[k][0] - d, *SPHERIC2[k][1:])
+    return out
 #: the measured pressures (rows probe, t*, p*: t* = t sqrt(g/H), p* = p / (rho g H), H = 0.55; provenance in the
 #: file's header)
 KLEEFSMAN_FILE = "kleefsman2005_p1_p3.dat"
@@ -337,7 +352,7 @@ def _sph2_setup(p):
     return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, periodic=(False, False, False),
                       gravity=[0.0, -g, 0.0], nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0,
                       diffusion=p["diffusion"], no_slip=False, wall_clamp=True, wall_n=normals,
-                      probes={"P1": G["P1"], "P3": G["P3"]}, reference={"H": H, "g": g})
+                      probes=spheric2_gauges(), reference={"H": H, "g": g})
 
 
 #: the late window of the gauges' errors: t* >= 3 (t >= 0.71 s), after the impact's transient
