@@ -107,17 +107,20 @@ def _table(a):
     for rec, data, _ in runs:
         if rec["status"] == "ok":
             _recompute(rec, data)
-    print("| scheme | dx | particles (fluid + walls) | steps | run [s] | " + " | ".join(ERRORS) + " | P1 peak (t*) |")
-    print("|---" * (6 + len(ERRORS)) + "|")
+    print("| scheme | dx | particles (fluid + walls) | steps | run [s] | " + " | ".join(ERRORS) +
+          " | P1 peak (t*) | penetrated | excursion [dx] |")
+    print("|---" * (8 + len(ERRORS)) + "|")
     for rec, _, _ in runs:
         e, m = rec["errors"], rec["measures"]
         head = (f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | "
                 f"{rec['particles']} + {rec['walls']} | {rec['steps']} | {rec['run_time_s']} | ")
         if rec["status"] != "ok":
             f = rec.get("failure") or ""
-            print(head + f"{rec['status']} at t = {rec['t']:.3g} s: {f[:120]} |" + " |" * (len(ERRORS) - 1))
+            print(head + f"{rec['status']} at t = {rec['t']:.3g} s: {f[:120]} |" + " |" * (len(ERRORS) + 1))
             continue
-        print(head + " | ".join(f"{e[k]:.3g}" for k in ERRORS) + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) |")
+        wall = " | ".join("—" if m.get(k) is None else f"{m[k]:.3g}" for k in ("penetrated", "excursion"))
+        print(head + " | ".join(f"{e[k]:.3g}" for k in ERRORS) + f" | {m['p1_peak']:.3g} ({m['p1_peak_time']:.3g}) | "
+              f"{wall} |")
     by = {}
     for rec, _, _ in (r for r in runs if r[0]["status"] == "ok"):
         by.setdefault(rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else ""), []).append(rec)

@@ -241,11 +241,27 @@ def test_spheric2_errors_of_the_measured_curves_themselves():
     assert np.isnan(_probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
 
 
+def test_the_excursion_tells_a_particle_pressed_against_a_wall_from_a_leak():
+    # SPHERIC 2's runs at dx 0.0125 and 0.01 ended with one fluid centre 0.13 mm past the z+ side wall's face and
+    # one 1.7 mm above the lid's (positions as recorded by docs/spheric2.py): both count as penetrated (outside the
+    # tank), and their excursion, short of the walls' first row (dx / 2 = 5 mm at dx 0.01), says they were pressed
+    # against the wall; a centre past that row on any face, through it
+    from warp_sph_schemes.wcsph.cases import outside_tank, tank_excursion
+
+    size = (3.22, 1.0, 1.0)
+    pressed = np.array([[0.53617, 0.28955, 1.00013], [3.09044, 1.00174, 0.26078], [1.0, 0.5, 0.5]])
+    assert outside_tank(pressed, size).tolist() == [True, True, False]
+    assert tank_excursion(pressed, size) == pytest.approx(0.00174, abs=1e-12)
+    for through in ([1.0, -0.0051, 0.5], [3.2251, 0.5, 0.5], [1.0, 0.5, -0.0051], [1.0, 1.0051, 0.5]):
+        assert tank_excursion(np.array([through, [1.0, 0.5, 0.5]]), size) == pytest.approx(0.0051)
+    assert tank_excursion(np.array([[0.5, 0.5, 0.5]]), size) == 0.0
+
+
 def test_spheric2_sets_up_and_refuses_what_does_not_fit():
     # a few steps at dx = 1/16: the tank, the obstacle and the column built, the gauges dry (the water has not
     # reached the obstacle at t = 0.02 s), no fluid outside the tank
     r = warp_sph.simulate("dam_break_obstacle_3d", dx=1 / 16, t_end=0.02)
-    assert r.status == "ok" and r.measures["penetrated"] == 0
+    assert r.status == "ok" and r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
     assert np.all(np.isnan(r.diagnostics["pressure_P1"]))
     # the profile gauges upstream of P1 and P3 along the face's normal are recorded too (dry as well)
     from warp_sph_schemes.wcsph.cases3d import spheric2_gauges

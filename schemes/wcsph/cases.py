@@ -352,8 +352,16 @@ def _series(d, key, shape):
 
 def outside_tank(x, size) -> np.ndarray:
     """Boolean (N,): the particles of positions x (N, d) whose centre lies outside the tank [0, size] on some axis
-    (size a number or one per axis): the `penetrated` measures count them."""
+    (size a number or one per axis): the `penetrated` measures count them. A centre past a face but short of the
+    walls' first row (dx / 2 beyond it) is a particle pressed against the wall rather than through it: SPHERIC 2's
+    `excursion` (tank_excursion) tells the two apart."""
     return np.any((x < 0.0) | (x > np.asarray(size)), axis=1)
+
+
+def tank_excursion(x, size) -> float:
+    """The largest distance [length] of a particle centre outside the tank [0, size] (0 when all are inside)."""
+    x = np.asarray(x, dtype=float)
+    return float(max(0.0, (-x).max(initial=0.0), (x - np.asarray(size)).max(initial=0.0)))
 
 
 def _db_errors(res, p):

@@ -25,7 +25,7 @@ import numpy as np
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
 from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, _db_errors, _fits,
-                    _hs_errors, _jitter, outside_tank, vortex_params)
+                    _hs_errors, _jitter, outside_tank, tank_excursion, vortex_params)
 from .setup import WCSPHSetup, block, wall_normals, walls_around
 
 #: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
@@ -405,8 +405,11 @@ def _probe_errors(t_star, p_star, ref_t, ref_p, name):
 def _sph2_errors(res, p):
     """P1 and P3 against Kleefsman et al. (2005) (_probe_errors; the diagnostics rows' pressure_P1 / _P3 are the
     Shepard averages of the fluid pressures in reach of each gauge, normalised by rho0 g H), and the fluid
-    particles outside the tank at the end (penetrated). The history is sampled every diag_every steps: pass a
-    small one (5 at dx 0.02) for the impact peak, which rises within ~10 ms."""
+    particles outside the tank at the end (penetrated, outside_tank) and the largest distance of a fluid centre
+    beyond the tank's faces, in dx (excursion: below 0.5, short of the walls' first row, a particle pressed against
+    a wall rather than through it). The history
+    is sampled every diag_every steps: pass a small one (5 at dx 0.02) for the impact peak, which rises within
+    ~10 ms."""
     d = res.diagnostics
     g, H = float(p["g"]), SPHERIC2["water"][1]
     t_star = np.asarray(d["t"], dtype=float) * np.sqrt(g / H)
@@ -415,7 +418,9 @@ def _sph2_errors(res, p):
     for k in (1, 3):
         series = np.asarray(d.get(f"pressure_P{k}", np.full(t_star.shape, np.nan)), dtype=float)
         out.update(_probe_errors(t_star, series / (1000.0 * g * H), *ref[k], f"p{k}"))
-    out["penetrated"] = int(outside_tank(np.asarray(res.fields["x"]), SPHERIC2["tank"]).sum())
+    x = np.asarray(res.fields["x"])
+    out["penetrated"] = int(outside_tank(x, SPHERIC2["tank"]).sum())
+    out["excursion"] = tank_excursion(x, SPHERIC2["tank"]) / float(p["dx"])
     return out
 
 
@@ -437,7 +442,7 @@ DAM_BREAK_OBSTACLE_3D = CaseSpec(
     setup=_sph2_setup, errors=_sph2_errors,
     error_names=("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_error_late",
                  "p3_peak_error", "p3_impact_time_error"),
-    measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated"), primary="p1_error",
+    measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated", "excursion"), primary="p1_error",
     reference="Kleefsman et al. (2005) J. Comput. Phys. 206:363 (SPHERIC test 2); measured P1, P3 in "
               "schemes/wcsph/kleefsman2005_p1_p3.dat; docs/cases-3d.md")
 
