@@ -1,0 +1,58 @@
+"""Issue 18's extruded 3-D cases at GPU sizes, both schemes, with the 2-D cases they extrude beside them.
+
+Runs, in order, each (case, scheme, dx) of the plan below and prints one JSON line per run (the case's errors and
+measures, steps, run time, particles); a run is skipped once the elapsed time passes --budget-s, so a device call's
+deadline loses only the runs not started. The 2-D dam break runs without shifting (the 3-D case does not shift: the
+like-for-like pair, docs/cases-3d.md).
+
+    python bench/cases3d_gpu.py --device cuda --budget-s 300 [--json out.jsonl] [--tiny]
+"""
+
+import argparse
+import json
+import time
+
+#: (case, scheme, dx, extra parameters), cheapest first; --tiny runs each at dx 1/16 for 3 steps
+PLAN = [("dam_break", "wcsph", d, {"shifting": False}) for d in (0.02, 0.01)] + \
+       [("dam_break", "sph_ale", d, {}) for d in (0.02, 0.01)] + \
+       [("dam_break_3d", s, 0.02, {}) for s in ("wcsph", "sph_ale")] + \
+       [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] + \
+       [("dam_break_3d", "wcsph", 0.01, {}), ("dam_break_3d", "sph_ale", 0.01, {})]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--budget-s", type=float, default=300.0)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--tiny", action="store_true", help="every run at dx 1/16, 3 steps (a smoke test)")
+    a = ap.parse_args()
+    import warp_sph
+
+    t0 = time.perf_counter()
+    out = open(a.json, "w") if a.json else None
+    for case, scheme, dx, extra in PLAN:
+        if time.perf_counter() - t0 > a.budget_s:
+            print(json.dumps({"case": case, "scheme": scheme, "dx": dx, "skipped": "budget"}), flush=True)
+            continue
+        kw = dict(extra, dx=dx, device=a.device, scheme=scheme)
+        if a.tiny:
+            kw.update(dx=0.0625, max_steps=3, **({"w": 0.375} if case.endswith("_3d") else {}))
+        try:
+            r = warp_sph.simulate(case, **kw)
+            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "particles": r.particles,
+                   "walls": r.summary.get("wall_particles"), "steps": r.steps, "t": r.time, "status": r.status,
+                   "run_time_s": round(r.run_time_s, 2), "wall_time_s": round(r.wall_time_s, 2),
+                   "operators": r.operators, "errors": r.errors, "measures": r.measures,
+                   "failure": None if r.failure is None else str(r.failure)}
+        except Exception as e:  # a refusal or a crash of one run does not lose the others
+            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "error": f"{type(e).__name__}: {e}"}
+        line = json.dumps(rec, default=float)
+        print(line, flush=True)
+        if out:
+            out.write(line + "\n")
+            out.flush()
+
+
+if __name__ == "__main__":
+    main()
