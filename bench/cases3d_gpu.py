@@ -5,19 +5,19 @@ measures, steps, run time, particles); a run is skipped once the elapsed time pa
 deadline loses only the runs not started. The 2-D dam break runs without shifting (the 3-D case does not shift: the
 like-for-like pair, docs/cases-3d.md).
 
-    python bench/cases3d_gpu.py --device cuda --budget-s 300 [--json out.jsonl] [--tiny]
+    python bench/cases3d_gpu.py --device cuda --budget-s 300 [--json out.jsonl] [--first N] [--tiny]
 """
 
 import argparse
 import json
 import time
 
-#: (case, scheme, dx, extra parameters), cheapest first; --tiny runs each at dx 1/16 for 3 steps
-PLAN = [("dam_break", "wcsph", d, {"shifting": False}) for d in (0.02, 0.01)] + \
-       [("dam_break", "sph_ale", d, {}) for d in (0.02, 0.01)] + \
-       [("dam_break_3d", s, 0.02, {}) for s in ("wcsph", "sph_ale")] + \
+#: (case, scheme, dx, extra parameters), each 3-D run before its 2-D one, in the order a short device call wants; --tiny runs each at dx 1/16 for 3 steps
+PLAN = [("dam_break_3d", "wcsph", 0.02, {}), ("dam_break", "wcsph", 0.02, {"shifting": False}),
+        ("dam_break_3d", "sph_ale", 0.02, {}), ("dam_break", "sph_ale", 0.02, {}),
+        ("dam_break_3d", "wcsph", 0.01, {}), ("dam_break", "wcsph", 0.01, {"shifting": False})] + \
        [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] + \
-       [("dam_break_3d", "wcsph", 0.01, {}), ("dam_break_3d", "sph_ale", 0.01, {})]
+       [("dam_break_3d", "sph_ale", 0.01, {}), ("dam_break", "sph_ale", 0.01, {})]
 
 
 def main():
@@ -25,13 +25,14 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--budget-s", type=float, default=300.0)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--first", type=int, default=len(PLAN), help="run the first N of the plan only")
     ap.add_argument("--tiny", action="store_true", help="every run at dx 1/16, 3 steps (a smoke test)")
     a = ap.parse_args()
     import warp_sph
 
     t0 = time.perf_counter()
     out = open(a.json, "w") if a.json else None
-    for case, scheme, dx, extra in PLAN:
+    for case, scheme, dx, extra in PLAN[: a.first]:
         if time.perf_counter() - t0 > a.budget_s:
             print(json.dumps({"case": case, "scheme": scheme, "dx": dx, "skipped": "budget"}), flush=True)
             continue
