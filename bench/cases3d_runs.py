@@ -1,23 +1,30 @@
-"""Issue 18's extruded 3-D cases at GPU sizes, both schemes, with the 2-D cases they extrude beside them.
+"""Issue 18's extruded 3-D cases under refinement, both schemes, with the 2-D cases they extrude beside them.
 
 Runs, in order, each (case, scheme, dx) of the plan below and prints one JSON line per run (the case's errors and
 measures, steps, run time, particles); a run is skipped once the elapsed time passes --budget-s, so a device call's
 deadline loses only the runs not started. The 2-D dam break runs without shifting (the 3-D case does not shift: the
 like-for-like pair, docs/cases-3d.md).
 
-    python bench/cases3d_gpu.py --device cuda --budget-s 300 [--json out.jsonl] [--first N] [--tiny]
+    python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--first N] [--tiny]
 """
 
 import argparse
 import json
 import time
 
-#: (case, scheme, dx, extra parameters), each 3-D run before its 2-D one, in the order a short device call wants; --tiny runs each at dx 1/16 for 3 steps
-PLAN = [("dam_break_3d", "wcsph", 0.02, {}), ("dam_break", "wcsph", 0.02, {"shifting": False}),
-        ("dam_break_3d", "sph_ale", 0.02, {}), ("dam_break", "sph_ale", 0.02, {}),
-        ("dam_break_3d", "wcsph", 0.01, {}), ("dam_break", "wcsph", 0.01, {"shifting": False})] + \
-       [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] + \
-       [("dam_break_3d", "sph_ale", 0.01, {}), ("dam_break", "sph_ale", 0.01, {})]
+#: (case, scheme, dx, extra parameters), each 3-D run before its 2-D one, in the order a short device call wants;
+#: --tiny runs each at dx 1/16 for 3 steps
+PLANS = {
+    "gpu": [("dam_break_3d", "wcsph", 0.02, {}), ("dam_break", "wcsph", 0.02, {"shifting": False}),
+            ("dam_break_3d", "sph_ale", 0.02, {}), ("dam_break", "sph_ale", 0.02, {}),
+            ("dam_break_3d", "wcsph", 0.01, {}), ("dam_break", "wcsph", 0.01, {"shifting": False})] +
+           [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] +
+           [("dam_break_3d", "sph_ale", 0.01, {}), ("dam_break", "sph_ale", 0.01, {})],
+    # what two CPU cores do in about an hour: the dam break's refinement, both schemes, beside the 2-D runs
+    # (one periodic width w = 0.24 a for every dx: 6 layers at dx 0.04, 12 at 0.02)
+    "cpu": [(c, s, d, {"shifting": False} if (c, s) == ("dam_break", "wcsph") else {"w": 0.24} if c == "dam_break_3d"
+             else {}) for s in ("wcsph", "sph_ale") for d in (0.04, 0.03, 0.02) for c in ("dam_break_3d", "dam_break")
+            if not (s == "sph_ale" and d == 0.02)]}
 
 
 def main():
@@ -25,14 +32,15 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--budget-s", type=float, default=300.0)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--first", type=int, default=len(PLAN), help="run the first N of the plan only")
+    ap.add_argument("--plan", choices=sorted(PLANS), default="gpu")
+    ap.add_argument("--first", type=int, default=None, help="run the first N of the plan only")
     ap.add_argument("--tiny", action="store_true", help="every run at dx 1/16, 3 steps (a smoke test)")
     a = ap.parse_args()
     import warp_sph
 
     t0 = time.perf_counter()
     out = open(a.json, "w") if a.json else None
-    for case, scheme, dx, extra in PLAN[: a.first]:
+    for case, scheme, dx, extra in PLANS[a.plan][: a.first]:
         if time.perf_counter() - t0 > a.budget_s:
             print(json.dumps({"case": case, "scheme": scheme, "dx": dx, "skipped": "budget"}), flush=True)
             continue
