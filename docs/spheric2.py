@@ -3,9 +3,9 @@
 ``run`` runs ``dam_break_obstacle_3d`` at each dx with one scheme and writes the gauges' histories (t, the
 pressures at P1 and P3, the front) with the run's record, errors and measures to docs/spheric2/SCHEME-DX[-TAG].csv
 (``--out-dir`` elsewhere); ``table`` prints the errors of every stored run (recomputed from its history by the
-case's function) with the observed orders; ``profile`` prints the mean pressure of every gauge (P1, P3 and the profile upstream of each along the face's
-normal) over windows after the impact, with the measured means; ``plot`` draws
-p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
+case's function) with the observed orders; ``profile`` prints the mean pressure of every gauge (P1, P3 and the
+profile upstream of each along the face's normal) over windows after the impact, with the measured means; ``plot``
+draws p*(t*) at P1 and P3 of every stored run against the measured curves (docs/spheric2.png).
 
     python docs/spheric2.py run --dx 0.05 [0.025 ...] [--scheme wcsph] [--diag-every 5] [--t-end 4.2]
                                 [--device cpu] [--set KEY=VALUE ...] [--slot SLOT=NAME ...] [--tag NAME]

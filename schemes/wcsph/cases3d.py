@@ -273,9 +273,9 @@ DAM_BREAK_3D = CaseSpec(
 
 #: Kleefsman et al. (2005) / SPHERIC test 2, in the coordinates of ../shared/reference/theory.md §5 with y vertical:
 #: tank [0, 3.22] x [0, 1] x [0, 1] m (closed by a lid at its 1 m height: the run-up at the far and back walls
-#: reaches it after the impact, and a splash clearing an open top would leave the domain), water [0, 1.228] x [0, 0.55] x [0, 1], the box [2.42, 2.58] x
-#: [0, 0.161] x [0.3, 0.7] on the floor (its face toward the water at x = 2.42), gauges P1 / P3 on that face at
-#: heights 0.021 / 0.101 on the centre plane z = 0.5
+#: reaches it after the impact, and a splash clearing an open top would leave the domain), water [0, 1.228] x
+#: [0, 0.55] x [0, 1], the box [2.42, 2.58] x [0, 0.161] x [0.3, 0.7] on the floor (its face toward the water at
+#: x = 2.42), gauges P1 / P3 on that face at heights 0.021 / 0.101 on the centre plane z = 0.5
 SPHERIC2 = {"tank": (3.22, 1.0, 1.0), "water": (1.228, 0.55, 1.0), "box_lo": (2.42, 0.0, 0.3),
             "box_hi": (2.58, 0.161, 0.7), "P1": (2.42, 0.021, 0.5), "P3": (2.42, 0.101, 0.5)}
 #: extra gauges upstream of P1 and P3 along the face's normal, at these distances [m] from the face (named
@@ -293,6 +293,8 @@ def spheric2_gauges() -> dict:
         for d in SPHERIC2_PROFILE:
             out[f"{k}-{round(d * 1000)}mm"] = (SPHERIC2[k][0] - d, *SPHERIC2[k][1:])
     return out
+
+
 #: the measured pressures (rows probe, t*, p*: t* = t sqrt(g/H), p* = p / (rho g H), H = 0.55; provenance in the
 #: file's header)
 KLEEFSMAN_FILE = "kleefsman2005_p1_p3.dat"
@@ -407,9 +409,8 @@ def _sph2_errors(res, p):
     Shepard averages of the fluid pressures in reach of each gauge, normalised by rho0 g H), and the fluid
     particles outside the tank at the end (penetrated, outside_tank) and the largest distance of a fluid centre
     beyond the tank's faces, in dx (excursion: below 0.5, short of the walls' first row, a particle pressed against
-    a wall rather than through it). The history
-    is sampled every diag_every steps: pass a small one (5 at dx 0.02) for the impact peak, which rises within
-    ~10 ms."""
+    a wall rather than through it). The history is sampled every diag_every steps: pass a small one (5 at dx 0.02)
+    for the impact peak, which rises within ~10 ms."""
     d = res.diagnostics
     g, H = float(p["g"]), SPHERIC2["water"][1]
     t_star = np.asarray(d["t"], dtype=float) * np.sqrt(g / H)
@@ -442,7 +443,8 @@ DAM_BREAK_OBSTACLE_3D = CaseSpec(
     setup=_sph2_setup, errors=_sph2_errors,
     error_names=("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_error_late",
                  "p3_peak_error", "p3_impact_time_error"),
-    measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated", "excursion"), primary="p1_error",
+    measure_names=("p1_peak", "p1_peak_time", "p3_peak", "p3_peak_time", "penetrated", "excursion"),
+    primary="p1_error",
     reference="Kleefsman et al. (2005) J. Comput. Phys. 206:363 (SPHERIC test 2); measured P1, P3 in "
               "schemes/wcsph/kleefsman2005_p1_p3.dat; docs/cases-3d.md")
 
