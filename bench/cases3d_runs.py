@@ -5,7 +5,7 @@ measures, steps, run time, particles); a run is skipped once the elapsed time pa
 deadline loses only the runs not started. The 2-D dam break runs without shifting (the 3-D case does not shift: the
 like-for-like pair, docs/cases-3d.md).
 
-    python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--first N] [--tiny]
+    python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--start N] [--first N] [--tiny]
 """
 
 import argparse
@@ -21,9 +21,10 @@ PLANS = {
            [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] +
            [("dam_break_3d", "sph_ale", 0.01, {}), ("dam_break", "sph_ale", 0.01, {})],
     # what two CPU cores do in about an hour: the dam break's refinement, both schemes, beside the 2-D runs
-    # (one periodic width w = 0.24 a for every dx: 6 layers at dx 0.04, 12 at 0.02)
+    # what two CPU cores do in about an hour (dam_break_3d at dx 0.04 took 178 s with wcsph): the dam break's
+    # refinement, both schemes, beside the 2-D runs; one periodic width w = 0.24 a for every dx (6 layers at 0.04)
     "cpu": [(c, s, d, {"shifting": False} if (c, s) == ("dam_break", "wcsph") else {"w": 0.24} if c == "dam_break_3d"
-             else {}) for s in ("wcsph", "sph_ale") for d in (0.04, 0.03, 0.02) for c in ("dam_break_3d", "dam_break")
+             else {}) for d in (0.04, 0.03, 0.02) for s in ("wcsph", "sph_ale") for c in ("dam_break_3d", "dam_break")
             if not (s == "sph_ale" and d == 0.02)]}
 
 
@@ -34,13 +35,14 @@ def main():
     ap.add_argument("--json", default=None)
     ap.add_argument("--plan", choices=sorted(PLANS), default="gpu")
     ap.add_argument("--first", type=int, default=None, help="run the first N of the plan only")
+    ap.add_argument("--start", type=int, default=0, help="skip the first N of the plan (done by an earlier call)")
     ap.add_argument("--tiny", action="store_true", help="every run at dx 1/16, 3 steps (a smoke test)")
     a = ap.parse_args()
     import warp_sph
 
     t0 = time.perf_counter()
-    out = open(a.json, "w") if a.json else None
-    for case, scheme, dx, extra in PLANS[a.plan][: a.first]:
+    out = open(a.json, "a") if a.json else None  # appended: a later call with --start adds its runs
+    for case, scheme, dx, extra in PLANS[a.plan][a.start: a.first]:
         if time.perf_counter() - t0 > a.budget_s:
             print(json.dumps({"case": case, "scheme": scheme, "dx": dx, "skipped": "budget"}), flush=True)
             continue
