@@ -133,7 +133,7 @@ def test_taylor_green_3d_conserves_momentum_in_the_periodic_box():
 
 def test_dam_break_3d_front_agrees_with_the_2d_case():
     kw = dict(dx=0.125, t_end=0.3, tank=3.0)
-    r2 = warp_sph.simulate("dam_break", shifting=False, **kw)  # the 3-D case does not shift: the same scheme
+    r2 = warp_sph.simulate("dam_break", shifting=False, **kw)  # the 3-D case shifts only if asked: the same
     r3 = warp_sph.simulate("dam_break_3d", w=0.75, **kw)
     assert r2.status == r3.status == "ok"
     assert r3.diagnostics["t"][-1] == pytest.approx(0.3)
@@ -142,6 +142,16 @@ def test_dam_break_3d_front_agrees_with_the_2d_case():
     assert abs(f3 - f2) < 0.03
     assert abs(r3.diagnostics["column_y"][-1] - r2.diagnostics["column_y"][-1]) < 0.03
     assert np.max(np.abs(r3.fields["velocity"][:, 2])) < 1e-10  # the extruded flow stays 2-D
+
+
+def test_dam_break_3d_takes_the_2d_case_shifting():
+    # the parameter reaches the set-up (shifting with the free-surface band, as the 2-D case's) and is off unless
+    # asked for (the stored 3-D numbers ran without it); the set-up only, nothing compiled
+    case = warp_sph.get_case("dam_break_3d")
+    p = {k: (v.default if hasattr(v, "default") else v[0]) for k, v in case.params.items()}
+    assert p["shifting"] is False
+    off, on = case.setup(p), case.setup({**p, "shifting": True})
+    assert (off.shifting, off.free_surface) == (False, False) and (on.shifting, on.free_surface) == (True, True)
 
 
 def test_hydrostatic_3d_pressure_after_a_short_run():

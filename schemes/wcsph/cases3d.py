@@ -17,6 +17,7 @@ dependence, kept to round-off by the symmetric lattice); side walls would add th
 the side faces, which the 2-D case does not have, and the comparison with the 2-D front would mix the two.
 """
 
+import dataclasses
 import functools
 from importlib import resources
 
@@ -24,8 +25,8 @@ import numpy as np
 
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
-from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, _db_errors, _fits,
-                    _hs_errors, _jitter, outside_tank, tank_excursion, vortex_params)
+from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, SURFACE_SHIFTING,
+                    _db_errors, _fits, _hs_errors, _jitter, outside_tank, tank_excursion, vortex_params)
 from .setup import WCSPHSetup, block, wall_normals, walls_around
 
 #: the reference of taylor_green_3d: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD
@@ -253,16 +254,21 @@ def _db3_setup(p):
     return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, box=box,
                       periodic=(False, False, True), gravity=[0.0, -g, 0.0], nu=float(p["nu"]),
                       alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False, wall_clamp=True,
-                      reference={"a": a, "g": g, "w": W},
+                      reference={"a": a, "g": g, "w": W}, shifting=bool(p["shifting"]),
+                      free_surface=bool(p["shifting"]),
                       wall_n=wall_normals(walls, [0.0, 0.0, -np.inf], [tank, tank, np.inf]))
 
 
 DAM_BREAK_3D = CaseSpec(
     name="dam_break_3d", scheme="wcsph",
     summary="the 2-D dam-break column a x 2a extruded over a periodic width w: front against Martin & Moyce "
-            "(1952), comparable with dam_break",
+            "(1952), comparable with dam_break; at dx <= 0.03 a the default pair lets fluid through the floor by "
+            "T = 3.1: pass wall_pairs_uncorrected=divergence (docs/cases-3d.md)",
     params={**DAM_BREAK_PARAMS,
-            "w": Param(0.2, "periodic z width / a (rounded to whole layers, at least 6)", float, gt=0.0)},
+            "w": Param(0.2, "periodic z width / a (rounded to whole layers, at least 6)", float, gt=0.0),
+            # off by default so far (the 2-D case's is on): without it the default pair lets fluid through the
+            # floor by T = 3.1 at dx 0.03 (24 centres below it), docs/cases-3d.md
+            "shifting": dataclasses.replace(SURFACE_SHIFTING, default=False)},
     check=lambda p: (_fits("dam_break_3d", p["dx"], p["a"], "the column width a"),
                      _width("dam_break_3d", float(p["dx"]), float(p["w"]) * float(p["a"]))),
     setup=_db3_setup, errors=_db_errors, error_names=DAM_BREAK_ERRORS, measure_names=DAM_BREAK_MEASURES,
