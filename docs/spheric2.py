@@ -24,6 +24,8 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RUNS = os.path.join(HERE, "spheric2")
+#: the case's gravity and water height (schemes/wcsph/cases3d.py SPHERIC2), the scales of t* and p*
+G, H = 9.81, 0.55
 ERRORS = ("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", "p3_error", "p3_error_late",
           "p3_peak_error", "p3_impact_time_error")
 
@@ -76,6 +78,16 @@ def _escaped(r, at_most=20):
     return [{"x": x[i].round(5).tolist(), "v": v[i].round(4).tolist()} for i in out]
 
 
+def _stars(data, col):
+    """t* = t sqrt(g / H) and p* = p / (rho0 g H) of a stored history's column `col` (NaN where the gauge was dry)."""
+    return data[:, 0] * np.sqrt(G / H), data[:, col] / (1000.0 * G * H)
+
+
+def _variant(rec):
+    """A stored run's scheme and tag, as the tables and the plot name it."""
+    return rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else "")
+
+
 def _load(directory):
     """[(record, history, column names)] of every stored run (older files have the first four columns only)."""
     out = []
@@ -92,12 +104,10 @@ def _recompute(rec, data):
     fix of it reads the same as a fresh run)."""
     from warp_sph_schemes.wcsph.cases3d import _probe_errors, kleefsman_data
 
-    g, H = 9.81, 0.55
     ref = kleefsman_data()
-    t_star = data[:, 0] * np.sqrt(g / H)
     out = {}
     for k, col in ((1, 1), (3, 2)):
-        out.update(_probe_errors(t_star, data[:, col] / (1000.0 * g * H), *ref[k], f"p{k}"))
+        out.update(_probe_errors(*_stars(data, col), *ref[k], f"p{k}"))
     rec["errors"] = {k: out[k] for k in ERRORS}
     rec["measures"] = {**rec.get("measures", {}), **{k: v for k, v in out.items() if k not in ERRORS}}
 
@@ -112,7 +122,7 @@ def _table(a):
     print("|---" * (8 + len(ERRORS)) + "|")
     for rec, _, _ in runs:
         e, m = rec["errors"], rec["measures"]
-        head = (f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | "
+        head = (f"| {_variant(rec)} | {rec['dx']:g} | "
                 f"{rec['particles']} + {rec['walls']} | {rec['steps']} | {rec['run_time_s']} | ")
         if rec["status"] != "ok":
             f = rec.get("failure") or ""
@@ -123,7 +133,7 @@ def _table(a):
               f"{wall} |")
     by = {}
     for rec, _, _ in (r for r in runs if r[0]["status"] == "ok"):
-        by.setdefault(rec["scheme"] + (" " + rec["tag"] if rec.get("tag") else ""), []).append(rec)
+        by.setdefault(_variant(rec), []).append(rec)
     for scheme, recs in by.items():
         recs.sort(key=lambda r: -r["dx"])
         for k in ERRORS:
@@ -144,7 +154,6 @@ def _profile(a):
     """Mean p* of every gauge (P1, P3 and their upstream profile) over the windows, per stored run that has the
     profile columns, with the measured gauge's mean over the same window (the mean of its points there): whether a
     change with dx is local to the face (the gauge's footprint) or in the flow upstream too."""
-    g, H = 9.81, 0.55
     from warp_sph_schemes.wcsph.cases3d import kleefsman_data
 
     ref = kleefsman_data()
@@ -158,13 +167,12 @@ def _profile(a):
     for rec, data, names in _load(a.dir):
         if rec["status"] != "ok" or len(names) <= 4:
             continue
-        t_star = data[:, 0] * np.sqrt(g / H)
         for c, name in enumerate(names):
             if not name.startswith("p_"):
                 continue
-            p_star = np.where(np.isnan(data[:, c]), 0.0, data[:, c]) / (1000.0 * g * H)  # a dry gauge reads 0
-            means = _window_means(t_star, p_star)
-            print(f"| {rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} | {rec['dx']:g} | {name[2:]} | " +
+            t_star, p_star = _stars(data, c)
+            means = _window_means(t_star, np.where(np.isnan(p_star), 0.0, p_star))  # a dry gauge reads 0
+            print(f"| {_variant(rec)} | {rec['dx']:g} | {name[2:]} | " +
                   " | ".join(f"{v:.3f}" for v in means) + " |")
 
 
@@ -174,14 +182,13 @@ def _plot(a):
     import matplotlib.pyplot as plt
     from warp_sph_schemes.wcsph.cases3d import kleefsman_data
 
-    g, H = 9.81, 0.55
     ref = kleefsman_data()
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for ax, k, col in ((axes[0], 1, 1), (axes[1], 3, 2)):
         ax.plot(*ref[k], "ko", ms=3, label="Kleefsman et al. (2005), measured")
         for rec, data, _ in _load(a.dir):
-            ax.plot(data[:, 0] * np.sqrt(g / H), data[:, col] / (1000 * g * H), lw=0.8,
-                    label=f"{rec['scheme']}{' ' + rec['tag'] if rec.get('tag') else ''} dx {rec['dx']:g} "
+            ax.plot(*_stars(data, col), lw=0.8,
+                    label=f"{_variant(rec)} dx {rec['dx']:g} "
                           f"({rec['device']}" + (f"; {rec['status']} at t = {rec['t']:.2f} s)" if rec["status"] != "ok"
                                                  else ")"))
         ax.set_ylabel(f"P{k}: p / (rho g H)")
