@@ -2,8 +2,8 @@
 
 Runs, in order, each (case, scheme, dx) of the plan below and prints one JSON line per run (the case's errors and
 measures, steps, run time, particles); a run is skipped once the elapsed time passes --budget-s, so a device call's
-deadline loses only the runs not started. The 2-D dam break runs without shifting (the 3-D case does not shift: the
-like-for-like pair, docs/cases-3d.md).
+deadline loses only the runs not started. Plan gpu runs every case at its defaults (the 2-D and the 3-D dam break
+both shift); plan cpu reproduces the unshifted CPU runs of 2026-12-24 (docs/cases-3d.md).
 
     python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--start N] [--first N] [--tiny]
 """
@@ -14,17 +14,25 @@ import time
 
 #: (case, scheme, dx, extra parameters), each 3-D run before its 2-D one, in the order a short device call wants;
 #: --tiny runs each at dx 1/16 for 3 steps
+W = {"w": 0.24}  # one periodic width for every dx (6 layers at 0.04, 24 at 0.01), the CPU table's
 PLANS = {
-    "gpu": [("dam_break_3d", "wcsph", 0.02, {}), ("dam_break", "wcsph", 0.02, {"shifting": False}),
-            ("dam_break_3d", "sph_ale", 0.02, {}), ("dam_break", "sph_ale", 0.02, {}),
-            ("dam_break_3d", "wcsph", 0.01, {}), ("dam_break", "wcsph", 0.01, {"shifting": False})] +
-           [("hydrostatic_3d", s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")] +
-           [("dam_break_3d", "sph_ale", 0.01, {}), ("dam_break", "sph_ale", 0.01, {})],
-    # what two CPU cores do in about an hour: the dam break's refinement, both schemes, beside the 2-D runs
+    # both cases at their defaults (shifting on since the 3-D leak, docs/cases-3d.md): the dam break's refinement
+    # for both schemes, the tank at rest beside its 2-D case, then the largest sizes, then the unshifted 3-D run at
+    # dx 0.02 (does the leak of dx 0.03 persist?)
+    "gpu": [(c, s, d, W if c == "dam_break_3d" else {}) for s, ds in (("wcsph", (0.04, 0.03, 0.02)),
+                                                                     ("sph_ale", (0.04, 0.03, 0.02)))
+            for d in ds for c in ("dam_break_3d", "dam_break")] +
+           [(c, s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale") for c in ("hydrostatic_3d", "hydrostatic")] +
+           [("dam_break_3d", "wcsph", 0.01, W), ("dam_break", "wcsph", 0.01, {}),
+            ("hydrostatic_3d", "wcsph", 0.0125, {}), ("hydrostatic", "wcsph", 0.0125, {}),
+            ("dam_break_3d", "wcsph", 0.02, {**W, "shifting": False}),
+            ("dam_break_3d", "sph_ale", 0.01, W), ("dam_break", "sph_ale", 0.01, {})],
     # what two CPU cores do in about an hour (dam_break_3d at dx 0.04 took 178 s with wcsph): the dam break's
-    # refinement, both schemes, beside the 2-D runs; one periodic width w = 0.24 a for every dx (6 layers at 0.04)
-    "cpu": [(c, s, d, {"shifting": False} if (c, s) == ("dam_break", "wcsph") else {"w": 0.24} if c == "dam_break_3d"
-             else {}) for d in (0.04, 0.03, 0.02) for s in ("wcsph", "sph_ale") for c in ("dam_break_3d", "dam_break")
+    # refinement, both schemes, beside the 2-D runs, without shifting in the 3-D case and the 2-D wcsph one (as
+    # bench/results/2026-12-24-cpu-s4/ ran, before the 3-D case shifted by default)
+    "cpu": [(c, s, d, {"shifting": False} if (c, s) == ("dam_break", "wcsph") else
+             {**W, "shifting": False} if c == "dam_break_3d" else {})
+            for d in (0.04, 0.03, 0.02) for s in ("wcsph", "sph_ale") for c in ("dam_break_3d", "dam_break")
             if not (s == "sph_ale" and d == 0.02)]}
 
 

@@ -10,8 +10,9 @@ The tolerances are measured values with margin (docs/cases-3d.md gives the runs)
   exchange (an inviscid run, Re = 1e9, shows 0.142 of the viscous rate in its first step) and -0.06 the viscous
   discretisation at 2.6 particles per kernel radius. Tolerance 0.15: a viscous term of the wrong size (a factor 2,
   or nu dropped: errors 1 and 0.86) fails it by far.
-* dam_break_3d against dam_break at dx = 0.125, tank 3a, t = 0.3 (T = 1.33): the fronts differ by 0.0085 a
-  (0.07 dx; 0.011 a at dx = 0.1): the 3-D kernel summed over the z layers is not the 2-D kernel, an O(h^2)
+* dam_break_3d against dam_break at dx = 0.125, tank 3a, t = 0.3 (T = 1.33), both shifting (their default): the
+  fronts differ by 0.0092 a, the column heights by 0.0097 a (0.0085 and 0.0041 a without shifting; 0.011 a at
+  dx = 0.1): the 3-D kernel summed over the z layers is not the 2-D kernel, an O(h^2)
   quadrature difference. Tolerance 0.03 a (0.24 dx).
 * hydrostatic_3d at dx = 0.1, t = 1 (gravity ramped over 0.5): pressure_l2 = 0.0068 (the 2-D case: 0.0078).
   Tolerance 0.02.
@@ -133,7 +134,7 @@ def test_taylor_green_3d_conserves_momentum_in_the_periodic_box():
 
 def test_dam_break_3d_front_agrees_with_the_2d_case():
     kw = dict(dx=0.125, t_end=0.3, tank=3.0)
-    r2 = warp_sph.simulate("dam_break", shifting=False, **kw)  # the 3-D case shifts only if asked: the same
+    r2 = warp_sph.simulate("dam_break", **kw)  # both shift by default (the free-surface band with it)
     r3 = warp_sph.simulate("dam_break_3d", w=0.75, **kw)
     assert r2.status == r3.status == "ok"
     assert r3.diagnostics["t"][-1] == pytest.approx(0.3)
@@ -145,12 +146,12 @@ def test_dam_break_3d_front_agrees_with_the_2d_case():
 
 
 def test_dam_break_3d_takes_the_2d_case_shifting():
-    # the parameter reaches the set-up (shifting with the free-surface band, as the 2-D case's) and is off unless
-    # asked for (the stored 3-D numbers ran without it); the set-up only, nothing compiled
+    # the parameter reaches the set-up (shifting with the free-surface band, as the 2-D case's) and is on by
+    # default, as the 2-D case's (without it the default pair leaks at dx 0.03); the set-up only, nothing compiled
     case = warp_sph.get_case("dam_break_3d")
     p = {k: (v.default if hasattr(v, "default") else v[0]) for k, v in case.params.items()}
-    assert p["shifting"] is False
-    off, on = case.setup(p), case.setup({**p, "shifting": True})
+    assert p["shifting"] is True and warp_sph.get_case("dam_break").params["shifting"].default is True
+    off, on = case.setup({**p, "shifting": False}), case.setup(p)
     assert (off.shifting, off.free_surface) == (False, False) and (on.shifting, on.free_surface) == (True, True)
 
 

@@ -17,7 +17,6 @@ dependence, kept to round-off by the symmetric lattice); side walls would add th
 the side faces, which the 2-D case does not have, and the comparison with the 2-D front would mix the two.
 """
 
-import dataclasses
 import functools
 from importlib import resources
 
@@ -25,7 +24,7 @@ import numpy as np
 
 from warp_sph.errors import InputError
 from warp_sph.simulation import CaseSpec, Param
-from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, SURFACE_SHIFTING,
+from .cases import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, HYDROSTATIC_PARAMS, DAM_BREAK_SHIFTING,
                     _db_errors, _fits, _hs_errors, _jitter, outside_tank, tank_excursion, vortex_params)
 from .setup import WCSPHSetup, block, wall_normals, walls_around
 
@@ -262,13 +261,13 @@ def _db3_setup(p):
 DAM_BREAK_3D = CaseSpec(
     name="dam_break_3d", scheme="wcsph",
     summary="the 2-D dam-break column a x 2a extruded over a periodic width w: front against Martin & Moyce "
-            "(1952), comparable with dam_break; at dx <= 0.03 a the default pair lets fluid through the floor by "
-            "T = 3.1: pass wall_pairs_uncorrected=divergence (docs/cases-3d.md)",
+            "(1952), comparable with dam_break (both shift by default; without shifting the default pair lets "
+            "fluid through the floor by T = 3.1 at dx <= 0.03 a, docs/cases-3d.md)",
     params={**DAM_BREAK_PARAMS,
             "w": Param(0.2, "periodic z width / a (rounded to whole layers, at least 6)", float, gt=0.0),
-            # off by default so far (the 2-D case's is on): without it the default pair lets fluid through the
-            # floor by T = 3.1 at dx 0.03 (24 centres below it), docs/cases-3d.md
-            "shifting": dataclasses.replace(SURFACE_SHIFTING, default=False)},
+            # on by default, as the 2-D case's: without it the default pair lets fluid through the floor by
+            # T = 3.1 at dx 0.03 (24 centres below it), docs/cases-3d.md
+            "shifting": DAM_BREAK_SHIFTING},
     check=lambda p: (_fits("dam_break_3d", p["dx"], p["a"], "the column width a"),
                      _width("dam_break_3d", float(p["dx"]), float(p["w"]) * float(p["a"]))),
     setup=_db3_setup, errors=_db_errors, error_names=DAM_BREAK_ERRORS, measure_names=DAM_BREAK_MEASURES,
