@@ -6,10 +6,17 @@ deadline loses only the runs not started. Plan gpu runs every case at its defaul
 both shift); plan cpu reproduces the unshifted CPU runs of 2026-12-24 (docs/cases-3d.md).
 
     python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--start N] [--first N] [--tiny]
+    python bench/cases3d_runs.py --table out.jsonl [more.jsonl ...]    # the markdown tables of stored runs
+
+The tables: the dam break per (scheme, dx), 3-D beside 2-D (fronts and column heights / a at T = 1, 2, 3, their
+largest 3-D - 2-D difference, fluid centres through the walls), the observed order of the fronts' and heights'
+changes over each dx, dx/2, dx/4 triple (log2 of the ratio of successive changes: no reference needed); the tank at
+rest's pressure_l2 per dx with its order against the next larger dx (an exact reference: an error order).
 """
 
 import argparse
 import json
+import math
 import time
 
 #: (case, scheme, dx, extra parameters), each 3-D run before its 2-D one, in the order a short device call wants;
@@ -36,6 +43,70 @@ PLANS = {
             if not (s == "sph_ale" and d == 0.02)]}
 
 
+def _fmt(x, nd=3):
+    return "–" if x is None else f"{x:.{nd}f}"
+
+
+def _order(e_coarse, e_fine, ratio):
+    return None if not (e_coarse and e_fine) or e_coarse <= 0 or e_fine <= 0 else math.log(e_coarse / e_fine) / math.log(ratio)
+
+
+def tables(paths):
+    """The markdown tables of the stored runs (the last record of each (case, scheme, dx, params) wins)."""
+    recs = {}
+    for path in paths:
+        for line in open(path):
+            r = json.loads(line)
+            if "errors" in r:
+                recs[(r["case"], r["scheme"], r["dx"], json.dumps(r.get("params", {}), sort_keys=True))] = r
+    Q = [f"{q}_T{k}" for q in ("front", "height") for k in (1, 2, 3)]
+    print("| scheme | case | dx / a | particles (walls) | steps | run s | front_edge_error | front T = 1 / 2 / 3 | "
+          "height T = 1 / 2 / 3 | max 3-D − 2-D front / height | penetrated |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for key in sorted((k for k in recs if k[0].startswith("dam_break")), key=lambda k: (k[1], k[3], -k[2], k[0] == "dam_break")):
+        case, scheme, dx, par = key
+        r, m = recs[key], recs[key]["measures"]
+        diff = ""
+        two = recs.get(("dam_break", scheme, dx, json.dumps({k: v for k, v in json.loads(par).items() if k != "w"},
+                                                            sort_keys=True)))  # the 2-D run with the same options
+        if case == "dam_break_3d" and two is not None:
+            d = [abs(m[q] - two["measures"][q]) for q in Q]
+            diff = f"{max(d[:3]):.3f} / {max(d[3:]):.3f}"
+        label = scheme + ("" if par in ("{}", '{"w": 0.24}') else ", " + ", ".join(
+            f"{k}={v}" for k, v in json.loads(par).items() if k != "w"))
+        print(f"| {label} | {case} | {dx:g} | {r['particles']:,} ({r['walls']:,}) | {r['steps']} | {r['run_time_s']:.0f} | "
+              f"{_fmt(r['errors']['front_edge_error'])} | {' / '.join(_fmt(m[q]) for q in Q[:3])} | "
+              f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f} |".replace(",", " "))
+    print()
+    print("Observed order of the changes (log2 |q(dx) − q(dx/2)| / |q(dx/2) − q(dx/4)|), each quantity at T = 1, 2, 3:")
+    print()
+    for (case, scheme, dx, par), r in sorted(recs.items()):
+        if not case.startswith("dam_break"):
+            continue
+        chain = [next((v for k, v in recs.items() if k[:2] == (case, scheme) and k[3] == par
+                       and abs(k[2] - dx / f) < 1e-9), None) for f in (2, 4)]
+        if None in chain:
+            continue
+        a, b, c = r["measures"], chain[0]["measures"], chain[1]["measures"]
+        cells = []
+        for q in Q:
+            d1, d2 = b[q] - a[q], c[q] - b[q]
+            p = _order(abs(d1), abs(d2), 2.0)
+            cells.append(f"{q}: {d1:+.4f}, {d2:+.4f} ({'–' if p is None else f'{p:.2f}'})")
+        print(f"* {scheme} {case} dx {dx:g} / {dx / 2:g} / {dx / 4:g}: " + "; ".join(cells))
+    print()
+    print("| scheme | case | dx | particles (walls) | steps | run s | pressure_l2 (order) | max_velocity |")
+    print("|---|---|---|---|---|---|---|---|")
+    hs = sorted((k for k in recs if k[0].startswith("hydrostatic")), key=lambda k: (k[1], k[0], -k[2]))
+    for i, key in enumerate(hs):
+        r = recs[key]
+        prev = hs[i - 1] if i and hs[i - 1][:2] == key[:2] else None
+        p = None if prev is None else _order(recs[prev]["errors"]["pressure_l2"], r["errors"]["pressure_l2"], prev[2] / key[2])
+        print(f"| {key[1]} | {key[0]} | {key[2]:g} | {r['particles']:,} ({r['walls']:,}) | {r['steps']} | "
+              f"{r['run_time_s']:.0f} | {r['errors']['pressure_l2']:.5f} ({'–' if p is None else f'{p:.2f}'}) | "
+              f"{r['errors']['max_velocity']:.2e} |".replace(",", " "))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
@@ -45,7 +116,10 @@ def main():
     ap.add_argument("--first", type=int, default=None, help="run the first N of the plan only")
     ap.add_argument("--start", type=int, default=0, help="skip the first N of the plan (done by an earlier call)")
     ap.add_argument("--tiny", action="store_true", help="every run at dx 1/16, 3 steps (a smoke test)")
+    ap.add_argument("--table", nargs="+", default=None, metavar="JSONL", help="print the tables of stored runs")
     a = ap.parse_args()
+    if a.table:
+        return tables(a.table)
     import warp_sph
 
     t0 = time.perf_counter()
@@ -59,7 +133,7 @@ def main():
             kw.update(dx=0.0625, max_steps=3, **({"w": 0.375} if case.endswith("_3d") else {}))
         try:
             r = warp_sph.simulate(case, **kw)
-            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "particles": r.particles,
+            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "params": extra, "particles": r.particles,
                    "walls": r.summary.get("wall_particles"), "steps": r.steps, "t": r.time, "status": r.status,
                    "run_time_s": round(r.run_time_s, 2), "wall_time_s": round(r.wall_time_s, 2),
                    "operators": r.operators, "errors": r.errors, "measures": r.measures,
