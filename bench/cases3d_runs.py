@@ -8,8 +8,8 @@ both shift); plan cpu reproduces the unshifted CPU runs of 2026-12-24 (docs/case
     python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--start N] [--first N] [--tiny]
     python bench/cases3d_runs.py --table out.jsonl [more.jsonl ...]    # the markdown tables of stored runs
 
-The tables: the dam break per (scheme, dx), 3-D beside 2-D (fronts and column heights / a at T = 1, 2, 3, their
-largest 3-D - 2-D difference, fluid centres through the walls), the observed order of the fronts' and heights'
+The tables: the dam break per (scheme, dx), 3-D beside 2-D (fronts and water depths at the left wall / a at T = 1, 2, 3, their
+largest 3-D - 2-D difference, fluid centres through the walls), the observed order of the fronts' and depths'
 changes over each dx, dx/2, dx/4 triple (log2 of the ratio of successive changes: no reference needed); the tank at
 rest's pressure_l2 per dx with its order against the next larger dx (an exact reference: an error order).
 """
@@ -59,9 +59,11 @@ def tables(paths):
             r = json.loads(line)
             if "errors" in r:
                 recs[(r["case"], r["scheme"], r["dx"], json.dumps(r.get("params", {}), sort_keys=True))] = r
-    Q = [f"{q}_T{k}" for q in ("front", "height") for k in (1, 2, 3)]
+    # the water depth at the wall, not the column's highest centre (height_Tk counts detached drops: at dx 0.01 the
+    # shifted 3-D run's height at T = 3 is 1.71 a, its depth 1.09 a)
+    Q = [f"{q}_T{k}" for q in ("front", "depth") for k in (1, 2, 3)]
     print("| scheme | case | dx / a | particles (walls) | steps | run s | front_edge_error | front T = 1 / 2 / 3 | "
-          "height T = 1 / 2 / 3 | max 3-D − 2-D front / height | penetrated |")
+          "depth T = 1 / 2 / 3 | max 3-D − 2-D front / depth | penetrated (excursion) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for key in sorted((k for k in recs if k[0].startswith("dam_break")), key=lambda k: (k[1], k[3], -k[2], k[0] == "dam_break")):
         case, scheme, dx, par = key
@@ -72,11 +74,12 @@ def tables(paths):
         if case == "dam_break_3d" and two is not None:
             d = [abs(m[q] - two["measures"][q]) for q in Q]
             diff = f"{max(d[:3]):.3f} / {max(d[3:]):.3f}"
+        exc = f" ({m['excursion']:.2f} dx)" if "excursion" in m else ""
         label = scheme + ("" if par in ("{}", '{"w": 0.24}') else ", " + ", ".join(
             f"{k}={v}" for k, v in json.loads(par).items() if k != "w"))
         print(f"| {label} | {case} | {dx:g} | {r['particles']:,} ({r['walls']:,}) | {r['steps']} | {r['run_time_s']:.0f} | "
               f"{_fmt(r['errors']['front_edge_error'])} | {' / '.join(_fmt(m[q]) for q in Q[:3])} | "
-              f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f} |".replace(",", " "))
+              f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f}{exc} |".replace(",", " "))
     print()
     print("Observed order of the changes (log2 |q(dx) − q(dx/2)| / |q(dx/2) − q(dx/4)|), each quantity at T = 1, 2, 3:")
     print()

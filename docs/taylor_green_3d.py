@@ -111,7 +111,7 @@ def _plot(a):
     for x in ax:
         x.grid(alpha=0.3)
         x.legend(fontsize=8)
-    fig.suptitle("taylor_green_3d, Re = 1600: SPH (12³-40³ on a CPU, 64³ on an H100) against the spectral DNS")
+    fig.suptitle("taylor_green_3d, Re = 1600: SPH (12³-40³ on a CPU, 64³-192³ on H100 and H200 GPUs) against the spectral DNS")
     fig.tight_layout()
     fig.savefig(a.out, dpi=110)
     print("wrote", a.out)

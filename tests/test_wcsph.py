@@ -56,9 +56,13 @@ def test_dam_break_front_and_long_run():
     assert r.status == "ok" and r.measures["T_end"] >= 7.99 and r.params["shifting"]
     assert r.errors["front_error"] < 0.1
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
-    assert r.measures["penetrated"] == 0
+    assert r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
     leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
     assert leak.status == "ok" and leak.measures["penetrated"] >= 1
+    # the deepest centre outside, in dx, from the returned positions (the measure is that, not a count)
+    x = leak.fields["x"]
+    deepest = max(0.0, -x.min(), (x - 4.0).max()) / 0.1
+    assert leak.measures["excursion"] == pytest.approx(deepest, rel=1e-12) and deepest > 0.0
     # the cause: the correction matrices in the wall pairs; without them in the continuity sum
     # (wall_pairs_uncorrected = divergence: B_i = B_j = I for wall neighbours only) no particle goes through here,
     # shifting off (measured 0 here and at dx 0.05 and 0.03; corrected: 4 here, 26 at dx 0.05)

@@ -377,7 +377,9 @@ def _db_errors(res, p):
     level at a free-slip wall, so this is the depth at the wall to O(0.01 a^2 h''), and it does not follow the
     one column of particles that touches the wall), all / a, at T = 1, 2, 3, for a converged reference;
     penetrated: the fluid particles whose centres lie outside the tank's walls (x or y < 0 or > the tank size) at
-    the end, a wall leak that the front and height measures do not show."""
+    the end, a wall leak that the front and height measures do not show; excursion: the deepest of them beyond a
+    face, in dx (below 0.5: short of the walls' first row, a particle pressed against the wall rather than
+    through it)."""
     a, g, dx = float(p["a"]), float(p["g"]), float(p["dx"])
     d = res.diagnostics
     T = d["t"] * np.sqrt(2 * g / a)
@@ -388,7 +390,9 @@ def _db_errors(res, p):
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
-    out["penetrated"] = int(outside_tank(np.asarray(res.fields["x"])[:, :2], float(p["tank"]) * a).sum())
+    xy = np.asarray(res.fields["x"])[:, :2]
+    out["penetrated"] = int(outside_tank(xy, float(p["tank"]) * a).sum())
+    out["excursion"] = tank_excursion(xy, float(p["tank"]) * a) / dx
     for k, Tk in enumerate(DB_TIMES, 1):
         ok = T[-1] >= Tk
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")
@@ -409,7 +413,7 @@ DAM_BREAK_PARAMS = {
     "nu": Param(0.0, "laminar viscosity", float, low=0.0),
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
-DAM_BREAK_MEASURES = ("T_end", "penetrated") + tuple(f"{q}_T{k}" for q in ("front", "height", "column", "depth")
+DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(f"{q}_T{k}" for q in ("front", "height", "column", "depth")
                                                       for k in (1, 2, 3))
 
 
