@@ -155,6 +155,18 @@ def test_hydrostatic_short():
     assert r.errors["max_velocity"] < 0.01, r.errors
 
 
+def test_hydrostatic_error_floor_is_the_flux_operators_first_moment():
+    # the default flux operator `conservative` carries the lattice's first-moment deficit (0.974 at h = 1.3 dx) into
+    # the pressure flux: pressure_l2 stalls at 1.5 % (0.0150 at dx 0.05 and 0.025, t = 5); the renormalised one
+    # removes it (dx 0.05, t = 3: 0.0150 against 0.0064, measured; 0.0035 at dx 0.025, t = 5). Bounds: the floor
+    # above 1.2 % (a flux that lost the bias some other way would fall below), the ratio below 0.6 (a
+    # renormalisation not applied in the flux gives ~1), docs/sph-ale.md
+    err = {f: sph_ale.simulate("hydrostatic", dx=0.05, t_end=3.0, operators={"flux": f},
+                               device=DEVICE).errors["pressure_l2"] for f in ("conservative", "renormalised_conservative")}
+    assert err["conservative"] > 0.012, err
+    assert err["renormalised_conservative"] < 0.6 * err["conservative"], err
+
+
 # ------------------------------------------------------------------------------------------------ refusals
 
 
