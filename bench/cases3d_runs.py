@@ -47,8 +47,14 @@ def _fmt(x, nd=3):
     return "–" if x is None else f"{x:.{nd}f}"
 
 
+def _count(n):
+    return f"{n:,}".replace(",", " ")  # 480 000
+
+
 def _order(e_coarse, e_fine, ratio):
-    return None if not (e_coarse and e_fine) or e_coarse <= 0 or e_fine <= 0 else math.log(e_coarse / e_fine) / math.log(ratio)
+    if not (e_coarse > 0 and e_fine > 0):
+        return None
+    return math.log(e_coarse / e_fine) / math.log(ratio)
 
 
 def tables(paths):
@@ -69,17 +75,16 @@ def tables(paths):
         case, scheme, dx, par = key
         r, m = recs[key], recs[key]["measures"]
         diff = ""
-        two = recs.get(("dam_break", scheme, dx, json.dumps({k: v for k, v in json.loads(par).items() if k != "w"},
-                                                            sort_keys=True)))  # the 2-D run with the same options
+        opts = {k: v for k, v in json.loads(par).items() if k != "w"}
+        two = recs.get(("dam_break", scheme, dx, json.dumps(opts, sort_keys=True)))  # the 2-D run, same options
         if case == "dam_break_3d" and two is not None:
             d = [abs(m[q] - two["measures"][q]) for q in Q]
             diff = f"{max(d[:3]):.3f} / {max(d[3:]):.3f}"
         exc = f" ({m['excursion']:.2f} dx)" if "excursion" in m else ""
-        label = scheme + ("" if par in ("{}", '{"w": 0.24}') else ", " + ", ".join(
-            f"{k}={v}" for k, v in json.loads(par).items() if k != "w"))
-        print(f"| {label} | {case} | {dx:g} | {r['particles']:,} ({r['walls']:,}) | {r['steps']} | {r['run_time_s']:.0f} | "
-              f"{_fmt(r['errors']['front_edge_error'])} | {' / '.join(_fmt(m[q]) for q in Q[:3])} | "
-              f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f}{exc} |".replace(",", " "))
+        label = ", ".join([scheme] + [f"`{k}={json.dumps(v)}`" for k, v in opts.items()])
+        print(f"| {label} | {case} | {dx:g} | {_count(r['particles'])} ({_count(r['walls'])}) | {r['steps']} | "
+              f"{r['run_time_s']:.0f} | {_fmt(r['errors']['front_edge_error'])} | {' / '.join(_fmt(m[q]) for q in Q[:3])} | "
+              f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f}{exc} |")
     print()
     print("Observed order of the changes (log2 |q(dx) − q(dx/2)| / |q(dx/2) − q(dx/4)|), each quantity at T = 1, 2, 3:")
     print()
@@ -105,9 +110,9 @@ def tables(paths):
         r = recs[key]
         prev = hs[i - 1] if i and hs[i - 1][:2] == key[:2] else None
         p = None if prev is None else _order(recs[prev]["errors"]["pressure_l2"], r["errors"]["pressure_l2"], prev[2] / key[2])
-        print(f"| {key[1]} | {key[0]} | {key[2]:g} | {r['particles']:,} ({r['walls']:,}) | {r['steps']} | "
+        print(f"| {key[1]} | {key[0]} | {key[2]:g} | {_count(r['particles'])} ({_count(r['walls'])}) | {r['steps']} | "
               f"{r['run_time_s']:.0f} | {r['errors']['pressure_l2']:.5f} ({'–' if p is None else f'{p:.2f}'}) | "
-              f"{r['errors']['max_velocity']:.2e} |".replace(",", " "))
+              f"{r['errors']['max_velocity']:.2e} |")
 
 
 def main():
