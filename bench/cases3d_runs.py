@@ -8,8 +8,8 @@ both shift); plan cpu reproduces the unshifted CPU runs of 2026-12-24 (docs/case
     python bench/cases3d_runs.py --device cuda --budget-s 300 [--json out.jsonl] [--plan gpu|cpu] [--start N] [--first N] [--tiny]
     python bench/cases3d_runs.py --table out.jsonl [more.jsonl ...]    # the markdown tables of stored runs
 
-The tables: the dam break per (scheme, dx), 3-D beside 2-D (fronts and water depths at the left wall / a at T = 1, 2, 3, their
-largest 3-D - 2-D difference, fluid centres through the walls), the observed order of the fronts' and depths'
+The tables: the dam break per (scheme, dx), 3-D beside 2-D (fronts and water depths at the left wall / a at T = 1, 2,
+3, their largest 3-D - 2-D difference, fluid centres through the walls), the observed order of the fronts' and depths'
 changes over each dx, dx/2, dx/4 triple (log2 of the ratio of successive changes: no reference needed); the tank at
 rest's pressure_l2 per dx with its order against the next larger dx (an exact reference: an error order).
 """
@@ -29,7 +29,8 @@ PLANS = {
     "gpu": [(c, s, d, W if c == "dam_break_3d" else {}) for s, ds in (("wcsph", (0.04, 0.03, 0.02)),
                                                                      ("sph_ale", (0.04, 0.03, 0.02)))
             for d in ds for c in ("dam_break_3d", "dam_break")] +
-           [(c, s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale") for c in ("hydrostatic_3d", "hydrostatic")] +
+           [(c, s, d, {}) for d in (0.05, 0.025) for s in ("wcsph", "sph_ale")
+            for c in ("hydrostatic_3d", "hydrostatic")] +
            [("dam_break_3d", "wcsph", 0.01, W), ("dam_break", "wcsph", 0.01, {}),
             ("hydrostatic_3d", "wcsph", 0.0125, {}), ("hydrostatic", "wcsph", 0.0125, {}),
             ("dam_break_3d", "wcsph", 0.02, {**W, "shifting": False}),
@@ -71,7 +72,8 @@ def tables(paths):
     print("| scheme | case | dx / a | particles (walls) | steps | run s | front_edge_error | front T = 1 / 2 / 3 | "
           "depth T = 1 / 2 / 3 | max 3-D − 2-D front / depth | penetrated (excursion) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for key in sorted((k for k in recs if k[0].startswith("dam_break")), key=lambda k: (k[1], k[3], -k[2], k[0] == "dam_break")):
+    dam = sorted((k for k in recs if k[0].startswith("dam_break")), key=lambda k: (k[1], k[3], -k[2], k[0] == "dam_break"))
+    for key in dam:
         case, scheme, dx, par = key
         r, m = recs[key], recs[key]["measures"]
         diff = ""
@@ -83,10 +85,12 @@ def tables(paths):
         exc = f" ({m['excursion']:.2f} dx)" if "excursion" in m else ""
         label = ", ".join([scheme] + [f"`{k}={json.dumps(v)}`" for k, v in opts.items()])
         print(f"| {label} | {case} | {dx:g} | {_count(r['particles'])} ({_count(r['walls'])}) | {r['steps']} | "
-              f"{r['run_time_s']:.0f} | {_fmt(r['errors']['front_edge_error'])} | {' / '.join(_fmt(m[q]) for q in Q[:3])} | "
+              f"{r['run_time_s']:.0f} | {_fmt(r['errors']['front_edge_error'])} | "
+              f"{' / '.join(_fmt(m[q]) for q in Q[:3])} | "
               f"{' / '.join(_fmt(m[q]) for q in Q[3:])} | {diff} | {m['penetrated']:.0f}{exc} |")
     print()
-    print("Observed order of the changes (log2 |q(dx) − q(dx/2)| / |q(dx/2) − q(dx/4)|), each quantity at T = 1, 2, 3:")
+    print("Observed order of the changes (log2 |q(dx) − q(dx/2)| / |q(dx/2) − q(dx/4)|), each quantity at "
+          "T = 1, 2, 3:")
     print()
     for (case, scheme, dx, par), r in sorted(recs.items()):
         if not case.startswith("dam_break"):
@@ -109,7 +113,8 @@ def tables(paths):
     for i, key in enumerate(hs):
         r = recs[key]
         prev = hs[i - 1] if i and hs[i - 1][:2] == key[:2] else None
-        p = None if prev is None else _order(recs[prev]["errors"]["pressure_l2"], r["errors"]["pressure_l2"], prev[2] / key[2])
+        p = None if prev is None else _order(recs[prev]["errors"]["pressure_l2"], r["errors"]["pressure_l2"],
+                                             prev[2] / key[2])
         print(f"| {key[1]} | {key[0]} | {key[2]:g} | {_count(r['particles'])} ({_count(r['walls'])}) | {r['steps']} | "
               f"{r['run_time_s']:.0f} | {r['errors']['pressure_l2']:.5f} ({'–' if p is None else f'{p:.2f}'}) | "
               f"{r['errors']['max_velocity']:.2e} |")
@@ -141,7 +146,7 @@ def main():
             kw.update(dx=0.0625, max_steps=3, **({"w": 0.375} if case.endswith("_3d") else {}))
         try:
             r = warp_sph.simulate(case, **kw)
-            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "params": extra, "particles": r.particles,
+            rec = {"case": case, "scheme": scheme, "dx": kw["dx"], "params": {k: kw[k] for k in extra}, "particles": r.particles,
                    "walls": r.summary.get("wall_particles"), "steps": r.steps, "t": r.time, "status": r.status,
                    "run_time_s": round(r.run_time_s, 2), "wall_time_s": round(r.wall_time_s, 2),
                    "operators": r.operators, "errors": r.errors, "measures": r.measures,

@@ -161,8 +161,8 @@ def test_hydrostatic_error_floor_is_the_flux_operators_first_moment():
     # removes it (dx 0.05, t = 3: 0.0150 against 0.0064, measured; 0.0035 at dx 0.025, t = 5). Bounds: the floor
     # above 1.2 % (a flux that lost the bias some other way would fall below), the ratio below 0.6 (a
     # renormalisation not applied in the flux gives ~1), docs/sph-ale.md
-    err = {f: sph_ale.simulate("hydrostatic", dx=0.05, t_end=3.0, operators={"flux": f},
-                               device=DEVICE).errors["pressure_l2"] for f in ("conservative", "renormalised_conservative")}
+    err = {f: sph_ale.simulate("hydrostatic", dx=0.05, t_end=3.0, operators={"flux": f}, device=DEVICE)
+           .errors["pressure_l2"] for f in ("conservative", "renormalised_conservative")}
     assert err["conservative"] > 0.012, err
     assert err["renormalised_conservative"] < 0.6 * err["conservative"], err
 

@@ -413,8 +413,8 @@ DAM_BREAK_PARAMS = {
     "nu": Param(0.0, "laminar viscosity", float, low=0.0),
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
-DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(f"{q}_T{k}" for q in ("front", "height", "column", "depth")
-                                                      for k in (1, 2, 3))
+DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(
+    f"{q}_T{k}" for q in ("front", "height", "column", "depth") for k in (1, 2, 3))
 
 
 DAM_BREAK = CaseSpec(
