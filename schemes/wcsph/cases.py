@@ -390,9 +390,9 @@ def _db_errors(res, p):
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
-    xy = np.asarray(res.fields["x"])[:, :2]
-    out["penetrated"] = int(outside_tank(xy, float(p["tank"]) * a).sum())
-    out["excursion"] = tank_excursion(xy, float(p["tank"]) * a) / dx
+    xy, size = np.asarray(res.fields["x"])[:, :2], float(p["tank"]) * a
+    out["penetrated"] = int(outside_tank(xy, size).sum())
+    out["excursion"] = tank_excursion(xy, size) / dx
     for k, Tk in enumerate(DB_TIMES, 1):
         ok = T[-1] >= Tk
         out[f"front_T{k}"] = float(np.interp(Tk, T, edge)) if ok else float("nan")

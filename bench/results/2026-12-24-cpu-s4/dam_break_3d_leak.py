@@ -1,4 +1,4 @@
-import json, sys, numpy as np, warp_sph
+import json, numpy as np, warp_sph
 from warp_sph_schemes.wcsph.cases import outside_tank, tank_excursion
 dx = 0.03
 for extra in ({}, {"wall_pairs_uncorrected": "divergence"}):
@@ -8,7 +8,7 @@ for extra in ({}, {"wall_pairs_uncorrected": "divergence"}):
     xo = x[out]
     print(json.dumps({"extra": extra, "status": r.status, "run_time_s": round(r.run_time_s, 1),
                       "penetrated": r.measures["penetrated"], "excursion_dx": tank_excursion(x[:, :2], size) / dx,
-                      "past_first_row": int(outside_tank(x[:, :2] + 0, size).sum() and (np.minimum(x[:, 1], x[:, 0]) < -dx / 2).sum()),
+                      "past_first_row": int((np.minimum(x[:, 1], x[:, 0]) < -dx / 2).sum()),
                       "below_floor": int((x[:, 1] < 0).sum()), "below_3_rows": int((x[:, 1] < -3 * dx).sum()),
                       "x_range_out": [float(xo[:, 0].min()), float(xo[:, 0].max())] if len(xo) else None,
                       "y_min": float(x[:, 1].min()),

@@ -1,9 +1,8 @@
-import json, sys, time, warp_sph
-out = open("/work/main/bench/results/2026-12-24-cpu-s5/cpu_runs.jsonl", "a")
+import json, os, sys, warp_sph
+out = open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "cpu_runs.jsonl"), "a")
 def run(case, scheme, **kw):
-    t0 = time.time()
     r = warp_sph.simulate(case, scheme=scheme, device="cpu", **kw)
-    rec = {"case": case, "scheme": scheme, "params": {k: v for k, v in kw.items()}, "particles": r.particles,
+    rec = {"case": case, "scheme": scheme, "params": dict(kw), "particles": r.particles,
            "steps": r.steps, "t": r.time, "status": r.status, "run_time_s": round(r.run_time_s, 1),
            "operators": r.operators, "errors": r.errors, "measures": r.measures}
     line = json.dumps(rec, default=float); print(line, flush=True); out.write(line + "\n"); out.flush()

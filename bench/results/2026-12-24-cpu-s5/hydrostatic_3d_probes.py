@@ -1,4 +1,4 @@
-import numpy as np, warp_sph, sys, json
+import numpy as np, warp_sph, sys
 variants = {"default": {}, "classic": {"operators": {"divergence": "classic", "pressure_gradient": "conservative"}},
             "wall_both": {"wall_pairs_uncorrected": "both", "wall_artificial_viscosity": "normal"},
             "wall_div": {"wall_pairs_uncorrected": "divergence"}, "h16": {"h_factor": 1.6}, "none": {"diffusion": "none"}}

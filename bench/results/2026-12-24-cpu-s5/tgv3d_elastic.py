@@ -5,12 +5,12 @@ import numpy as np
 import warp_sph
 from warp_sph_schemes.wcsph.cases3d import TWO_PI
 
-B = 1.0 * 10.0**2 / 7.0  # rho0 c0^2 / gamma, the case's defaults
 
 
-def elastic(m, rho, rho0=1.0):
-    # sum m e(rho), e = int_rho0^rho p / rho'^2 drho' for p = B ((rho / rho0)^7 - 1)
-    e = B * ((rho**6 - rho0**6) / (6 * rho0**7) + 1.0 / rho - 1.0 / rho0)
+def elastic(m, rho, c0, gamma, rho0=1.0):
+    # sum m e(rho), e = int_rho0^rho p / rho'^2 drho' for p = B ((rho / rho0)^gamma - 1), B = rho0 c0^2 / gamma
+    B, k = rho0 * c0**2 / gamma, gamma - 1.0
+    e = B * ((rho**k - rho0**k) / (k * rho0**gamma) + 1.0 / rho - 1.0 / rho0)
     return float(np.sum(m * e)) / TWO_PI**3
 
 
@@ -19,4 +19,4 @@ for n in map(int, sys.argv[1:]):
         r = warp_sph.simulate("taylor_green_3d", dx=TWO_PI / n, t_end=t, diag_every=50)
         f = r.fields
         ek = 0.5 * float(np.sum(f["mass"] * np.sum(f["velocity"] ** 2, axis=1))) / TWO_PI**3
-        print(f"n {n} t {r.time:.4f} E_k {ek:.8f} E_el {elastic(f['mass'], f['density']):.8f}", flush=True)
+        print(f"n {n} t {r.time:.4f} E_k {ek:.8f} E_el {elastic(f['mass'], f['density'], r.params['c0'], r.params['gamma']):.8f}", flush=True)
