@@ -19,7 +19,7 @@ import numpy as np
 import warp as wp
 
 import warp_sph
-import warp_sph.adjoint_run as ar
+from warp_sph import gradient_of_run
 
 
 def _bump(dx):
@@ -61,7 +61,7 @@ def main(argv=None):
         n, kw, loss, wrt = make(dx)
         ini = kw.pop("initial", None)
         kw.update(dtype="float64", device=args.device, **extra)
-        dt = 0.5 * ar.gradient_of_run(args.case, loss, wrt=(), steps=1, initial=ini, **kw).dt[0]
+        dt = 0.5 * gradient_of_run(args.case, loss, wrt=(), steps=1, initial=ini, **kw).dt[0]
         warp_sph.simulate(args.case, max_steps=args.steps, dt_max=dt, **kw)
         sim = float("inf")
         for _ in range(args.repeat):
@@ -73,7 +73,7 @@ def main(argv=None):
             k = min(k, args.steps)
             best = None
             for _ in range(args.repeat):
-                r = ar.gradient_of_run(args.case, loss, wrt=wrt, steps=args.steps, checkpoint_every=k, dt=dt,
+                r = gradient_of_run(args.case, loss, wrt=wrt, steps=args.steps, checkpoint_every=k, dt=dt,
                                        initial=ini, **kw)
                 if best is None or r.seconds["forward"] + r.seconds["backward"] < \
                         best.seconds["forward"] + best.seconds["backward"]:

@@ -37,9 +37,10 @@ def forward_identities():
     """Module names (content hashes) of the default kernels of every operator: gradient passes (1-3 D, both dtypes,
     1-2 components, ordered or not), correction passes, flux pairs, row-sum passes and pair lists."""
     import warp_sph
-    from warp_sph import factory, gather, registry, rowsum
+    from warp_sph.neighbours import gather
+    from warp_sph.ops import passes as factory, rowsum_kernels as rowsum, spec as registry
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     out = {}
     for op, kern, dim, dtype, comp, gh, ordered in itertools.product(
             warp_sph.operator_names(), ["wendland_c2", "cubic"], [1, 2, 3], ["float64", "float32"], [1, 2],
@@ -180,8 +181,8 @@ def device_name(device: str) -> str:
 
     import warp_sph
 
-    warp_sph.config.init()
-    d = wp.get_device(warp_sph.config.resolve_device(device))
+    warp_sph.base.config.init()
+    d = wp.get_device(warp_sph.base.config.resolve_device(device))
     return f"{d.alias} ({d.name}), Warp {wp.__version__}"
 
 

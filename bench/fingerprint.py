@@ -17,6 +17,8 @@ import sys
 import numpy as np
 
 import warp_sph
+from warp_sph import laplacian, laplacian_names
+from warp_sph.particles import SETS, make_set
 
 RUNS = [
     ("taylor_green", {}, dict(dx=1 / 16, t_end=0.05)),
@@ -49,6 +51,22 @@ RUNS = [
     ("stoker", {}, dict(dx=0.1, t_end=0.5, dtype="float32")),
     ("ritter", {}, dict(dx=0.1, t_end=0.3)),
     ("bump_shock", {}, dict(dx=0.25, t_end=5.0, order=2)),
+    # added 2026-12-25 (issue 36): the parts a layout change moves that the runs above do not reach
+    ("dam_break", {}, dict(dx=0.1, t_end=0.2, shifting_correction="taylor", wall_pairs_uncorrected="divergence")),
+    ("dam_break", {"divergence": "lacome_consistent_strong", "pressure_gradient": "lacome_consistent"},
+     dict(dx=0.1, t_end=0.05)),
+    ("dam_break", {"viscosity": "morris_tensor"}, dict(dx=0.1, t_end=0.05, nu=1e-3)),
+    ("taylor_green", {"divergence": "consistent_linear_strong", "pressure_gradient": "consistent_linear"},
+     dict(dx=1 / 16, t_end=0.02, jitter=0.1)),
+    ("taylor_green", {}, dict(dx=1 / 16, t_end=0.05, scheme="sph_ale")),
+    ("hydrostatic", {}, dict(dx=0.1, t_end=0.2, scheme="sph_ale")),
+    ("dam_break", {}, dict(dx=0.1, t_end=0.2, scheme="sph_ale")),
+    ("taylor_green_3d", {}, dict(dx=6.283185307179586 / 10, max_steps=6)),
+    ("taylor_green_3d", {}, dict(dx=6.283185307179586 / 10, max_steps=4, scheme="sph_ale")),
+    ("hydrostatic_3d", {}, dict(dx=0.1, w=0.6, t_end=0.05)),
+    ("dam_break_3d", {}, dict(dx=0.125, w=0.75, tank=3.0, t_end=0.1)),
+    ("dam_break_obstacle_3d", {}, dict(dx=1 / 16, t_end=0.005)),
+    ("lake_at_rest", {"flux": "consistent_linear"}, dict(dx=0.25, t_end=0.5, jitter=0.3, order=2)),
 ]
 
 
@@ -61,7 +79,8 @@ def fingerprints(runs: bool = True) -> dict:
     out = {}
     for case, ops, kw in (RUNS if runs else []):
         key = f"run {case} {json.dumps(ops, sort_keys=True)} {json.dumps(kw, sort_keys=True)}"
-        r = warp_sph.simulate(case, operators=ops or None, **kw)
+        kw = dict(kw)
+        r = warp_sph.simulate(case, kw.pop("scheme", None), operators=ops or None, **kw)
         entry = {"status": r.status, "steps": r.steps, "time": repr(r.time),
                  "errors": {k: repr(float(v)) for k, v in sorted({**r.errors, **r.measures}.items())},
                  "fields": {k: _digest(v) for k, v in sorted(r.fields.items())},
@@ -71,12 +90,27 @@ def fingerprints(runs: bool = True) -> dict:
     rng = np.random.default_rng(3)
     for dim in (1, 2, 3):
         n = {1: 40, 2: 14, 3: 8}[dim]
-        for kind in warp_sph.verify.__globals__["SETS"]:
-            p = warp_sph.verify.__globals__["make_set"](kind, n, dim, seed=1)
+        for kind in SETS:
+            p = make_set(kind, n, dim, seed=1)
             f = rng.standard_normal(p.n)
             ev = warp_sph.Evaluator(p)
             for op in warp_sph.operator_names():
                 out[f"gradient {op} {kind} {dim}"] = _digest(ev.gradient(f, op))
+            if kind in ("jittered", "graded"):
+                for lap in laplacian_names():
+                    out[f"laplacian {lap} {kind} {dim}"] = _digest(laplacian(p, f, lap))
+    # the adjoint passes (vjp of every operator on one jittered 2-D set)
+    p = make_set("jittered", 10, 2, seed=2)
+    f = rng.standard_normal(p.n)
+    ev = warp_sph.Evaluator(p, differentiable=True)
+    cot = rng.standard_normal((p.n, 2))
+    for op in warp_sph.operator_names():
+        try:
+            a = ev.vjp(f, cot, op)
+        except warp_sph.InputError as exc:  # an operator without a backward pass (refused, by name)
+            out[f"vjp {op}"] = str(exc).split(":")[0]
+            continue
+        out[f"vjp {op}"] = {k: _digest(getattr(a, k)) for k in ("value", "values", "positions", "h", "volumes")}
     return out
 
 

@@ -12,10 +12,13 @@ computed once per set and timed separately as 'prep'.
 """
 
 import argparse
-import json
+import os
 import sys
 import tempfile
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _timing import median_time, write_rows  # noqa: E402  (the timer every benchmark shares)
 
 
 def main():
@@ -40,7 +43,7 @@ def main():
     import warp_sph
     from warp_sph.neighbours import scale_points_kernel
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     devices = args.devices or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
     ops = args.operators or warp_sph.operator_names()
     print(f"warp {wp.__version__}, warp-sph {warp_sph.__version__}, kernel {args.kernel}, h = {args.h_factor} dx, "
@@ -89,16 +92,7 @@ def main():
                                 ev.grad_h()
                             wp.synchronize_device(device)
                             prep = time.perf_counter() - t0
-                        for _ in range(2):
-                            ev.launch(op, f, out)
-                        times = []
-                        for _ in range(args.repeats):
-                            wp.synchronize_device(device)
-                            t0 = time.perf_counter()
-                            ev.launch(op, f, out)
-                            wp.synchronize_device(device)
-                            times.append(time.perf_counter() - t0)
-                        t = float(np.median(times))
+                        t = median_time(lambda: ev.launch(op, f, out), device, args.repeats)
                         row = dict(device=device, device_name=wp.get_device(device).name, dim=dim, dtype=dtype,
                                    operator=op, particles=ev.n, pairs=pairs, pairs_per_particle=pairs / ev.n,
                                    pass_s=t, pairs_per_s=pairs / t, particles_per_s=ev.n / t,
@@ -108,9 +102,7 @@ def main():
                               f"pass {t * 1e3:9.3f} ms  {pairs / t:9.3e} pairs/s  {ev.n / t:9.3e} particles/s  "
                               f"compile cold {cold:5.2f} s warm {warm * 1e3:6.1f} ms  prep {prep * 1e3:8.2f} ms",
                               flush=True)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+    write_rows(args.json, rows)
     return 0
 
 

@@ -33,9 +33,8 @@ def main(argv=None) -> None:
     os.environ["WARP_SPH_THREADS"] = str(a.threads)  # read at each gather launch
     import warp as wp
 
-    wp.config.quiet = True
     import warp_sph
-    from warp_sph import launch
+    from warp_sph.base import launch
 
     kw = dict(dx=a.dx, dtype=a.dtype, device="cpu", shifting=False, neighbour_skin=a.skin, diffusion="none",
               cfl=0.3, operators={"divergence": "classic", "pressure_gradient": "conservative"})

@@ -238,7 +238,7 @@ def main():
 
     import warp_sph
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     device = f"{cpu_model()}, {os.cpu_count()} logical CPU(s) visible"
     print(f"device: {device}; {platform.python_implementation()} {platform.python_version()}")
     print(f"warp {wp.__version__}, warp-sph {warp_sph.__version__} (git {git_rev()}); parameters {params}")

@@ -53,8 +53,8 @@ def gradient_point(device, n, repeats, op="classic"):
     import numpy as np
 
     import warp_sph
-    from targets import _median_time
-    from warp_sph.verify import make_set
+    from _timing import median_time
+    from warp_sph.particles import make_set
 
     t0 = time.perf_counter()
     m = int(round(math.sqrt(n)))
@@ -66,7 +66,7 @@ def gradient_point(device, n, repeats, op="classic"):
     out = ev.output(1)
     m1 = _mem(device)
     setup = time.perf_counter() - t0
-    t = _median_time(lambda: ev.launch(op, fw, out), device, repeats)
+    t = median_time(lambda: ev.launch(op, fw, out), device, repeats)
     g = out.numpy()
     ok = bool(np.all(np.isfinite(g)))
     del ev, fw, out
@@ -178,7 +178,7 @@ def main():
 
     import warp_sph
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     card = wp.get_device(args.device).name
     print(f"warp {wp.__version__}, warp-sph {warp_sph.__version__}, device {args.device}: {card}; free "
           f"{(_free(args.device) or 0) / 2**30:.1f} GiB", flush=True)

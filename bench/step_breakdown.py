@@ -19,20 +19,18 @@ import subprocess
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from targets import _median_time  # noqa: E402  (the same timer as the targets)
+from _timing import median_time  # noqa: E402  (the timer every benchmark shares)
 
 
 def breakdown(dx, dtype, pairing, repeats, threads, skin=0.0):
-    import warp as wp
-
     import warp_sph
 
-    os.environ["WARP_SPH_THREADS"] = str(threads)  # read at each gather launch (warp_sph.launch.cpu_threads)
+    os.environ["WARP_SPH_THREADS"] = str(threads)  # read at each gather launch (warp_sph.base.launch.cpu_threads)
     ops = {"classic": {"divergence": "classic", "pressure_gradient": "conservative"},
            "renormalised": {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}}[pairing]
     s = warp_sph.build_solver("dam_break", dx=dx, dtype=dtype, device="cpu", operators=ops, shifting=False,
                               t_end=10.0, neighbour_skin=skin)
-    d, n, nf = s.device, s.n, s.nf
+    d = s.device
     for _ in range(300):  # off the lattice (the clock runs: dt from the solver's own bound)
         s.step()
     saved = {k: getattr(s, k).numpy().copy() for k in ("x", "v", "rho")}
@@ -50,14 +48,8 @@ def breakdown(dx, dtype, pairing, repeats, threads, skin=0.0):
              lambda: s.grid.build(s.x))]
     if s.grid.listed:
         rows.append(("hash grid build + list refill", refill))
-    rows += [
-            ("eos", lambda: wp.launch(s.eos, dim=nf, inputs=[s.phys, s.rho, s.p], device=d))]
-    if s.wallk is not None:
-        rows.append(("walls (pressure extrapolation)",
-                     lambda: s.wallk.launch(s.grid, s.x, s.h, s.wall_args, (nf, n))))
-    if s.corr is not None:
-        rows.append(("correction matrix", lambda: s.corr.launch(s.grid, s.x, s.h, s.corr_args, (0, s.n_corr))))
-    rows.append(("interaction", lambda: s.inter.launch(s.grid, s.x, s.h, s.inter_args, (0, nf))))
+    # every declared pass of the right-hand side, as the solver's pipeline lists it (the grid build is timed above)
+    rows += [(step.name, step.run) for step in s.rhs.steps() if step.name != "neighbours"]
     rows.append(("rates() (all of the above)", s.rates))
     rows.append(("choose dt", s.choose_dt))
     rows.append(("end of step (health)", s.end_of_step))
@@ -65,18 +57,18 @@ def breakdown(dx, dtype, pairing, repeats, threads, skin=0.0):
     out = []
     s.grid.build(s.x)
     for name, fn in rows:
-        t = _median_time(fn, d, repeats)
+        t = median_time(fn, d, repeats)
         restore()
         out.append((name, t))
     # the whole step as the run loop runs it: a recorded plan of 20 steps (bench/targets.py's chunk)
-    from warp_sph.launch import StepPlan
+    from warp_sph.base.launch import StepPlan
 
     def steps():
         for _ in range(20):
             s.step()
     plan = StepPlan(d).record(steps)
     restore()
-    t = _median_time(plan.replay, d, max(3, repeats // 20)) / 20
+    t = median_time(plan.replay, d, max(3, repeats // 20)) / 20
     restore()
     out.append(("whole step, recorded plan", t))
     return s, out
@@ -94,10 +86,8 @@ def main():
     a = ap.parse_args()
     import platform
 
-    import warp as wp
-    wp.config.quiet = True
     import warp_sph
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     if a.child:  # one thread count in this process: its rows as JSON on the last line
         s, rows = breakdown(a.dx, a.dtype, a.pairing, a.repeats, a.threads[0], a.skin)
         print(json.dumps({"rows": rows, "nf": s.nf, "n": s.n}))

@@ -25,7 +25,9 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _timing import median_time, write_rows  # noqa: E402  (the timer every benchmark shares)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 JSON_PATH = None
@@ -38,22 +40,6 @@ SKIN = 0.0
 GRADIENT_LIST = False
 
 
-def _median_time(fn, device, repeats):
-    import numpy as np
-    import warp as wp
-
-    fn()
-    fn()
-    ts = []
-    for _ in range(repeats):
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
 def copy_bandwidth(device, nbytes=1 << 28):
     """Bytes read + written per second by a device-to-device copy (the memory ceiling of this device)."""
     import warp as wp
@@ -61,7 +47,7 @@ def copy_bandwidth(device, nbytes=1 << 28):
     n = nbytes // 4
     a = wp.ones(n, dtype=wp.float32, device=device)
     b = wp.zeros(n, dtype=wp.float32, device=device)
-    t = _median_time(lambda: wp.copy(b, a), device, 10)
+    t = median_time(lambda: wp.copy(b, a), device, 10)
     return 2 * nbytes / t
 
 
@@ -109,7 +95,7 @@ def fp32_rate(device, threads=1 << 20, iters=2048):
 
     out = wp.zeros(threads, dtype=wp.float32, device=device)
     m, c = wp.float32(0.999), wp.float32(1.0e-4)
-    t = _median_time(lambda: wp.launch(fma_chains, dim=threads, inputs=[out, iters, m, c], device=device), device, 5)
+    t = median_time(lambda: wp.launch(fma_chains, dim=threads, inputs=[out, iters, m, c], device=device), device, 5)
     x0 = 1.0e-9 + 0.1 * np.arange(8)  # thread 1; x -> m x + c converges to c / (1 - m) = 0.1
     expect = float(np.sum(0.1 + (x0 - 0.1) * 0.999**iters))
     assert abs(float(out.numpy()[1]) - expect) < 1e-3 * expect  # computed (and not optimised away)
@@ -162,10 +148,9 @@ def row(rows, target, figure, unit, baseline, baseline_name, goal=None, **extra)
 
 def gradient_pass(rows, device, n, dim, dtype, operators, repeats):
     import numpy as np
-    import warp as wp
 
     import warp_sph
-    from warp_sph.verify import make_set
+    from warp_sph.particles import make_set
 
     m = int(round(n ** (1.0 / dim)))
     p = make_set("jittered", m, dim)
@@ -179,10 +164,10 @@ def gradient_pass(rows, device, n, dim, dtype, operators, repeats):
     for op in operators:
         times = {}
         for label, ps, reorder in (("sorted", p, True), ("set-up order", p, False), ("shuffled", shuffled, False)):
-            ev = warp_sph.Evaluator(ps, dtype=dtype, device=device, reorder=reorder)
+            ev = warp_sph.Evaluator(ps, dtype=dtype, device=device, reorder=reorder, cell_divisions=_divisions())
             fw = ev.device_values(f)
             out = ev.output(1)
-            times[label] = _median_time(lambda: ev.launch(op, fw, out), device, repeats)
+            times[label] = median_time(lambda: ev.launch(op, fw, out), device, repeats)
             if label == "sorted":
                 pairs = int(ev.pair_counts().astype(np.int64).sum())
                 spec = warp_sph.operator_info(op)
@@ -209,18 +194,19 @@ def gradient_pass(rows, device, n, dim, dtype, operators, repeats):
         if GRADIENT_LIST:
             # the same set, sorted, through a neighbour list filled once (Evaluator(neighbour_list=True)); the
             # fill is timed apart (a scheme refills every ~8 steps at skin 0.15): baseline = the grid walk above
-            ev = warp_sph.Evaluator(p, dtype=dtype, device=device, neighbour_list=True)
+            ev = warp_sph.Evaluator(p, dtype=dtype, device=device, neighbour_list=True,
+                                    cell_divisions=_divisions())
             if not ev.grid.listed:
                 print(f"    (no list: {ev.grid.list_fallback})")
                 continue
             fw, out = ev.device_values(f), ev.output(1)
-            tl = _median_time(lambda: ev.launch(op, fw, out), device, repeats)
+            tl = median_time(lambda: ev.launch(op, fw, out), device, repeats)
 
             def refill():
                 ev.grid.invalidate()
                 ev.grid.build(ev.x)
 
-            tf = _median_time(refill, device, max(3, repeats // 4))
+            tf = median_time(refill, device, max(3, repeats // 4))
             lc = float(ev.grid.context.count.numpy().astype(np.int64).sum())
             lfloor, lfb, lff = floor_of(words * esize * ev.n + 4.0 * lc, lc * FLOPS_CANDIDATE + pairs *
                                         FLOPS_PAIR.get(op, 60), device)
@@ -248,7 +234,8 @@ def _dam_break(device, dx, steps, dtype, plain, t_end=10.0, params=None):
             os.environ["WARP_SPH_GRAPH"] = "0"
         # shifting off: the speed figures and the peers' runs (PySPH's example, TrixiParticles) have none
         kw = dict(dx=dx, dtype=dtype, device=device, t_end=t_end, operators=PAIRING,
-                  **{"shifting": False, "neighbour_skin": 0.0 if plain else SKIN, **(params or {})})
+                  **{"shifting": False, "neighbour_skin": 0.0 if plain else SKIN, "cell_divisions": _divisions(),
+                     **(params or {})})
         if steps:
             kw["max_steps"] = steps
         if plain:
@@ -264,7 +251,7 @@ def _dam_break(device, dx, steps, dtype, plain, t_end=10.0, params=None):
 
 
 def dam_break_cpu(rows, threads_list, t_end):
-    from warp_sph import launch
+    from warp_sph.base import launch
 
     for threads in threads_list:
         os.environ["WARP_SPH_THREADS"] = str(threads)
@@ -313,10 +300,12 @@ def _card(device):
     return wp.get_device(device).name
 
 
-def _divisions():
-    from warp_sph import neighbours
+#: cells per search radius of every grid this run builds (--cell-divisions)
+CELL_DIVISIONS = 1
 
-    return neighbours.CELL_DIVISIONS
+
+def _divisions():
+    return CELL_DIVISIONS
 
 
 def _mem_current(device):
@@ -344,16 +333,16 @@ def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
 
     import numpy as np
 
-    from warp_sph.gather import pair_counts
+    from warp_sph.neighbours.gather import pair_counts
 
     m0 = _mem_current(device)
     case, dx, extra = dam_break_set(n, dim)
     s = warp_sph.build_solver(case, dx=dx, dtype=dtype, device=device, operators=PAIRING, neighbour_skin=SKIN,
-                              **extra)
+                              cell_divisions=_divisions(), **extra)
     s.rates()
     m1 = _mem_current(device)
     total = s.x.shape[0]
-    t = _median_time(lambda: s.inter.launch(s.grid, s.x, s.h, s.inter_args, (0, s.nf)), device, repeats)
+    t = median_time(lambda: s.interaction.launch(s.grid, s.x, s.h, s.interaction_args, (0, s.nf)), device, repeats)
     pairs = float(pair_counts(s.grid, s.x, s.h, (0, s.nf)).numpy().astype(np.int64).sum()) / s.nf
     esize = 4 if dtype == "float32" else 8
     list_bytes = 0.0
@@ -388,7 +377,7 @@ def interaction_pass(rows, device, n, dtype, repeats=20, dim=2):
 
 def compile_scene(rows, case):
     code = ("import time,sys; t0=time.perf_counter(); import warp as wp; wp.config.kernel_cache_dir=sys.argv[1]; "
-            "import warp_sph; warp_sph.config.init(); t1=time.perf_counter(); "
+            "import warp_sph; warp_sph.base.config.init(); t1=time.perf_counter(); "
             f"r=warp_sph.simulate('{case}', max_steps=1, t_end=10.0); "
             "print(time.perf_counter()-t1, r.compile_time_s)")
     cache = tempfile.mkdtemp(prefix="warp_sph_cold_")
@@ -440,10 +429,9 @@ def main():
 
     import warp_sph
 
-    warp_sph.config.init()
-    from warp_sph import neighbours
-
-    neighbours.CELL_DIVISIONS = args.cell_divisions
+    warp_sph.base.config.init()
+    global CELL_DIVISIONS
+    CELL_DIVISIONS = args.cell_divisions
     print(f"warp {wp.__version__}, warp-sph {warp_sph.__version__}, {os.cpu_count()} CPU cores, "
           f"{args.cell_divisions} cell(s) per search radius, dam-break neighbour_skin {SKIN:g}")
     rows = []
@@ -467,9 +455,7 @@ def main():
             if not args.no_3d:
                 gradient_pass(rows, dev, 1e6, 3, "float32", args.operators[:1], args.repeats)
                 interaction_pass(rows, dev, 1e6, "float32", dim=3)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+    write_rows(args.json, rows)
     return 0
 
 

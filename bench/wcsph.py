@@ -12,9 +12,12 @@ excluded from the rate.
 """
 
 import argparse
-import json
+import os
 import sys
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _timing import write_rows  # noqa: E402  (the timer every benchmark shares)
 
 
 def main():
@@ -33,7 +36,7 @@ def main():
 
     import warp_sph
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     devices = args.devices or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
     rows = []
     print(f"warp {wp.__version__}; dam break 2-D, Wendland C2, h = 1.3 dx, {args.integrator}, to t = {args.t_end}")
@@ -57,9 +60,7 @@ def main():
                       f" {r.status:6s} {r.particle_steps_per_s:9.3e} fluid particle-steps/s "
                       f"({row['all_particle_steps_per_s']:9.3e} counting walls)  wall {wall:7.2f} s", flush=True)
     print("PySPH: not measured here; bench/pysph_side_by_side.py runs both codes side by side")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+    write_rows(args.json, rows)
     return 0
 
 

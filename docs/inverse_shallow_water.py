@@ -22,8 +22,8 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-import warp_sph.adjoint_run as ar
-from warp_sph.simulation import build_solver
+from warp_sph import gradient_of_run
+from warp_sph import build_solver
 
 CASE = "lake_at_rest"
 H0 = 1.0
@@ -79,7 +79,7 @@ class Model:
 
     def run(self, th, loss, steps=None, wrt=(), k=None):
         ini, _ = self.initial(th)
-        return ar.gradient_of_run(CASE, loss, wrt=wrt, steps=steps or self.steps, dt=self.dt, checkpoint_every=k,
+        return gradient_of_run(CASE, loss, wrt=wrt, steps=steps or self.steps, dt=self.dt, checkpoint_every=k,
                                   loss_at=None if steps else self.obs, initial=ini, **self.kw)
 
     def gauges(self, th):

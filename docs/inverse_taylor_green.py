@@ -8,7 +8,7 @@ sources: ``exact`` — the continuum decay E(t)/E(0) = exp(-16 pi^2 nu t); ``run
 
 The model: dx = 1/32 (1024 particles), the operators under comparison (divergence / pressure gradient / viscosity
 Laplacian), dt fixed, its energy ratio at the reading times. The loss is half the sum of squared misfits over the
-noise variance; its gradient with respect to nu comes from one warp_sph.adjoint_run.gradient_of_run call (dL/du at
+noise variance; its gradient with respect to nu comes from one warp_sph.gradient_of_run call (dL/du at
 each reading: the misfit times m u / E(0)); gradient descent with the secant step (1-D quasi-Newton) minimises it
 over log(nu / 0.01) from nu = 0.025.
 
@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 import warp_sph
-import warp_sph.adjoint_run as ar
-from warp_sph.simulation import build_solver
+from warp_sph import gradient_of_run
+from warp_sph import build_solver
 
 CASE = "taylor_green"
 NU_TRUE, NU_START = 0.01, 0.025
@@ -74,7 +74,7 @@ class Model:
 
     def __call__(self, theta):
         nu = NU_TRUE * float(np.exp(theta[0]))
-        res = ar.gradient_of_run(CASE, self.loss, wrt=("nu",), steps=self.steps[-1], dt=DT, loss_at=self.steps,
+        res = gradient_of_run(CASE, self.loss, wrt=("nu",), steps=self.steps[-1], dt=DT, loss_at=self.steps,
                                  initial={"nu": nu}, **self.kw)
         g = res.gradients["nu"] * nu  # d/d(log nu)
         self.history.append((nu, res.value, res.seconds["forward"] + res.seconds["backward"]))
@@ -84,7 +84,7 @@ class Model:
         return res.value, np.array([g])
 
     def ratios(self, nu):
-        res = ar.gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=self.steps[-1], dt=DT,
+        res = gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=self.steps[-1], dt=DT,
                                  loss_at=self.steps, initial={"nu": nu}, **self.kw)
         return res
 

@@ -32,8 +32,8 @@ ERRORS = ("p1_error", "p1_error_late", "p1_peak_error", "p1_impact_time_error", 
 
 def _run(a):
     import warp_sph
-    from warp_sph.simulation import guess_value
-    from warp_sph_schemes.wcsph.cases3d import spheric2_gauges
+    from warp_sph.run.params import guess_value
+    from warp_sph_schemes.wcsph.spheric2 import spheric2_gauges
 
     os.makedirs(a.out_dir, exist_ok=True)
     for dx in a.dx:
@@ -69,8 +69,8 @@ def _run(a):
 def _escaped(r, at_most=20):
     """The fluid particles outside the tank at the end (the case's `penetrated` measure counts them): position and
     velocity of each (at most `at_most`), so that a run tells where its leak is without keeping the end state."""
-    from warp_sph_schemes.wcsph.cases import outside_tank
-    from warp_sph_schemes.wcsph.cases3d import SPHERIC2
+    from warp_sph_schemes.wcsph.cases_tank import outside_tank
+    from warp_sph_schemes.wcsph.spheric2 import SPHERIC2
 
     x = np.asarray(r.fields["x"], dtype=float)
     v = np.asarray(r.fields.get("velocity", np.full_like(x, np.nan)), dtype=float)
@@ -102,12 +102,12 @@ def _load(directory):
 def _recompute(rec, data):
     """The case's errors and measures from a stored history (the case's own function, so a file written before a
     fix of it reads the same as a fresh run)."""
-    from warp_sph_schemes.wcsph.cases3d import _probe_errors, kleefsman_data
+    from warp_sph_schemes.wcsph.spheric2 import probe_errors, kleefsman_data
 
     ref = kleefsman_data()
     out = {}
     for k, col in ((1, 1), (3, 2)):
-        out.update(_probe_errors(*_stars(data, col), *ref[k], f"p{k}"))
+        out.update(probe_errors(*_stars(data, col), *ref[k], f"p{k}"))
     rec["errors"] = {k: out[k] for k in ERRORS}
     rec["measures"] = {**rec.get("measures", {}), **{k: v for k, v in out.items() if k not in ERRORS}}
 
@@ -154,7 +154,7 @@ def _profile(a):
     """Mean p* of every gauge (P1, P3 and their upstream profile) over the windows, per stored run that has the
     profile columns, with the measured gauge's mean over the same window (the mean of its points there): whether a
     change with dx is local to the face (the gauge's footprint) or in the flow upstream too."""
-    from warp_sph_schemes.wcsph.cases3d import kleefsman_data
+    from warp_sph_schemes.wcsph.spheric2 import kleefsman_data
 
     ref = kleefsman_data()
     heads = " | ".join(f"t* [{lo:g}, {hi:g})" for lo, hi in WINDOWS)
@@ -180,7 +180,7 @@ def _plot(a):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from warp_sph_schemes.wcsph.cases3d import kleefsman_data
+    from warp_sph_schemes.wcsph.spheric2 import kleefsman_data
 
     ref = kleefsman_data()
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)

@@ -27,7 +27,7 @@ RUNS = os.path.join(HERE, "tgv3d")
 def _run(a):
     import warp_sph
     from warp_sph_schemes.wcsph.cases3d import TWO_PI
-    from warp_sph.simulation import guess_value
+    from warp_sph.run.params import guess_value
     kw = dict(dx=TWO_PI / a.n, t_end=a.t_end, diag_every=a.diag_every, device=a.device)
     for item in a.set:  # further case / scheme parameters, as warp-sph run --set KEY=VALUE
         key, _, value = item.partition("=")

@@ -10,7 +10,7 @@ from typing import Any
 
 import warp as wp
 
-from warp_sph.registry import OperatorSpec
+from warp_sph.plugin import OperatorSpec
 
 
 @wp.func

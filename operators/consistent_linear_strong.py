@@ -11,7 +11,7 @@ from typing import Any
 
 import warp as wp
 
-from warp_sph.registry import OperatorSpec
+from warp_sph.plugin import OperatorSpec
 from warp_sph_operators.consistent_linear import linear_gradient
 
 

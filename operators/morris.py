@@ -10,7 +10,7 @@ from typing import Any
 
 import warp as wp
 
-from warp_sph.laplacian import LaplacianSpec
+from warp_sph.plugin import LaplacianSpec
 
 
 @wp.func

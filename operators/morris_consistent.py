@@ -10,7 +10,7 @@ supports (a free surface, a block's faces) wherever the system is well-posed (el
 the particle marked). Row-wise: neither symmetric nor conservative, and its weights may be negative (not
 dissipative in general); a momentum equation refuses it unless asked (allow_pairing)."""
 
-from warp_sph.laplacian import LaplacianSpec
+from warp_sph.plugin import LaplacianSpec
 from warp_sph_operators.morris import pair
 
 LAPLACIAN = LaplacianSpec(

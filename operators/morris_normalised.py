@@ -6,7 +6,7 @@ in 2-D), and L(|x|^2) = 2 d wherever n_i = n_j; the pair mean keeps the weights 
 conservative and negative semi-definite. Not exact for quadratics on disordered sets (no symmetric Laplacian with
 a scalar pair weight is, in general); costs one gather pass for n before the Laplacian."""
 
-from warp_sph.laplacian import LaplacianSpec
+from warp_sph.plugin import LaplacianSpec
 from warp_sph_operators.morris import pair
 
 LAPLACIAN = LaplacianSpec(

@@ -12,7 +12,7 @@ with A_i positive definite (checked: lambda_min(A_i) n_i >= 0.25, else A_i = I /
 dissipative. Not exact on disordered sets or truncated supports (A_i != A_j, and the first moment does not vanish);
 `morris_consistent` is, at the price of symmetry."""
 
-from warp_sph.laplacian import LaplacianSpec
+from warp_sph.plugin import LaplacianSpec
 from warp_sph_operators.morris import pair
 
 LAPLACIAN = LaplacianSpec(

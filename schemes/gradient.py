@@ -15,10 +15,7 @@ import time
 import numpy as np
 import warp as wp
 
-from warp_sph.evaluate import Evaluator
-from warp_sph.particles import SETS, make_set, smooth_field
-from warp_sph.results import RunResult
-from warp_sph.simulation import CaseSpec, Param, SchemeSpec
+from warp_sph.plugin import SETS, CaseSpec, Evaluator, Param, RunResult, SchemeSpec, make_set, smooth_field
 
 
 def _errors(res, params) -> dict:

@@ -15,9 +15,9 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 import warp_sph  # noqa: E402
-from warp_sph import factory  # noqa: E402
+from warp_sph.ops.passes import gradient_kernel  # noqa: E402
 
-DEVICE = warp_sph.config.resolve_device(None)  # cpu, or $WARP_SPH_DEVICE (e.g. cuda on a GPU machine)
+DEVICE = warp_sph.base.config.resolve_device(None)  # cpu, or $WARP_SPH_DEVICE (e.g. cuda on a GPU machine)
 
 
 def _cpu_compiler() -> bool:
@@ -36,7 +36,7 @@ def kernel_source(kernel) -> str:
     CUDA source of the module built for DEVICE (the function bodies are generated alike for both)."""
     import warp as wp
 
-    from warp_sph.launch import generated_source
+    from warp_sph.base.launch import generated_source
 
     if CPU_COMPILER:
         return generated_source(kernel)
@@ -64,7 +64,7 @@ def compiled_kernels():
     for op in warp_sph.operator_names():
         for dim, pats in PERIODIC_PATTERNS.items():
             for per in pats:
-                wp.load_module(factory.gradient_kernel(op, "wendland_c2", dim, per, "float64", ordered=True).module,
+                wp.load_module(gradient_kernel(op, "wendland_c2", dim, per, "float64", ordered=True).module,
                                device=DEVICE)
                 count += 1
     dt = time.perf_counter() - t0

@@ -6,15 +6,9 @@ periodic lattice. tests/test_outside_scheme.py installs it through an entry poin
 import numpy as np
 import warp as wp
 
-from warp_sph.config import resolve_device, resolve_dtype
-from warp_sph.gather import gather_kernel, pair_geometry
-from warp_sph.integrators import StateVar, StateVector
-from warp_sph.kernels import get_kernel, kernel_functions
-from warp_sph.neighbours import NeighbourGrid
-from warp_sph.simulation import CaseSpec, SchemeSpec
-from warp_sph.solver import Solver
-from warp_sph.timestep import DeviceClock, FailureRecord, failure_recorder, register_failure
-from warp_sph.types import warp_types
+from warp_sph.plugin import (CaseSpec, DeviceClock, FailureRecord, NeighbourGrid, SchemeSpec, Solver, StateVar,
+                             StateVector, failure_recorder, gather_kernel, get_kernel, kernel_functions, pair_geometry,
+                             register_failure, resolve_device, resolve_dtype, warp_types)
 
 NONFINITE_T = register_failure("temperature", "non-finite")
 

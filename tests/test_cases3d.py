@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import warp_sph
-from warp_sph.errors import InputError
+from warp_sph import InputError
 from warp_sph_schemes.wcsph.cases3d import (TGV_DNS_PEAK, TGV_DNS_PEAK_TIME, TWO_PI, tgv3d_dissipation_errors,
                                             tgv3d_initial_dissipation, tgv3d_reference, tgv3d_velocity)
 
@@ -219,25 +219,25 @@ def test_a_gauge_reads_the_hydrostatic_pressure(hydrostatic_with_gauges):
 
 
 def test_spheric2_errors_of_the_measured_curves_themselves():
-    from warp_sph_schemes.wcsph.cases3d import _probe_errors, kleefsman_data
+    from warp_sph_schemes.wcsph.spheric2 import probe_errors, kleefsman_data
 
     ref = kleefsman_data()
     t1, p1 = ref[1]
     assert len(t1) == 47 and len(ref[3][0]) == 49
     assert p1.max() == pytest.approx(2.022) and t1[np.argmax(p1)] == pytest.approx(1.711)
-    e = _probe_errors(t1, p1, t1, p1, "p1")
+    e = probe_errors(t1, p1, t1, p1, "p1")
     assert e["p1_error"] == 0.0 and e["p1_peak_error"] == 0.0 and e["p1_impact_time_error"] == 0.0
     # the same curve 0.1 later in t*: the impact error is the delay; 20 % higher: the peak error 0.2, the curve
     # error 0.2 (every point 20 % off)
-    e = _probe_errors(t1 + 0.1, p1, t1, p1, "p1")
+    e = probe_errors(t1 + 0.1, p1, t1, p1, "p1")
     assert e["p1_impact_time_error"] == pytest.approx(0.1, abs=1e-9) and e["p1_peak_error"] == 0.0
     assert 0.05 < e["p1_error"] < 1.0
-    e = _probe_errors(t1, 1.2 * p1, t1, p1, "p1")
+    e = probe_errors(t1, 1.2 * p1, t1, p1, "p1")
     assert e["p1_peak_error"] == pytest.approx(0.2) and e["p1_error"] == pytest.approx(0.2)
     assert e["p1_error_late"] == pytest.approx(0.2)
     # a spike at the impact alone: the late error does not see it
     spike = p1 + np.where(np.abs(t1 - 1.711) < 0.01, 5.0, 0.0)
-    e = _probe_errors(t1, spike, t1, p1, "p1")
+    e = probe_errors(t1, spike, t1, p1, "p1")
     assert e["p1_error"] > 0.05 and e["p1_error_late"] == 0.0
     # a dry gauge (the probe's NaN before the water arrives) reads 0, and the first wet sample, here a spike of
     # 10 at the impact, is not carried back to t* = 0: the error is the measured pre-impact values and the spike's
@@ -245,11 +245,11 @@ def test_spheric2_errors_of_the_measured_curves_themselves():
     first_wet = int(np.argmax(~before))
     run = np.where(before, np.nan, p1)
     run[first_wet] = 10.0
-    e = _probe_errors(t1, run, t1, p1, "p1")
+    e = probe_errors(t1, run, t1, p1, "p1")
     expected = (np.sum(p1[before]) + 10.0 - p1[first_wet]) / len(t1) / np.mean(p1)
     assert before.sum() == 4 and e["p1_error"] == pytest.approx(expected, rel=1e-12)
     # a run that ends before the measured peak has no errors yet
-    assert np.isnan(_probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
+    assert np.isnan(probe_errors(t1[:5], p1[:5], t1, p1, "p1")["p1_error"])
 
 
 def test_the_excursion_tells_a_particle_pressed_against_a_wall_from_a_leak():
@@ -257,7 +257,7 @@ def test_the_excursion_tells_a_particle_pressed_against_a_wall_from_a_leak():
     # one 1.7 mm above the lid's (positions as recorded by docs/spheric2.py): both count as penetrated (outside the
     # tank), and their excursion, short of the walls' first row (dx / 2 = 5 mm at dx 0.01), says they were pressed
     # against the wall; a centre past that row on any face, through it
-    from warp_sph_schemes.wcsph.cases import outside_tank, tank_excursion
+    from warp_sph_schemes.wcsph.cases_tank import outside_tank, tank_excursion
 
     size = (3.22, 1.0, 1.0)
     pressed = np.array([[0.53617, 0.28955, 1.00013], [3.09044, 1.00174, 0.26078], [1.0, 0.5, 0.5]])
@@ -275,7 +275,7 @@ def test_spheric2_sets_up_and_refuses_what_does_not_fit():
     assert r.status == "ok" and r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
     assert np.all(np.isnan(r.diagnostics["pressure_P1"]))
     # the profile gauges upstream of P1 and P3 along the face's normal are recorded too (dry as well)
-    from warp_sph_schemes.wcsph.cases3d import spheric2_gauges
+    from warp_sph_schemes.wcsph.spheric2 import spheric2_gauges
     gauges = spheric2_gauges()
     assert len(gauges) == 10 and gauges["P1-40mm"] == pytest.approx((2.38, 0.021, 0.5))
     assert all(np.all(np.isnan(r.diagnostics[f"pressure_{k}"])) for k in gauges)

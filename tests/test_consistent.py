@@ -7,8 +7,9 @@ import pytest
 import reference as ref
 
 import warp_sph
-from warp_sph.errors import ConvergenceError
-from warp_sph.verify import make_set, verify_operator
+from warp_sph import ConvergenceError
+from warp_sph.tools.verify import verify_operator
+from warp_sph.particles import make_set
 
 CONSISTENT = ("lacome_consistent", "lacome_consistent_strong")
 

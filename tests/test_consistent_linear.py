@@ -8,8 +8,9 @@ import pytest
 import reference as ref
 
 import warp_sph
-from warp_sph.errors import InputError
-from warp_sph.verify import make_set, verify_operator
+from warp_sph import InputError
+from warp_sph.tools.verify import verify_operator
+from warp_sph.particles import make_set
 
 LINEAR = ("consistent_linear", "consistent_linear_strong")
 
@@ -91,7 +92,7 @@ def test_what_it_cannot_do_is_refused():
     with pytest.raises(InputError, match="first-moment correction is not implemented.*lacome_consistent"):
         ev.vjp(np.ones(p.n), np.ones((p.n, 1)), LINEAR[0])
     assert not warp_sph.operator_info(LINEAR[1]).differentiable and warp_sph.operator_info("lacome").differentiable
-    from warp_sph.adjoint_run import gradient_of_run
+    from warp_sph import gradient_of_run
 
     with pytest.raises(InputError, match="consistent_linear: differentiation through the first-moment"):
         gradient_of_run("stoker", lambda s: s["depth"].sum(), steps=2, operators={"flux": LINEAR[0]}, dx=0.1)
@@ -122,10 +123,10 @@ def test_wcsph_runs_the_linear_pair_on_moving_particles():
 
 def test_a_weak_and_strong_pair_compiles_one_set_of_solver_kernels():
     # the row-sum and moment kernels are keyed by the flux pair's owner: the partners share them (compile time)
-    from warp_sph import rowsum
+    from warp_sph.ops import moment_kernels, rowsum_kernels
 
     args = ("wendland_c2", 2, (True, True), "float64", True)
-    assert rowsum.flux_owner(LINEAR[1]) == LINEAR[0] and rowsum.flux_owner("lacome") == "lacome"
-    assert rowsum.row_sum_kernel(LINEAR[1], *args) is rowsum.row_sum_kernel(LINEAR[0], *args)
-    assert rowsum.moment_kernel(LINEAR[1], *args) is rowsum.moment_kernel(LINEAR[0], *args)
-    assert rowsum.row_sum_kernel("lacome_consistent_strong", *args) is not rowsum.row_sum_kernel(LINEAR[0], *args)
+    assert rowsum_kernels.flux_owner(LINEAR[1]) == LINEAR[0] and rowsum_kernels.flux_owner("lacome") == "lacome"
+    assert rowsum_kernels.row_sum_kernel(LINEAR[1], *args) is rowsum_kernels.row_sum_kernel(LINEAR[0], *args)
+    assert moment_kernels.first_moment_kernel(LINEAR[1], *args) is moment_kernels.first_moment_kernel(LINEAR[0], *args)
+    assert rowsum_kernels.row_sum_kernel("lacome_consistent_strong", *args) is not rowsum_kernels.row_sum_kernel(LINEAR[0], *args)

@@ -13,8 +13,8 @@ import pytest
 from conftest import CPU_COMPILER, DEVICE, kernel_source
 
 import warp_sph
-from warp_sph import factory
-from warp_sph.errors import InputError
+from warp_sph.ops.passes import gradient_kernel
+from warp_sph import InputError
 
 OPERATORS = [n for n in warp_sph.operator_names() if warp_sph.operator_info(n).differentiable]
 RTOL = 1e-6
@@ -141,9 +141,9 @@ def test_forward_path_is_the_default_one():
     for op in ("classic", "lacome_consistent"):
         fwd = ev.kernel_for(op)
         assert fwd is plain.kernel_for(op)
-        assert fwd is factory.gradient_kernel(op, ev.kernel, 2, ev.periodic, ev.dtype, 1, True, ordered=True)
+        assert fwd is gradient_kernel(op, ev.kernel, 2, ev.periodic, ev.dtype, 1, True, ordered=True)
         assert fwd.kernel.options["enable_backward"] is False
-        ad = factory.gradient_kernel(op, ev.kernel, 2, ev.periodic, ev.dtype, differentiable=True, ordered=True)
+        ad = gradient_kernel(op, ev.kernel, 2, ev.periodic, ev.dtype, differentiable=True, ordered=True)
         assert ad is not fwd and ad.kernel.options["enable_backward"] is True
         assert ad.module.name != fwd.module.name
     if CPU_COMPILER:

@@ -1,4 +1,4 @@
-"""Differentiable runs of the shallow-water scheme (issue 19, run level): warp_sph.adjoint_run.gradient_of_run
+"""Differentiable runs of the shallow-water scheme (issue 19, run level): warp_sph.gradient_of_run
 against central finite differences in float64 on the CPU, the checkpoint interval not changing the gradient, the
 differentiable forward sweep equal to simulate() bit for bit, the forward kernels untouched, refusals.
 
@@ -17,9 +17,9 @@ import pytest
 from conftest import DEVICE
 
 import warp_sph
-import warp_sph.adjoint_run as ar
-from warp_sph.errors import InputError
-from warp_sph.simulation import build_solver
+from warp_sph import gradient_of_run
+from warp_sph import InputError
+from warp_sph import build_solver
 from warp_sph_schemes.shallow_water import passes
 
 CASE = "bump_subcritical"
@@ -54,7 +54,7 @@ class Setup:
 
     def run(self, wrt=(), k=None, g=9.81, **override):
         ini = dict(self.initial, **override)
-        return ar.gradient_of_run(CASE, self.loss, wrt=wrt, steps=N, checkpoint_every=k, dt=DT, initial=ini,
+        return gradient_of_run(CASE, self.loss, wrt=wrt, steps=N, checkpoint_every=k, dt=DT, initial=ini,
                                   loss_at=self.loss_at, g=g, **self.kw)
 
     def errors(self, res, eps, names=("depth", "discharge", "bed")):
@@ -123,7 +123,7 @@ def test_forward_sweep_is_simulate(order):
     # the case's own start (q = 0) and the adaptive dt: the differentiable forward sweep reproduces simulate()
     kw = _params(order)
     ops = kw.pop("operators")
-    r = ar.gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=12, operators=ops, **kw)
+    r = gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=12, operators=ops, **kw)
     s = warp_sph.simulate(CASE, max_steps=12, operators=ops, **kw)
     assert s.steps == 12 and r.time == s.time
     # bit-identical on the CPU; on CUDA the backward-enabled modules are compiled apart from the forward ones and
@@ -149,18 +149,18 @@ def test_refusals(first):
     loss = first.loss
     kw = first.kw
     with pytest.raises(InputError, match="cannot differentiate with respect to"):
-        ar.gradient_of_run(CASE, loss, wrt=("viscosity",), steps=2, **kw)
+        gradient_of_run(CASE, loss, wrt=("viscosity",), steps=2, **kw)
     with pytest.raises(InputError, match="checkpoint_every"):
-        ar.gradient_of_run(CASE, loss, steps=4, checkpoint_every=5, **kw)
+        gradient_of_run(CASE, loss, steps=4, checkpoint_every=5, **kw)
     with pytest.raises(InputError, match=r"initial\['bed'\] must be shaped \(100,\)"):
-        ar.gradient_of_run(CASE, loss, steps=2, initial={"bed": np.zeros(3)}, **kw)
+        gradient_of_run(CASE, loss, steps=2, initial={"bed": np.zeros(3)}, **kw)
     with pytest.raises(InputError, match="keyword parameters"):
-        ar.gradient_of_run(CASE, loss, steps=2, initial={"g": 9.0}, **kw)
+        gradient_of_run(CASE, loss, steps=2, initial={"g": 9.0}, **kw)
     with pytest.raises(InputError, match="reads depth, discharge"):
-        ar.gradient_of_run(CASE, lambda f, m: (1.0, {"velocity": f["depth"]}), steps=2, **kw)
+        gradient_of_run(CASE, lambda f, m: (1.0, {"velocity": f["depth"]}), steps=2, **kw)
     with pytest.raises(InputError, match="loss_at must list steps"):
-        ar.gradient_of_run(CASE, loss, steps=2, loss_at=[3], **kw)
+        gradient_of_run(CASE, loss, steps=2, loss_at=[3], **kw)
     with pytest.raises(InputError, match="fixed particles"):
-        ar.gradient_of_run("stoker", loss, steps=2, dx=0.5, lagrangian=True, device=DEVICE)
+        gradient_of_run("stoker", loss, steps=2, dx=0.5, lagrangian=True, device=DEVICE)
     with pytest.raises(InputError, match="dt must be"):
-        ar.gradient_of_run(CASE, loss, steps=2, dt=-1.0, **kw)
+        gradient_of_run(CASE, loss, steps=2, dt=-1.0, **kw)

@@ -1,4 +1,4 @@
-"""Differentiable runs of the weakly-compressible scheme (issue 19, run level): warp_sph.adjoint_run.gradient_of_run
+"""Differentiable runs of the weakly-compressible scheme (issue 19, run level): warp_sph.gradient_of_run
 on moving particles against central finite differences in float64 on the CPU, the checkpoint interval not changing
 the gradient, the differentiable forward sweep equal to simulate() bit for bit, refusals.
 
@@ -17,9 +17,9 @@ import pytest
 from conftest import DEVICE
 
 import warp_sph
-import warp_sph.adjoint_run as ar
-from warp_sph.errors import InputError
-from warp_sph.simulation import build_solver
+from warp_sph import gradient_of_run
+from warp_sph import InputError
+from warp_sph import build_solver
 
 CASE = "taylor_green"
 N, DT = 6, 0.004
@@ -58,7 +58,7 @@ class Setup:
                 {"velocity": gu, "x": gx, "density": 10.0 * r})
 
     def run(self, wrt=(), k=None, **override):
-        return ar.gradient_of_run(CASE, self.loss, wrt=wrt, steps=N, checkpoint_every=k, dt=DT, loss_at=LOSS_AT,
+        return gradient_of_run(CASE, self.loss, wrt=wrt, steps=N, checkpoint_every=k, dt=DT, loss_at=LOSS_AT,
                                   initial=dict(self.initial, **override), **self.kw)
 
     def errors(self, res):
@@ -106,7 +106,7 @@ def test_forward_sweep_is_simulate(integrator):
     # differentiable run walks the grid, so simulate does too here (its default neighbour list sums the same pairs
     # in another order)
     kw = _params(integrator=integrator)
-    r = ar.gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=5, **kw)
+    r = gradient_of_run(CASE, lambda f, m: (0.0, {}), wrt=(), steps=5, **kw)
     s = warp_sph.simulate(CASE, max_steps=5, neighbour_skin=0.0, **kw)
     assert s.steps == 5 and r.time == s.time
     for name in ("x", "velocity", "density"):
@@ -116,15 +116,15 @@ def test_forward_sweep_is_simulate(integrator):
 def test_refusals(setup):
     loss = setup.loss
     with pytest.raises(InputError, match="scheme 'sph_ale' has no differentiable run"):
-        ar.gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, scheme="sph_ale")
+        gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, scheme="sph_ale")
     with pytest.raises(InputError, match="does not cover walls"):
-        ar.gradient_of_run("hydrostatic", loss, steps=2, dx=0.1, device=DEVICE)
+        gradient_of_run("hydrostatic", loss, steps=2, dx=0.1, device=DEVICE)
     with pytest.raises(InputError, match="row-sum corrected operator 'lacome_consistent'"):
-        ar.gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, operators={
+        gradient_of_run(CASE, loss, steps=2, dx=1.0 / 8, device=DEVICE, operators={
             "pressure_gradient": "lacome_consistent", "divergence": "lacome_consistent_strong"})
     with pytest.raises(InputError, match=r"initial\['velocity'\] must be shaped \(64, 2\)"):
-        ar.gradient_of_run(CASE, loss, steps=2, initial={"velocity": np.zeros(64)}, **setup.kw)
+        gradient_of_run(CASE, loss, steps=2, initial={"velocity": np.zeros(64)}, **setup.kw)
     with pytest.raises(InputError, match=r"initial\['c0'\] must be a finite number > 0"):
-        ar.gradient_of_run(CASE, loss, steps=2, initial={"c0": -1.0}, **setup.kw)
+        gradient_of_run(CASE, loss, steps=2, initial={"c0": -1.0}, **setup.kw)
     with pytest.raises(InputError, match=r"dL/dvelocity at step 2 must be a finite array shaped \(64, 2\)"):
-        ar.gradient_of_run(CASE, lambda f, m: (0.0, {"velocity": np.zeros(64)}), steps=2, **setup.kw)
+        gradient_of_run(CASE, lambda f, m: (0.0, {"velocity": np.zeros(64)}), steps=2, **setup.kw)

@@ -11,6 +11,7 @@ import pytest
 import warp_sph
 from warp_sph import InputError, cli
 from warp_sph import io as run_io
+from warp_sph.io import runfile
 
 
 def test_result_round_trip_and_xdmf(tmp_path):
@@ -63,7 +64,7 @@ def test_writes_are_atomic(tmp_path, monkeypatch):
     def crash(fields):
         raise KeyboardInterrupt("killed while writing")
 
-    monkeypatch.setattr(run_io, "_position3", crash)
+    monkeypatch.setattr(runfile, "_position3", crash)
     with pytest.raises(KeyboardInterrupt):
         run_io.write_result(second, str(path))
     assert path.read_bytes() == before  # the previous file is intact

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import warp_sph
-from warp_sph.errors import InputError
-from warp_sph.laplacian import LAPLACIANS, laplacian, laplacian_info, laplacian_names, register_laplacian
+from warp_sph import InputError
+from warp_sph import laplacian, laplacian_info, laplacian_names, register_laplacian
+from warp_sph.ops.spec import LAPLACIANS
 from warp_sph.particles import Particles, jittered_lattice, lattice
 
 #: the tensor-normalised plugins and their modules (entry points of pyproject.toml)
@@ -54,7 +55,6 @@ def quadratics(x, rng):
 
 
 def test_builtin_laplacians_register_through_entry_points():
-    from warp_sph.laplacian import LAPLACIANS
 
     assert {"morris", "morris_normalised", "morris_tensor", "morris_consistent"} <= set(laplacian_names())
     assert LAPLACIANS.source("morris").startswith("entry point")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import warp_sph
-from warp_sph_schemes.wcsph.cases import compressible_column
+from warp_sph_schemes.wcsph.cases_tank import compressible_column
 
 
 def test_the_compressible_column_holds_its_mass_and_weight():
@@ -33,7 +33,7 @@ def test_taylor_green_reports_vector_errors_and_the_energy_decay():
     assert e["velocity_linf"] >= e["velocity_l1_vector"] * 0.5
     assert np.isfinite(e["kinetic_energy_error"]) and np.isfinite(e["ke_decay_rate_error"])
     assert r.measures["ke_decay_rate"] < 0  # the vortex loses energy
-    assert warp_sph.simulation.get_case("taylor_green").primary_error == "velocity_l1_vector"
+    assert warp_sph.get_case("taylor_green").primary_error == "velocity_l1_vector"
 
 
 def test_hydrostatic_error_against_the_compressed_column():
@@ -118,7 +118,7 @@ def test_viscous_dam_break_against_its_converged_reference():
     against the reference, and at dx = a/20 they are within 3 % (measured 2.0 % and 1.35 %, classic pair; the
     series a/25, a/50, a/100 falls to 0.2 %, docs/validation.md §2.3); the physical constants that define the
     reference are not parameters."""
-    from warp_sph_schemes.wcsph.cases import DB_VISCOUS_REFERENCE
+    from warp_sph_schemes.wcsph.cases_tank import DB_VISCOUS_REFERENCE
 
     r = warp_sph.simulate("dam_break_viscous", dx=0.05, neighbour_skin=0.15,
                           operators={"divergence": "classic", "pressure_gradient": "conservative"})

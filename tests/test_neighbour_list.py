@@ -7,13 +7,14 @@ a run with a list agrees with one without to round-off (another summation order)
 import numpy as np
 import pytest
 import warp as wp
-from warp_sph.verify import make_set
+from warp_sph.particles import make_set
 
 import warp_sph
-from warp_sph import launch
-from warp_sph.errors import InputError
-from warp_sph.gather import pair_list
-from warp_sph.neighbours import CellOrder, NeighbourGrid
+from warp_sph.base import launch
+from warp_sph import InputError
+from warp_sph.neighbours.gather import pair_list
+from warp_sph.neighbours.nlist import NeighbourGrid
+from warp_sph.neighbours.order import CellOrder
 
 from conftest import DEVICE
 
@@ -147,7 +148,7 @@ def test_a_pass_over_truncated_rows_is_refused():
 def test_a_list_that_does_not_fit_falls_back_to_the_grid(monkeypatch):
     # more slots than the list may index: the grid is built without a list (a warning, the reason in the run's
     # summary) and the run is the grid's, bit for bit
-    import warp_sph.neighbours as nb
+    from warp_sph.neighbours import nlist as nb
 
     kw = dict(dx=0.1, t_end=0.05, operators={"divergence": "classic", "pressure_gradient": "conservative"},
               shifting=False, device=DEVICE)
@@ -174,7 +175,7 @@ def test_a_periodic_box_too_short_for_the_skin_falls_back_to_the_grid():
 
 
 def test_a_list_larger_than_half_the_free_memory_falls_back_to_the_grid(monkeypatch):
-    import warp_sph.neighbours as nb
+    from warp_sph.neighbours import nlist as nb
 
     x = wp.array(np.random.default_rng(5).uniform(0.0, 1.0, (200, 3)) * [1.0, 1.0, 0.0], dtype=wp.vec3d,
                  device=DEVICE)

@@ -22,9 +22,9 @@ def _cloud(seed, dim, periodic, variable_h, n=120, lo=-3.0, hi=-1.0):
     return warp_sph.Particles(x, spacing**dim, h, box=box, periodic=periodic)
 
 
-def _check(p, kernel="wendland_c2"):
+def _check(p, kernel="wendland_c2", **kw):
     R = warp_sph.get_kernel(kernel).support
-    ev = warp_sph.Evaluator(p, kernel)
+    ev = warp_sph.Evaluator(p, kernel, **kw)
     i, j = ev.pairs()
     ri, rj = ref.pairs(p.positions, p.h, R, p.box, p.periodic)
     assert len(i) == len(ri) and np.array_equal(i, ri) and np.array_equal(j, rj)
@@ -78,27 +78,22 @@ def test_periodic_box_too_small_is_refused():
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("periodic", [False, True])
-def test_finer_cells_find_the_same_pairs(monkeypatch, dim, periodic):
+def test_finer_cells_find_the_same_pairs(dim, periodic):
     # cells of half the search radius (5 x 5 (x 5) cells walked): the same pairs as brute force, with fewer cells
     # of half the width in the grid
-    from warp_sph import neighbours
-
     p = _cloud(40 + dim + periodic, dim, periodic, True, n=[0, 400, 600][dim - 1])
     coarse = warp_sph.Evaluator(p).grid
-    monkeypatch.setattr(neighbours, "CELL_DIVISIONS", 2)
-    fine = warp_sph.Evaluator(p).grid
+    fine = warp_sph.Evaluator(p, cell_divisions=2).grid
     assert fine.divisions == 2 and np.all(fine.cell[:dim] < 0.75 * coarse.cell[:dim])
-    assert _check(p) > 2 * p.n
+    assert _check(p, cell_divisions=2) > 2 * p.n
 
 
-def test_a_dam_break_is_the_same_run_with_finer_cells(monkeypatch):
+def test_a_dam_break_is_the_same_run_with_finer_cells():
     # the cell size changes which candidates are tested and the sort order, never the pairs: the same steps and
     # the same fields to round-off (the summation order follows the cell order)
-    from warp_sph import neighbours
-
     a = warp_sph.simulate("dam_break", dx=0.1, t_end=10.0, max_steps=60)
-    monkeypatch.setattr(neighbours, "CELL_DIVISIONS", 2)
-    b = warp_sph.simulate("dam_break", dx=0.1, t_end=10.0, max_steps=60)
+    b = warp_sph.simulate("dam_break", dx=0.1, t_end=10.0, max_steps=60, cell_divisions=2)
+    assert warp_sph.build_solver("dam_break", dx=0.1, cell_divisions=2).grid.divisions == 2
     assert a.status == b.status and a.steps == b.steps == 60
     for k in ("x", "velocity", "density"):
         scale = np.abs(a.fields[k]).max()
@@ -106,10 +101,10 @@ def test_a_dam_break_is_the_same_run_with_finer_cells(monkeypatch):
 
 
 def _grid(p, skin=0.0):
-    import warp_sph.config
-    from warp_sph.neighbours import NeighbourGrid
+    import warp_sph.base.config
+    from warp_sph.neighbours.nlist import NeighbourGrid
 
-    warp_sph.config.init()
+    warp_sph.base.config.init()
     import warp as wp
 
     x3 = np.zeros((p.n, 3))

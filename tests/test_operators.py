@@ -12,8 +12,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import warp_sph
-from warp_sph.errors import ConvergenceError
-from warp_sph.verify import make_set
+from warp_sph import ConvergenceError
+from warp_sph.particles import make_set
 
 OPS = ["raw", "classic", "conservative", "renormalised", "renormalised_conservative", "lacome_strong", "lacome",
        "lacome_consistent", "lacome_consistent_strong"]
@@ -270,7 +270,7 @@ def test_estimated_grad_h_matches_the_analytic_one():
 
 
 def test_cpu_launch_split_over_threads_is_bit_identical(monkeypatch):
-    from warp_sph import launch
+    from warp_sph.base import launch
 
     p = make_set("jittered", 64, 2)  # 4096 particles: above the split threshold
     assert p.n >= launch.SPLIT_MIN

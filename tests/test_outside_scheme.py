@@ -7,7 +7,7 @@ import sys
 import numpy as np
 
 import warp_sph
-from warp_sph.simulation import CASES, SCHEMES
+from warp_sph.run.specs import CASES, SCHEMES
 
 
 def test_an_outside_scheme_installs_through_entry_points_and_runs(tmp_path):

@@ -10,9 +10,9 @@ import pytest
 import warp as wp
 
 import warp_sph
-from warp_sph import factory
-from warp_sph.launch import generated_source
-from warp_sph.registry import ENTRY_POINT_GROUP, operator_source
+from warp_sph.ops.passes import gradient_kernel
+from warp_sph.base.launch import generated_source
+from warp_sph.ops.spec import ENTRY_POINT_GROUP, operator_source
 
 SEVEN = {"raw", "classic", "conservative", "renormalised", "renormalised_conservative", "lacome_strong", "lacome"}
 
@@ -102,34 +102,34 @@ def test_registration_refuses_bad_specs():
 
 
 def test_factory_memoises_one_kernel_per_variant(cpu_only):
-    a = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
-    b = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
-    c = factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float32")
-    d = factory.gradient_kernel("classic", "cubic", 2, (True, True), "float64")
+    a = gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
+    b = gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64")
+    c = gradient_kernel("classic", "wendland_c2", 2, (True, True), "float32")
+    d = gradient_kernel("classic", "cubic", 2, (True, True), "float64")
     assert a is b and a is not c and a is not d
     assert a.module is not c.module  # one content-addressed module per variant
     assert a.kernel.options["enable_backward"] is False
     assert "cpu_kernel_backward" not in generated_source(a)
-    diff = factory.gradient_kernel("classic", "wendland_c2", 1, (False,), "float64", differentiable=True)
-    assert diff is not factory.gradient_kernel("classic", "wendland_c2", 1, (False,), "float64")
+    diff = gradient_kernel("classic", "wendland_c2", 1, (False,), "float64", differentiable=True)
+    assert diff is not gradient_kernel("classic", "wendland_c2", 1, (False,), "float64")
     assert "cpu_kernel_backward" in generated_source(diff)
 
 
 def test_unused_terms_are_compiled_out(cpu_only):
     src = generated_source
-    classic = src(factory.gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64"))
-    lacome = src(factory.gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64"))
-    lacome_no_gh = src(factory.gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64",
+    classic = src(gradient_kernel("classic", "wendland_c2", 2, (True, True), "float64"))
+    lacome = src(gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64"))
+    lacome_no_gh = src(gradient_kernel("lacome", "wendland_c2", 2, (True, True), "float64",
                                                with_grad_h=False))
-    bounded = src(factory.gradient_kernel("classic", "wendland_c2", 2, (False, False), "float64"))
-    mixed = src(factory.gradient_kernel("classic", "wendland_c2", 3, (True, False, False), "float64"))
+    bounded = src(gradient_kernel("classic", "wendland_c2", 2, (False, False), "float64"))
+    mixed = src(gradient_kernel("classic", "wendland_c2", 3, (True, False, False), "float64"))
     # the dW/dh (grad h) term exists only where an operator asks for it
     assert "dWdh" not in classic and "dWdh" in lacome and "dWdh" not in lacome_no_gh
     # the minimum image exists on periodic axes only
     assert "wp::round" in classic and "wp::round" not in bounded
     assert mixed.count("wp::round") < classic.count("wp::round")
     # no correction matrix is read by operators that do not need it
-    renorm = src(factory.gradient_kernel("renormalised", "wendland_c2", 2, (True, True), "float64"))
+    renorm = src(gradient_kernel("renormalised", "wendland_c2", 2, (True, True), "float64"))
     assert renorm.count("var_B") > classic.count("var_B")
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import warp_sph
 from warp_sph import InputError, cli
-from warp_sph.simulation import CaseSpec
+from warp_sph import CaseSpec
 
 ADMISSIBLE = ["conservative", "renormalised_conservative", "lacome", "lacome_consistent"]
 

@@ -5,11 +5,12 @@ plain path: bit-identical where only the schedule changes, to round-off where th
 import numpy as np
 import pytest
 import warp as wp
-from warp_sph.verify import make_set
+from warp_sph.particles import make_set
 
 import warp_sph
-from warp_sph import launch
-from warp_sph.neighbours import CellOrder, NeighbourGrid
+from warp_sph.base import launch
+from warp_sph.neighbours.nlist import NeighbourGrid
+from warp_sph.neighbours.order import CellOrder
 
 from conftest import DEVICE
 

@@ -16,7 +16,7 @@ from scipy.optimize import brentq
 
 import warp_sph
 from warp_sph import CaseSpec
-from warp_sph.errors import InputError
+from warp_sph import InputError
 
 from warp_sph_schemes import sph_ale
 from warp_sph_schemes.sph_ale import star_state

@@ -9,9 +9,10 @@ import tempfile
 
 import pytest
 
-import warp_sph.study as S
+from warp_sph.tools import executors, study as S
+import warp_sph
 from warp_sph import cli
-from warp_sph.errors import InputError
+from warp_sph import InputError
 
 # small rows: one operator-level case and one shallow-water case, two operators, two resolutions
 ARGS = (["gradient_jittered", "stoker"], ["conservative", "renormalised_conservative"], [0.1, 0.05])
@@ -28,7 +29,7 @@ def _error_columns(rows):
 
 @pytest.fixture(scope="module")
 def serial():
-    return S.study(*ARGS, repeats=1, executor="serial", progress=False)
+    return warp_sph.study(*ARGS, repeats=1, executor="serial", progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +41,7 @@ def cluster():
 
 def test_local_cluster_of_two_processes_gives_the_serial_rows(serial, tmp_path):
     pytest.importorskip("distributed")
-    res = S.study(*ARGS, repeats=1, executor="dask", workers=2, out=str(tmp_path), progress=False)
+    res = warp_sph.study(*ARGS, repeats=1, executor="dask", workers=2, out=str(tmp_path), progress=False)
     assert _error_columns(res.rows) == _error_columns(serial.rows)
     assert all(c for r in res.rows for c in _error_columns([r])[0] if c.startswith("error_"))
     assert all(r["device_name"].startswith("CPU") for r in res.rows)
@@ -49,7 +50,7 @@ def test_local_cluster_of_two_processes_gives_the_serial_rows(serial, tmp_path):
     lines = (tmp_path / "rows.jsonl").read_text().splitlines()
     assert sorted(json.loads(x)["key"] for x in lines) == sorted(r["key"] for r in serial.rows)
     (tmp_path / "rows.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][:30])
-    again = S.study(*ARGS, repeats=1, executor="dask", workers=2, out=str(tmp_path), progress=False)
+    again = warp_sph.study(*ARGS, repeats=1, executor="dask", workers=2, out=str(tmp_path), progress=False)
     assert again.skipped == 5 and _error_columns(again.rows) == _error_columns(serial.rows)
 
 
@@ -66,7 +67,7 @@ def test_a_killed_worker_s_row_is_run_again(cluster, serial, monkeypatch, tmp_pa
     distributed = pytest.importorskip("distributed")
     monkeypatch.setattr(S, "run_row", _dies_once)
     with distributed.Client(cluster) as client:
-        res = S.study(*ARGS, repeats=1, executor=client, out=str(tmp_path), progress=False)
+        res = warp_sph.study(*ARGS, repeats=1, executor=client, out=str(tmp_path), progress=False)
     killed = [k for k in os.listdir(os.environ["WARP_SPH_TEST_KILL_DIR"])]
     assert len(set(killed) & {r["key"] for r in res.rows if r["case"] == "stoker" and r["dx"] == 0.1}) == 2
     assert [r["status"] for r in res.rows] == ["ok"] * 8
@@ -87,9 +88,9 @@ def test_cli_dask_scheduler_address(cluster, serial, capsys):
 
 def test_gpus_without_cuda_fall_back_to_cpu_workers(serial, monkeypatch):
     pytest.importorskip("distributed")
-    monkeypatch.setattr(S, "_cuda_count", lambda: 0)
+    monkeypatch.setattr(executors, "_cuda_count", lambda: 0)
     with pytest.warns(UserWarning, match="no CUDA device"):
-        res = S.study(ARGS[0][:1], ARGS[1][:1], [0.1], repeats=1, executor="dask", gpus="all", workers=1,
+        res = warp_sph.study(ARGS[0][:1], ARGS[1][:1], [0.1], repeats=1, executor="dask", gpus="all", workers=1,
                       progress=False)
     assert res.rows[0]["status"] == "ok" and res.rows[0]["device"] == "cpu"
 
@@ -98,35 +99,35 @@ def test_gpus_without_cuda_fall_back_to_cpu_workers(serial, monkeypatch):
 
 
 def test_one_worker_per_gpu_plan():
-    plan = S.gpu_workers("all", 4)
+    plan = executors.gpu_workers("all", 4)
     assert [w["env"]["CUDA_VISIBLE_DEVICES"] for w in plan] == ["0", "1", "2", "3"]
     assert {w["device"] for w in plan} == {"cuda:0"}  # each worker sees its card alone
     assert len({w["name"] for w in plan}) == 4
     # a list picks ordinals as this process sees them: mapped through its CUDA_VISIBLE_DEVICES
-    plan = S.gpu_workers("0,2", 4, visible="4,5,6,7")
+    plan = executors.gpu_workers("0,2", 4, visible="4,5,6,7")
     assert [(w["ordinal"], w["env"]["CUDA_VISIBLE_DEVICES"]) for w in plan] == [(0, "4"), (2, "6")]
-    assert [w["env"]["CUDA_VISIBLE_DEVICES"] for w in S.gpu_workers([1], 2, visible="GPU-aa, GPU-bb")] == ["GPU-bb"]
-    assert S.gpu_workers("all", 2, visible="3,1") == [
+    assert [w["env"]["CUDA_VISIBLE_DEVICES"] for w in executors.gpu_workers([1], 2, visible="GPU-aa, GPU-bb")] == ["GPU-bb"]
+    assert executors.gpu_workers("all", 2, visible="3,1") == [
         {"name": "gpu0", "ordinal": 0, "device": "cuda:0", "env": {"CUDA_VISIBLE_DEVICES": "3"}},
         {"name": "gpu1", "ordinal": 1, "device": "cuda:0", "env": {"CUDA_VISIBLE_DEVICES": "1"}}]
-    assert S.gpu_workers("all", 0) == [] and S.gpu_workers("0,1", 0) == []  # no CUDA: CPU workers
-    assert S.gpu_workers(None, 4) == []
+    assert executors.gpu_workers("all", 0) == [] and executors.gpu_workers("0,1", 0) == []  # no CUDA: CPU workers
+    assert executors.gpu_workers(None, 4) == []
     with pytest.raises(InputError, match="shows 2 CUDA device"):
-        S.gpu_workers("0,2", 2)
+        executors.gpu_workers("0,2", 2)
     for bad in ("0,0", "x", "-1", "", [0, 0]):
         with pytest.raises(InputError, match="gpus must be"):
-            S.parse_gpus(bad)
-    assert S.parse_gpus(" ALL ") == "all" and S.parse_gpus("2, 0") == [2, 0]
+            executors.parse_gpus(bad)
+    assert executors.parse_gpus(" ALL ") == "all" and executors.parse_gpus("2, 0") == [2, 0]
 
 
 def test_refusals(monkeypatch, capsys):
     with pytest.raises(InputError, match="executor='dask'"):
-        S.study(*ARGS, gpus="all", executor="serial")
+        warp_sph.study(*ARGS, gpus="all", executor="serial")
     with pytest.raises(InputError, match="device 'cpu'"):
-        S.study(*ARGS, gpus="all", executor="dask", device="cpu")
+        warp_sph.study(*ARGS, gpus="all", executor="dask", device="cpu")
     monkeypatch.setitem(sys.modules, "distributed", None)  # dask not installed
     with pytest.raises(InputError, match=r'pip install "dask\[distributed\]"'):
-        S.study(*ARGS, executor="dask")
+        warp_sph.study(*ARGS, executor="dask")
     assert cli.main(["study", "--cases", "stoker", "--operators", "conservative", "--resolutions", "0.1",
                      "--executor", "dask"]) == 2
     assert "pip install" in capsys.readouterr().err

@@ -16,8 +16,8 @@ import pytest
 import warp_sph
 from warp_sph import InputError, cli
 from warp_sph import io as run_io
-from warp_sph import simulation
-from warp_sph.solver import Solver
+from warp_sph.io import runfile
+from warp_sph import Solver
 
 from conftest import DEVICE
 
@@ -67,7 +67,7 @@ def test_max_steps_counts_steps_taken(tmp_path):
 def test_a_clock_that_stops_fails_the_run(monkeypatch, capsys):
     import warp as wp
 
-    from warp_sph.timestep import DeviceClock
+    from warp_sph.run.clock import DeviceClock
 
     real = DeviceClock.choose
 
@@ -86,7 +86,7 @@ def test_a_clock_that_stops_fails_the_run(monkeypatch, capsys):
 
 
 def test_study_with_output_interval_does_not_hang():
-    from warp_sph import study as S
+    from warp_sph.tools import study as S
 
     res = S.study(["stoker"], ["conservative"], [0.1], params={"output_interval": "0.5", "max_steps": 2000},
                   repeats=1, executor="serial", progress=False)
@@ -236,7 +236,7 @@ def test_the_final_write_is_atomic(tmp_path, monkeypatch):
     def crash(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(run_io, "write_xdmf", crash)
+    monkeypatch.setattr(runfile, "write_xdmf", crash)
     with pytest.raises(OSError):
         warp_sph.simulate("stoker", dx=0.1, output=str(out), output_interval=0.5)
     assert out.read_bytes() == before
@@ -349,7 +349,7 @@ def test_boolean_words(word, value):
 
 
 def test_bad_input_of_the_other_commands(tmp_path, capsys, monkeypatch):
-    from warp_sph import study as S
+    from warp_sph.tools import study as S
 
     monkeypatch.setattr(S, "run_row", lambda cfg: pytest.fail("a row ran although the study was refused"))
     (tmp_path / "afile").write_text("x")
@@ -502,7 +502,7 @@ def test_git_revision_is_recorded(tmp_path, monkeypatch, capsys):
     assert run_io.read_result(out).manifest["git_revision"] == "0123abcd"
     assert cli.main(["info", out]) == 0 and "0123abcd" in capsys.readouterr().out
     assert cli.main(["info", "--json"]) == 0 and strict_json(capsys.readouterr().out)["git_revision"] == "0123abcd"
-    from warp_sph import study as S
+    from warp_sph.tools import study as S
 
     res = S.study(["gradient_lattice"], ["classic"], [0.1], repeats=1, executor="serial", progress=False,
                   out=str(tmp_path / "s"))
@@ -628,7 +628,7 @@ def test_study_text_table_keeps_whole_refusal_reasons(capsys):
 def test_a_subset_rerun_keeps_the_whole_table_and_device_keys(tmp_path):
     import csv
 
-    from warp_sph import study as S
+    from warp_sph.tools import study as S
 
     out = str(tmp_path / "s")
     full = S.study(["gradient_lattice"], ["classic", "renormalised"], [0.1, 0.05], repeats=1, executor="serial",

@@ -8,7 +8,7 @@ import pytest
 
 import warp_sph
 from warp_sph import cli
-from warp_sph.verify import SETS
+from warp_sph.particles import SETS
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_verify_reports_expected_behaviour(report):
 def test_a_false_declaration_is_caught(monkeypatch):
     import dataclasses
 
-    from warp_sph import registry
+    from warp_sph.ops import spec as registry
 
     lying = dataclasses.replace(registry.operator_info("classic"), conservative=True)
     monkeypatch.setitem(registry.OPERATORS._specs, "classic", lying)

@@ -9,7 +9,7 @@ import pytest
 
 import warp_sph
 from warp_sph import InputError, cli
-from warp_sph_schemes.wcsph import passes as wcsph_passes
+from warp_sph_schemes.tank.shifting import shifting_kernel
 
 from conftest import DEVICE, kernel_source
 
@@ -289,7 +289,7 @@ def test_energy_growth_is_a_failure():
 
 
 def test_a_particle_leaving_the_domain_is_a_failure():
-    from warp_sph.simulation import CaseSpec
+    from warp_sph import CaseSpec
     from warp_sph_schemes.wcsph import WCSPHSetup, block
 
     def setup(p):
@@ -327,7 +327,7 @@ def test_float32_keeps_the_pressure_of_a_stiff_case():
 def test_failure_names_the_particle_in_set_up_numbering():
     # a block with one fast particle flies apart until one leaves the domain; sorted every chunk or never, the
     # report names the same particle (the set-up's numbering), step and field, and the last good fields agree
-    from warp_sph.simulation import CaseSpec
+    from warp_sph import CaseSpec
     from warp_sph_schemes.wcsph import WCSPHSetup, block
 
     def setup(p):
@@ -356,9 +356,9 @@ def test_eos_keeps_small_pressures_in_float32():
     # a few ulps down to rho'/rho0 = 1e-9, where B ((rho/rho0)^gamma - 1) on the full density has lost every digit
     import warp as wp
 
-    from warp_sph_schemes.wcsph.physics import density_funcs, physics_struct
+    from warp_sph_schemes.tank.physics import density_funcs, physics_struct
 
-    dev = warp_sph.config.resolve_device(None)
+    dev = warp_sph.base.config.resolve_device(None)
     pressure, deviation = density_funcs("float32")
     P = physics_struct("float32")
 
@@ -392,11 +392,11 @@ def test_the_eos_kernel_the_solvers_launch_is_the_tait_law_to_round_off(gamma):
     # float64 against numpy's expm1/log1p from rho'/rho0 = -0.5 to 1 and down to 1e-12 (no cancellation at small x)
     import warp as wp
 
-    from warp_sph_schemes.wcsph import elementwise
-    from warp_sph_schemes.wcsph.physics import physics_struct
+    from warp_sph_schemes.tank import elementwise
+    from warp_sph_schemes.tank.physics import physics_struct
 
-    dev = warp_sph.config.resolve_device(None)
-    from warp_sph_schemes.wcsph.physics import tait_func
+    dev = warp_sph.base.config.resolve_device(None)
+    from warp_sph_schemes.tank.physics import tait_func
 
     k = elementwise.eos_kernel("float64", gamma)
     assert tait_func("float64", gamma).key.endswith("tait_polynomial") == (gamma != 7.5)
@@ -538,14 +538,14 @@ def test_free_surface_shift_has_no_normal_part_over_the_surface_band():
     nf, dx, h = s.nf, 0.05, 1.3 * 0.05
     s.clock.clock.assign(np.array([0.0, 1e-3, 1e-3]))  # [t, dt, last dt]: the shift is 4 dt U h grad C
     s.grid.build(s.x)
-    s.surfk.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
+    s.surface_indicator.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
     surf = s.surf.numpy()[:nf]
     y = s.x.numpy()[:nf, 1]
     top = y.max()
     assert np.array_equal(surf == 1, y > top - 0.5 * dx)  # the surface row, and only it, is found
-    s.shiftk.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
+    s.shifting.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))
     d = s.shift_dx.numpy()[:nf, :2].copy()
-    raw = wcsph_passes.shifting_kernel("wendland_c2", 2, "float64", (False, False), False)
+    raw = shifting_kernel("wendland_c2", 2, "float64", (False, False), False)
     raw.launch(s.grid, s.x, s.h, s.shift_args, (0, nf))  # the same shift, no surface treatment
     d_raw = s.shift_dx.numpy()[:nf, :2]
     xs = s.x.numpy()[:nf, 0]

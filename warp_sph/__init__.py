@@ -1,23 +1,48 @@
-"""warp-sph: SPH gradient operators, schemes and operator-comparison studies on NVIDIA Warp."""
+"""warp-sph: SPH gradient operators, schemes and operator-comparison studies on NVIDIA Warp.
 
-from .errors import InputError, RestartWarning, RunInterrupted
-from .evaluate import Evaluator, GradientInfo, gradient
-from .kernels import SmoothingKernel, evaluate_kernel, get_kernel, kernel_names, register_kernel
-from .particles import Particles, graded_lattice, jittered_lattice, lattice, truncated_block
-from .registry import OperatorSpec, operator_info, operator_names, register_operator, unregister_operator
+This module is the user's face: particle sets, operators and their evaluation, Laplacians, smoothing kernels,
+schemes and cases, :func:`simulate`, studies, stability maps, verification, run files and differentiable runs.
+Plugin authors (operators, Laplacians, schemes, cases) import from :mod:`warp_sph.plugin`.
+"""
+
+from . import _legacy
 from ._version import __version__
-from .results import RunResult
-from .simulation import (CaseSpec, Param, SchemeSpec, build_solver, case_names, check_run, get_case, get_scheme,
-                         register_case, register_scheme, scheme_names, simulate, unregister_case, unregister_scheme)
-from .solver import Solver
-from .verify import verify
+from .base.errors import ConvergenceError, InputError, RestartWarning, RunInterrupted
+from .io import RunResult, read_checkpoint, read_result
+from .kernels import SmoothingKernel, evaluate_kernel, get_kernel, kernel_names, register_kernel
+from .ops.evaluate import Evaluator, GradientInfo, gradient
+from .ops.laplacian import laplacian
+from .ops.spec import (LaplacianSpec, OperatorSpec, laplacian_info, laplacian_names, operator_info, operator_names,
+                       register_laplacian, register_operator, unregister_operator)
+from .particles import Particles, graded_lattice, jittered_lattice, lattice, truncated_block
+from .run.adjoint_run import RunGradient, gradient_of_run
+from .run.params import Param
+from .run.simulate import build_solver, check_run, simulate
+from .run.solver import Solver
+from .run.specs import (CaseSpec, SchemeSpec, case_names, get_case, get_scheme, register_case, register_scheme,
+                        scheme_names, unregister_case, unregister_scheme)
+from .tools.stability import read_stability_map, stability
+from .tools.study import StudyResult, study
+from .tools.verify import verify
+
+_legacy.install()
 
 __all__ = [
-    "Evaluator", "GradientInfo", "InputError", "OperatorSpec", "Particles",
-    "SmoothingKernel", "evaluate_kernel", "get_kernel", "gradient", "graded_lattice", "jittered_lattice",
-    "kernel_names", "lattice", "operator_info", "operator_names", "register_kernel", "register_operator",
-    "truncated_block", "unregister_operator", "verify", "__version__", "CaseSpec", "RunResult", "SchemeSpec",
-    "case_names", "get_case", "get_scheme", "register_case", "register_scheme", "scheme_names", "simulate",
-    "Solver", "build_solver", "unregister_case", "unregister_scheme", "Param", "check_run", "RestartWarning",
-    "RunInterrupted",
+    "__version__",
+    # particle sets
+    "Particles", "lattice", "jittered_lattice", "graded_lattice", "truncated_block",
+    # operators, Laplacians, kernels
+    "OperatorSpec", "operator_names", "operator_info", "register_operator", "unregister_operator",
+    "Evaluator", "GradientInfo", "gradient",
+    "LaplacianSpec", "laplacian_names", "laplacian_info", "register_laplacian", "laplacian",
+    "SmoothingKernel", "kernel_names", "get_kernel", "register_kernel", "evaluate_kernel",
+    # schemes, cases and runs
+    "SchemeSpec", "CaseSpec", "Param", "Solver", "scheme_names", "case_names", "get_scheme", "get_case",
+    "register_scheme", "register_case", "unregister_scheme", "unregister_case",
+    "simulate", "build_solver", "check_run", "RunResult", "read_result", "read_checkpoint",
+    "gradient_of_run", "RunGradient",
+    # studies, stability maps, verification
+    "study", "StudyResult", "stability", "read_stability_map", "verify",
+    # errors
+    "InputError", "RestartWarning", "RunInterrupted", "ConvergenceError",
 ]

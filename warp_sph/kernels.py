@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .config import init, numpy_dtype, resolve_device, warp_dtype
-from .errors import InputError
-from .registry import Registry
+from .base.config import init, numpy_dtype, resolve_device, warp_dtype
+from .base.errors import InputError
+from .base.registry import Registry
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from .base.errors import InputError
 
 
 def _as_float_array(name: str, value, shape_hint: str) -> np.ndarray:

@@ -26,8 +26,7 @@ Modules: :mod:`.fluxes` (numerical fluxes and forms), :mod:`.passes` (the kernel
 hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.registry import operator_names
-from warp_sph.simulation import Param, SchemeSpec
+from warp_sph.plugin import Param, SchemeSpec, operator_names
 
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
 from .setup import ShallowWaterSetup, as_bathymetry, particle_line
@@ -52,8 +51,8 @@ SCHEME = SchemeSpec(
         "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL, SSP-RK2)", int, choices=(1, 2)),
         "limiter": Param("auto", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
                          ", or auto: superbee where the initial state has dry particles (a wet/dry front: its thin "
-                         "tip lags behind with the smoother limiters, Ritter front at dx 0.0125 5 % behind with "
-                         "minmod, 3.2 % with mc, 1.4 % with superbee), mc elsewhere in the hydrostatic form, minmod "
+                         "tip lags behind with the smoother limiters, docs/validation.md §1.3), mc elsewhere in the "
+                         "hydrostatic form, minmod "
                          "with wb_x (mc leaves bump_transcritical unsteady and the jittered Stoker's order below 0.5; "
                          "docs/validation.md §1)", str, choices=("auto",) + tuple(LIMITERS)),
         "reconstruct": Param("auto", "what MUSCL reconstructs beside the surface H (order 2): discharge (H, q), "

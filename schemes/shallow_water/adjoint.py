@@ -30,10 +30,7 @@ import functools
 import numpy as np
 import warp as wp
 
-from warp_sph import factory
-from warp_sph.errors import InputError
-from warp_sph.registry import operator_info
-from warp_sph.types import warp_types
+from warp_sph.plugin import InputError, gradient_args, gradient_kernel, operator_info, warp_types
 
 from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL, flux_ad_args, flux_kernel, pack_kernels
 
@@ -171,7 +168,7 @@ class ShallowWaterAdjoint:
         self.variable = s.variable
         self.k_pack_Hq = k_pack_Hu if s.variable == "velocity" else k_pack_Hq
         rec = operator_info(s.operators["reconstruction"])
-        self.reck = factory.gradient_kernel(rec.name, s.kname, 1, (s.setup.periodic,), s.dtype, 2, True,
+        self.reck = gradient_kernel(rec.name, s.kname, 1, (s.setup.periodic,), s.dtype, 2, True,
                                             differentiable=True) if s.order == 2 else None
         self.stages = ((0.0, 1.0),) if s.order == 1 else ((0.0, 1.0), (0.5, 0.5))  # (a, b) of each blend
         self.cfl, self.dt_max, self.t_end = s.cfl, float(p["dt_max"]), float(p["t_end"])
@@ -247,7 +244,7 @@ class ShallowWaterAdjoint:
             Hq = wp.zeros((n, 2), dtype=self.T, device=dev, requires_grad=True)
             pack = [depth, discharge, self.Z] + ([self.h_dry] if self.variable == "velocity" else [])
             wp.launch(self.k_pack_Hq, dim=n, inputs=pack + [Hq], device=dev)
-            r = factory.gradient_args(s.dtype)()
+            r = gradient_args(s.dtype)()
             r.w, r.grad_h, r.B, r.q, r.f = s.w, s.no_vec, s.B, s.no_vec, Hq
             r.out = wp.zeros((n, 2), dtype=self.vec, device=dev, requires_grad=True)
             self.reck.launch(s.grid, s.x, s.h, r)

@@ -11,8 +11,8 @@ bump_shock          q = 0.18, h_out = 0.33: h_l1, shock_position (reference 11.6
 
 import numpy as np
 
-from warp_sph.errors import InputError
-from warp_sph.simulation import CaseSpec, Param
+from warp_sph.plugin import CaseSpec, InputError, Param
+
 from .setup import ShallowWaterSetup, particle_line
 
 G = 9.81

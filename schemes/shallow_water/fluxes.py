@@ -18,7 +18,7 @@ import functools
 
 import warp as wp
 
-from warp_sph.types import warp_types
+from warp_sph.plugin import warp_types
 
 
 @functools.cache

@@ -10,11 +10,9 @@ import functools
 
 import warp as wp
 
-from warp_sph import factory, timestep
-from warp_sph.gather import gather_kernel, pair_geometry
-from warp_sph.registry import operator_info
-from warp_sph.timestep import Failure
-from warp_sph.types import warp_types
+from warp_sph.plugin import (Failure, context_func, correction_columns, failure_recorder, gather_kernel, inputs_for,
+                             mirror_matrix, odd_image, operator_info, pair_geometry, particle_inputs_struct,
+                             set_correction_columns, warp_types)
 
 from .fluxes import form_func, pair_states_func, state_funcs
 
@@ -85,8 +83,8 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         raise ValueError("the differentiable pair-flux pass is written for fixed particles (lagrangian=False)")
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
-    inputs = factory.inputs_for(spec, dtype)
-    context = factory.context_func(operator, kernel, 1, dtype)
+    inputs = inputs_for(spec, dtype)
+    context = context_func(operator, kernel, 1, dtype)
     flux_pair = spec.flux_pair
     minmod, velocity, particle_state = state_funcs(dtype, lagrangian)
     muscl = order == 2
@@ -113,7 +111,7 @@ def flux_kernel(operator: str, kernel: str, dtype: str, periodic: bool, form: st
         X: T
         u: T
         v0: T
-        inputs: factory.particle_inputs_struct(dtype)
+        inputs: particle_inputs_struct(dtype)
         sH: T  # MUSCL slopes of H and q (or u), as scalars (a vec member of the accumulator has no adjoint here)
         sq: T
         am: T
@@ -199,10 +197,10 @@ def ghost_mirror_kernel(dtype: str):
         if with_B != 0:
             B[nf + g] = B[m]
         if with_q != 0:
-            q[nf + g] = factory.odd_image(q[m])
+            q[nf + g] = odd_image(q[m])
         if with_q == 2:
             n = q.shape[0] // 4
-            factory.set_correction_columns(q, n, nf + g, factory.mirror_matrix(factory.correction_columns(q, n, m)))
+            set_correction_columns(q, n, nf + g, mirror_matrix(correction_columns(q, n, m)))
 
     return ghost_mirror
 
@@ -233,7 +231,7 @@ def pack_kernels(dtype: str, differentiable: bool):
 def elementwise_kernels(dtype: str):
     """(derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope, pack_Hu)."""
     T, vec, mat = warp_types(dtype)
-    record_failure = timestep.failure_recorder(dtype)
+    record_failure = failure_recorder(dtype)
     F_DEPTH, F_DISCHARGE = int(Failure.NONFINITE_DEPTH), int(Failure.NONFINITE_DISCHARGE)
     F_NEGATIVE, F_WEIGHT = int(Failure.NEGATIVE_DEPTH), int(Failure.NONPOSITIVE_WEIGHT)
 

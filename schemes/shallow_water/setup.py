@@ -3,7 +3,7 @@ the particle-line generator cases build them with."""
 
 import numpy as np
 
-from warp_sph.errors import InputError
+from warp_sph.plugin import InputError
 
 from .passes import BOUNDARIES
 

@@ -11,23 +11,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import InputError, check_choice, check_support
-from warp_sph.factory import correction_args, correction_kernel, gradient_args, gradient_kernel
-from warp_sph.gather import pair_counts
-from warp_sph.integrators import StateVar, StateVector
-from warp_sph.kernels import get_kernel
-from warp_sph.neighbours import NeighbourGrid
-from warp_sph.registry import operator_info
-from warp_sph.rowsum import RowSumSolver
-from warp_sph.solver import Solver
-from warp_sph.timestep import DeviceClock, FailureRecord
-from warp_sph.types import warp_types
+from warp_sph.plugin import (DeviceClock, FailureRecord, InputError, NeighbourGrid, Pipeline, RowSumSolver, Solver,
+                             StateVar, StateVector, check_choice, check_support, correction_args, correction_kernel,
+                             get_kernel, gradient_args, gradient_kernel, init, numpy_dtype, operator_info, pair_counts,
+                             require_flux_pair, resolve_device, resolve_dtype, warp_types)
 
 from . import passes
 from .adjoint import ShallowWaterAdjoint
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
-
 
 #: the default tolerance of the row-sum solve (max_i |rho_i| h_i), parameter row_sum_tol = 0
 ROW_SUM_TOL = {"float64": 1e-12, "float32": 1e-5}
@@ -47,14 +38,8 @@ FIRST_MOMENT = {
 
 def check_operators(ops: dict, params: dict) -> None:
     check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
-    spec = operator_info(ops["flux"])
-    if spec.flux_pair is None:
-        hint = f"; use its adjoint {spec.adjoint!r}" if spec.adjoint and operator_info(spec.adjoint).flux_pair \
-            else "; use 'conservative', 'renormalised_conservative' or 'lacome'"
-        raise InputError(
-            f"operator {spec.name!r} cannot serve as the flux operator of the shallow-water scheme: it is not "
-            f"conservative and declares no antisymmetric pair gradient dW_ij, so the pair fluxes would not "
-            f"cancel and mass would not be conserved{hint}")
+    require_flux_pair(ops["flux"], "shallow-water", "mass",
+                      "'conservative', 'renormalised_conservative' or 'lacome'")
     rec = operator_info(ops["reconstruction"])
     if rec.needs_grad_h:
         raise InputError(f"reconstruction operator {rec.name!r} needs grad h; use 'renormalised' or 'classic'")
@@ -103,12 +88,11 @@ class ShallowWaterSolver(Solver):
         self._work_arrays()
         self._integration()
         self._args()
-        self.load([self.fluxk, self.derive, self.ghosts, self.ghost_slopes, self.ghost_geometry, self.health,
-                   self.reck, self.corr, self.ghk, self.corr_op, self.ghost_mirror, *self.clock.kernels,
-                   *self.state_vector.kernels(), *(self.rowsum.kernels if self.rowsum is not None else []),
-                   self.pack_Hq if order == 2 else None, self.pack_slope if order == 2 else None])
+        self._pipelines()
+        self.load([*self.geometry_steps.kernels(), *self.rhs.kernels(), *self.step_end.kernels(), self.derive,
+                   self.ghost_mirror, *self.clock.kernels, *self.state_vector.kernels()])
         self.geometry()
-        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.corr is not None else 0
+        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.correction is not None else 0
         self.out_fields = [f.strip() for f in str(params["output_fields"]).split(",") if f.strip()]
 
     def _particles(self) -> None:
@@ -171,31 +155,32 @@ class ShallowWaterSolver(Solver):
             # meets a dry bed (the thin tip of a wet/dry front), mc elsewhere in the hydrostatic form, minmod in wb_x
             self.limiter = "minmod" if self.form == "wb_x" else "superbee" if self.dry_at_start else "mc"
         self.pack_Hq = pack_Hu if self.variable == "velocity" else pack_Hq
-        self.fluxk = passes.flux_kernel(spec.name, kname, dtype, self.setup.periodic, self.form,
+        self.pair_fluxes = passes.flux_kernel(spec.name, kname, dtype, self.setup.periodic, self.form,
                                         params["flux_function"], order, self.lagrangian, self.limiter,
                                         self.variable)
         periodic = (self.setup.periodic,)
         rec = operator_info(self.operators["reconstruction"])
-        self.reck = gradient_kernel(rec.name, kname, 1, periodic, dtype, 2) if order == 2 else None
+        self.muscl_gradients = gradient_kernel(rec.name, kname, 1, periodic, dtype, 2) if order == 2 else None
         ghop = operator_info(params["grad_h_operator"])
         # the correction matrix of the mean-h gradient (reconstruction, grad h estimate, mean-h flux operators) and,
         # for an own-h flux operator that reads one, that of its own (Lacome) pair gradient with grad h
         own_B = spec.needs_correction and spec.pair_gradient == "own_h"
         needs_corr = (spec.needs_correction and not own_B) or (order == 2 and rec.needs_correction) or \
             (spec.needs_grad_h and ghop.needs_correction)
-        self.corr = correction_kernel(kname, 1, periodic, dtype, "mean_h", False) if needs_corr else None
-        self.ghk = gradient_kernel(ghop.name, kname, 1, periodic, dtype, 1) if spec.needs_grad_h else None
-        self.corr_op = correction_kernel(kname, 1, periodic, dtype, "own_h", spec.needs_grad_h) if own_B else None
+        self.correction = correction_kernel(kname, 1, periodic, dtype, "mean_h", False) if needs_corr else None
+        self.grad_h_pass = gradient_kernel(ghop.name, kname, 1, periodic, dtype, 1) if spec.needs_grad_h else None
+        self.correction_own_h = correction_kernel(kname, 1, periodic, dtype, "own_h", spec.needs_grad_h) \
+            if own_B else None
         self.ghost_mirror = passes.ghost_mirror_kernel(dtype)
 
     def _work_arrays(self) -> None:
         n, device, T, vec, mat, order = self.n, self.device, self.T, self.vec, self.mat, self.order
         zeros = lambda dt=T: wp.zeros(n, dtype=dt, device=device)  # noqa: E731
-        self.B = wp.zeros(n if self.corr is not None else 1, dtype=mat, device=device)
-        self.B_op = wp.zeros(n, dtype=mat, device=device) if self.corr_op is not None else self.B
+        self.B = wp.zeros(n if self.correction is not None else 1, dtype=mat, device=device)
+        self.B_op = wp.zeros(n, dtype=mat, device=device) if self.correction_own_h is not None else self.B
         self.flag = wp.zeros(n, dtype=wp.int32, device=device)
-        self.grad_h = wp.zeros(n if self.ghk is not None else 1, dtype=vec, device=device)
-        self.grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if self.ghk is not None else None
+        self.grad_h = wp.zeros(n if self.grad_h_pass is not None else 1, dtype=vec, device=device)
+        self.grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if self.grad_h_pass is not None else None
         self.slope2 = wp.zeros((n, 2), dtype=vec, device=device) if order == 2 else None
         self.slope = wp.zeros(n if order == 2 else 1, dtype=vec, device=device)
         self.Hq = wp.zeros((n, 2), dtype=T, device=device) if order == 2 else None
@@ -239,54 +224,76 @@ class ShallowWaterSolver(Solver):
         a.q = self.rowsum.q if self.rowsum is not None else self.no_vec
         a.slope, a.g, a.h_dry = self.slope, T(self.g), T(self.h_dry)
         a.d_wh, a.d_wq, a.d_w, a.radius, a.transport = self.d_wh, self.d_wq, self.d_w, self.radius, self.transport
-        c = self.corr_args = correction_args(self.dtype)()
+        c = self.correction_args = correction_args(self.dtype)()
         c.w, c.grad_h, c.det_min, c.cond_max, c.B, c.flag = self.w, self.no_vec, T(1e-6), T(1e3), self.B, self.flag
-        if self.corr_op is not None:
-            c = self.corr_op_args = correction_args(self.dtype)()
+        if self.correction_own_h is not None:
+            c = self.correction_own_h_args = correction_args(self.dtype)()
             c.w, c.grad_h, c.det_min, c.cond_max, c.B, c.flag = self.w, self.grad_h, T(1e-6), T(1e3), self.B_op, \
                 self.flag
-        if self.ghk is not None:
-            g = self.gh_args = gradient_args(self.dtype)()
+        if self.grad_h_pass is not None:
+            g = self.grad_h_args = gradient_args(self.dtype)()
             g.w, g.grad_h, g.B, g.q, g.f, g.out = self.w, self.no_vec, self.B, self.no_vec, \
                 self.h.reshape((self.n, 1)), self.grad_h2
-        if self.reck is not None:
-            r = self.rec_args = gradient_args(self.dtype)()
+        if self.muscl_gradients is not None:
+            r = self.muscl_args = gradient_args(self.dtype)()
             r.w, r.grad_h, r.B, r.q, r.f, r.out = self.w, self.no_vec, self.B, self.no_vec, self.Hq, self.slope2
+
+    # ------------------------------------------------------------------------------------ the pipelines
+
+    def _pipelines(self) -> None:
+        """The geometry of the current positions (``geometry_steps``: ghosts, neighbours, correction matrices, grad h,
+        the row-sum correction; once on fixed particles, after every update on moving ones), the right-hand side
+        (``rhs``: MUSCL gradients, the pair fluxes) and the end of a step (``step_end``: the health check)."""
+        n, nf, ng, T = self.n, self.nf, self.ng, self.T
+        ghosts = [nf, self.mother, self.kind, self.mirror, self.value, self.x, self.Z, self.depth, self.discharge,
+                  self.w, T(self.g)]
+        g = self.geometry_steps = Pipeline(self.grid, self.x, self.h, self.device)
+        g.launch("ghosts", self.ghosts, ng, ghosts, when=ng > 0, listed=False)
+        g.build_grid()
+        g.gather("correction matrix", self.correction, self.correction_args, None)
+        if self.grad_h_pass is not None:
+            grad_h, grad_h2 = self.grad_h, self.grad_h2.reshape((n,))
+            g.gather("grad h", self.grad_h_pass, self.grad_h_args, None)
+            g.call("grad h", lambda: wp.copy(grad_h, grad_h2))
+        g.launch("ghost geometry", self.ghost_geometry, ng,
+                 [nf, self.mother, self.grad_h, self.B, int(self.grad_h_pass is not None),
+                  int(self.correction is not None)],
+                 when=ng > 0 and (self.correction is not None or self.grad_h_pass is not None), listed=False)
+        if self.correction_own_h is not None:
+            g.gather("correction matrix (own h)", self.correction_own_h, self.correction_own_h_args, None)
+            g.call("correction matrix (own h)", lambda: self._mirror(with_q=False), listed=False)
+        g.call("row-sum correction", self._row_sum, self.rowsum.kernels if self.rowsum else (),
+               when=self.rowsum is not None)
+        r = self.rhs = Pipeline(self.grid, self.x, self.h, self.device)
+        # moving particles refreshed their ghosts in geometry() after the last update
+        r.launch("ghosts", self.ghosts, ng, ghosts, when=ng > 0 and not self.lagrangian, listed=False)
+        if self.order == 2:
+            pack = [self.depth, self.discharge, self.Z] + ([T(self.h_dry)] if self.variable == "velocity" else [])
+            r.launch("MUSCL gradients", self.pack_Hq, n, pack + [self.Hq])
+            r.gather("MUSCL gradients", self.muscl_gradients, self.muscl_args, None)
+            r.launch("MUSCL gradients", self.pack_slope, n, [self.slope2, self.slope])
+            r.launch("MUSCL gradients", self.ghost_slopes, ng, [nf, self.mother, self.kind, self.slope], when=ng > 0)
+        r.gather("pair fluxes", self.pair_fluxes, self.flux_args, (0, nf))
+        e = self.step_end = Pipeline(self.grid, self.x, self.h, self.device)
+        e.launch("health", self.health, nf, [T(float(self.params["fail_depth_below"])), self.depth, self.discharge,
+                                             self.w, self.clock.clock, self.clock.counter, *self.failures.arrays],
+                 listed=False)
+        if self.rowsum is not None and self.lagrangian:
+            rs, clock, failures = self.rowsum, self.clock, self.failures
+            e.call("row-sum check", lambda: rs.check(clock, failures, nf), listed=False)
 
     # ----------------------------------------------------------------------------- the right-hand side
 
-    def _refresh_ghosts(self) -> None:
-        if self.ng:
-            wp.launch(self.ghosts, dim=self.ng, inputs=[self.nf, self.mother, self.kind, self.mirror, self.value,
-                                                        self.x, self.Z, self.depth, self.discharge, self.w,
-                                                        self.T(self.g)], device=self.device)
-
     def geometry(self) -> None:
-        """Neighbours, correction matrices and grad h for the current positions."""
-        n, d = self.n, self.device
-        self._refresh_ghosts()
-        self.grid.build(self.x)
-        if self.corr is not None:
-            self.corr.launch(self.grid, self.x, self.h, self.corr_args)
-        if self.ghk is not None:
-            self.ghk.launch(self.grid, self.x, self.h, self.gh_args)
-            wp.copy(self.grad_h, self.grad_h2.reshape((n,)))
-        if self.ng and (self.corr is not None or self.ghk is not None):
-            wp.launch(self.ghost_geometry, dim=self.ng, inputs=[self.nf, self.mother, self.grad_h, self.B,
-                                                                int(self.ghk is not None), int(self.corr is not None)],
-                      device=d)
-        if self.corr_op is not None:
-            self.corr_op.launch(self.grid, self.x, self.h, self.corr_op_args)
-            self._mirror(with_q=False)
-        if self.rowsum is not None:
-            self._row_sum()
+        """Neighbours, correction matrices, grad h and the row-sum correction for the current positions."""
+        self.geometry_steps.run()
 
     def _mirror(self, with_q: bool) -> None:
         if self.ng:
             q = self.rowsum.q if self.rowsum is not None else self.no_vec
             with_q = (2 if self.spec.needs_moments else 1) if with_q else 0
             wp.launch(self.ghost_mirror, dim=self.ng, inputs=[self.nf, self.mother, self.B_op, q,
-                                                              int(self.corr_op is not None), with_q],
+                                                              int(self.correction_own_h is not None), with_q],
                       device=self.device)
 
     def _row_sum(self) -> None:
@@ -304,18 +311,7 @@ class ShallowWaterSolver(Solver):
         self.row_sum_report = rep
 
     def rates(self) -> None:
-        n, d = self.n, self.device
-        if not self.lagrangian:  # moving particles refreshed their ghosts in geometry() after the last update
-            self._refresh_ghosts()
-        if self.order == 2:
-            pack = [self.depth, self.discharge, self.Z] + ([self.T(self.h_dry)] if self.variable == "velocity" else [])
-            wp.launch(self.pack_Hq, dim=n, inputs=pack + [self.Hq], device=d)
-            self.reck.launch(self.grid, self.x, self.h, self.rec_args)
-            wp.launch(self.pack_slope, dim=n, inputs=[self.slope2, self.slope], device=d)
-            if self.ng:
-                wp.launch(self.ghost_slopes, dim=self.ng, inputs=[self.nf, self.mother, self.kind, self.slope],
-                          device=d)
-        self.fluxk.launch(self.grid, self.x, self.h, self.flux_args, (0, self.nf))
+        self.rhs.run()
 
     def choose_dt(self) -> None:
         self.clock.choose(self.radius)
@@ -327,14 +323,10 @@ class ShallowWaterSolver(Solver):
             self.geometry()
 
     def end_of_step(self) -> None:
-        floor = self.T(float(self.params.get("fail_depth_below", 0.0)))
-        wp.launch(self.health, dim=self.nf, inputs=[floor, self.depth, self.discharge, self.w, self.clock.clock,
-                                                    self.clock.counter, *self.failures.arrays], device=self.device)
-        if self.rowsum is not None and self.lagrangian:
-            self.rowsum.check(self.clock, self.failures, self.nf)
+        self.step_end.run()
 
     def after_restore(self, t: float) -> None:
-        if self.lagrangian or self.corr is not None or self.ghk is not None or self.rowsum is not None:
+        if self.lagrangian or self.correction is not None or self.grad_h_pass is not None or self.rowsum is not None:
             self.geometry()
 
     def adjoint_model(self) -> ShallowWaterAdjoint:
@@ -377,8 +369,9 @@ class ShallowWaterSolver(Solver):
     def summary(self, res) -> dict:
         pairs = int(pair_counts(self.grid, self.x, self.h).numpy()[: self.nf].astype(np.int64).sum()) \
             if res.status == "ok" else -1
-        terms = [t for t, on in (("correction matrix", self.corr is not None or self.corr_op is not None),
-                                 ("grad h", self.ghk is not None), ("row-sum correction", self.rowsum is not None),
+        corrected = self.correction is not None or self.correction_own_h is not None
+        terms = [t for t, on in (("correction matrix", corrected), ("grad h", self.grad_h_pass is not None),
+                                 ("row-sum correction", self.rowsum is not None),
                                  ("first-moment correction", self.spec.needs_moments),
                                  ("MUSCL reconstruction", self.order == 2), ("moving particles", self.lagrangian))
                  if on]
@@ -387,7 +380,8 @@ class ShallowWaterSolver(Solver):
                 "muscl": f"{self.limiter} limiter on (H, {'u' if self.variable == 'velocity' else 'q'})"
                 if self.order == 2 else "none (order 1)",
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})", "terms": terms,
-                "ghost_particles": self.ng, "correction_fallbacks": self.fallbacks, "cfl": self.cfl,
+                "passes": self.geometry_steps.names() + self.rhs.names(), "ghost_particles": self.ng,
+                "correction_fallbacks": self.fallbacks, "cfl": self.cfl,
                 "flux_first_moment": FIRST_MOMENT["moments" if self.spec.needs_moments else
                                                   bool(self.spec.needs_correction)]}
 

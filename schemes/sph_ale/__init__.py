@@ -52,7 +52,7 @@ Modules: :mod:`.riemann` (the 1-D solvers, numpy edge :func:`~.riemann.star_stat
 flux loop), :mod:`.solver` (the run state and right-hand side).
 """
 
-from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
+from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec, build_solver as _build_solver, simulate as _simulate
 
 from .passes import DISSIPATIONS, LIMITERS, WALL_MIRRORS
 from .riemann import SOLVERS, star_state
@@ -91,6 +91,7 @@ SCHEME = SchemeSpec(
         "reorder_every": Param(100, "steps between physical sorts of the particle arrays by grid cell (0: never)",
                                int, low=0),
         "neighbour_skin": NEIGHBOUR_SKIN,
+        "cell_divisions": CELL_DIVISIONS,
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,
                                     lt=1.0),
         "fail_density_above": Param(2.0, "a fluid density above this multiple of rho0 fails the run", float,
@@ -110,17 +111,13 @@ SCHEME = SchemeSpec(
 
 def simulate(case: str, operators=None, **params):
     """Run a case (the wcsph cases included) with the sph_ale scheme: ``warp_sph.simulate(case, scheme="sph_ale")``."""
-    import warp_sph
-
-    return warp_sph.simulate(case, scheme=SCHEME.name, operators=operators, **params)
+    return _simulate(case, scheme=SCHEME.name, operators=operators, **params)
 
 
 def build_solver(case: str, operators=None, **params) -> SPHALESolver:
     """The solver of a case with the sph_ale scheme, set up (one right-hand side evaluated), not run:
     ``warp_sph.build_solver(case, scheme="sph_ale")``."""
-    import warp_sph
-
-    return warp_sph.build_solver(case, scheme=SCHEME.name, operators=operators, **params)
+    return _build_solver(case, scheme=SCHEME.name, operators=operators, **params)
 
 
 __all__ = ["SCHEME", "SPHALESolver", "build_solver", "simulate", "star_state"]

@@ -19,14 +19,11 @@ import functools
 
 import warp as wp
 
-from warp_sph import factory, laplacian
-from warp_sph.errors import check_choice
-from warp_sph.gather import gather_kernel, pair_geometry
-from warp_sph.registry import operator_info
-from warp_sph.types import warp_types
+from warp_sph.plugin import (check_choice, context_func, gather_kernel, inputs_for, laplacian_info, moment_type,
+                             operator_info, pair_geometry, particle_inputs_struct, tensor_moment, warp_types,
+                             weight_func)
 
-from warp_sph_schemes.wcsph.physics import density_funcs, pair_terms, physics_struct
-
+from ..tank.physics import density_funcs, pair_terms, physics_struct
 from .riemann import solver_func, tait_funcs
 
 #: the Zhang, Hu & Adams (2017) limiter constant eta of dissipation="limited"
@@ -101,7 +98,7 @@ WALL_MIRRORS = {
 @functools.cache
 def flux_args(dtype: str, tensor: bool = False):
     T, vec, mat = warp_types(dtype)
-    M = laplacian.tensor_moment(dtype) if tensor else T
+    M = tensor_moment(dtype) if tensor else T
 
     @wp.struct
     class FluxArgs:
@@ -144,8 +141,8 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
     across_normal = wall_mirror == "normal"
     T, vec, mat = warp_types(dtype)
     spec = operator_info(operator)
-    inputs = factory.inputs_for(spec, dtype)
-    context = factory.context_func(operator, kernel, dim, dtype)
+    inputs = inputs_for(spec, dtype)
+    context = context_func(operator, kernel, dim, dtype)
     flux_pair = spec.flux_pair
     solve = solver_func(riemann, dtype)
     limit = limiter_funcs(dtype)[limiter]
@@ -157,11 +154,11 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
     laminar = "laminar_viscosity" in terms
     walls = "walls" in terms
     no_slip = "no_slip" in terms
-    visc_weight = laplacian.weight_func(visc_op, kernel, dim, dtype)
-    normalised = laminar and laplacian.laplacian_info(visc_op).normalised
+    visc_weight = weight_func(visc_op, kernel, dim, dtype)
+    normalised = laminar and laplacian_info(visc_op).normalised
     muscl = order == 2
     half, two = T(0.5), T(2.0)
-    Args = flux_args(dtype, laplacian.laplacian_info(visc_op).tensor)
+    Args = flux_args(dtype, laplacian_info(visc_op).tensor)
 
     @wp.struct
     class Acc:
@@ -171,12 +168,12 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
         d: T
         p: T
         c: T
-        inputs: factory.particle_inputs_struct(dtype)
+        inputs: particle_inputs_struct(dtype)
         gp: vec  # MUSCL gradients of p and of u's components
         gu0: vec
         gu1: vec
         gu2: vec
-        n: laplacian.moment_type(visc_op, dtype)
+        n: moment_type(visc_op, dtype)
         mass: T
         mom: vec
         vol: T

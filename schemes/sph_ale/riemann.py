@@ -30,11 +30,9 @@ import functools
 import numpy as np
 import warp as wp
 
-from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import InputError, check_choice
-from warp_sph.types import warp_types
+from warp_sph.plugin import InputError, check_choice, init, numpy_dtype, resolve_device, resolve_dtype, warp_types
 
-from warp_sph_schemes.wcsph.physics import density_funcs, log1p_func, physics_struct
+from ..tank.physics import density_funcs, log1p_func, physics_struct
 
 #: fixed Newton steps of the exact solver (from the acoustic guess)
 NEWTON_ITERATIONS = 5

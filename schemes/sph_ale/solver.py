@@ -13,28 +13,20 @@ import math
 import numpy as np
 import warp as wp
 
-from warp_sph.config import init, numpy_dtype, resolve_device, resolve_dtype
-from warp_sph.errors import InputError, check_choice, check_support
-from warp_sph.factory import correction_kernel, gradient_args, gradient_kernel
-from warp_sph.integrators import StateVar, StateVector
-from warp_sph.kernels import get_kernel
-from warp_sph.laplacian import laplacian_info, moment_args, moment_array, moment_kernel
-from warp_sph.neighbours import CellOrder
-from warp_sph.registry import operator_info
-from warp_sph.rowsum import RowSumSolver
-from warp_sph.timestep import DeviceClock, FailureRecord
-from warp_sph.types import warp_types
+from warp_sph.plugin import (CellOrder, DeviceClock, FailureRecord, InputError, Pipeline, RowSumSolver, StateVar,
+                             StateVector, check_choice, check_support, correction_kernel, get_kernel, gradient_args,
+                             gradient_kernel, init, laplacian_info, moment_args, moment_array, moment_kernel,
+                             numpy_dtype, operator_info, require_flux_pair, resolve_device, resolve_dtype, warp_types)
 
-from warp_sph_schemes.wcsph import elementwise as wcsph_elementwise
-from warp_sph_schemes.wcsph import passes as wcsph_passes
-from warp_sph_schemes.wcsph.setup import WCSPHSetup
-from warp_sph_schemes.wcsph.solver import ROW_SUM_START_TOL, TankSolver
-
+from ..tank.elementwise import diagnostics_kernel, elementwise_kernels, eos_kernel
+from ..tank.physics import AUX_GRADIENT
+from ..tank.setup import WCSPHSetup
+from ..tank.shifting import shifting_args, shifting_kernel, surface_indicator_kernel
+from ..tank.solver import ROW_SUM_START_TOL, TankSolver
+from ..tank.walls import wall_args, wall_kernel
 from . import passes
 from .riemann import SOLVERS
 
-#: the gradient that supplies grad h where the flux operator needs it
-AUX_GRADIENT = "renormalised"
 #: the case terms the scheme does not use, with the reason (recorded in the run summary)
 NOT_USED = {"artificial_viscosity": "replaced by the Riemann solver's dissipation",
             "diffusion_molteni": "replaced by the Riemann solver's mass-flux dissipation",
@@ -46,14 +38,8 @@ def check_operators(ops: dict, params: dict) -> None:
     """The flux operator must declare an antisymmetric pair gradient (its flux_pair), as in the shallow-water
     scheme; the reconstruction gradient must not need grad h; the viscosity Laplacian must be symmetric."""
     check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
-    spec = operator_info(ops["flux"])
-    if spec.flux_pair is None:
-        hint = f"; use its adjoint {spec.adjoint!r}" if spec.adjoint and operator_info(spec.adjoint).flux_pair \
-            else "; use 'conservative', 'renormalised_conservative', 'lacome' or 'lacome_consistent'"
-        raise InputError(
-            f"operator {spec.name!r} cannot serve as the flux operator of the sph_ale scheme: it is not "
-            f"conservative and declares no antisymmetric pair gradient A_ij, so the pair fluxes would not cancel "
-            f"and mass and momentum would not be conserved{hint}")
+    require_flux_pair(ops["flux"], "sph_ale", "mass and momentum",
+                      "'conservative', 'renormalised_conservative', 'lacome' or 'lacome_consistent'")
     rec = operator_info(ops["reconstruction"])
     if rec.needs_grad_h or rec.needs_row_sum:
         raise InputError(f"reconstruction operator {rec.name!r} needs grad h or a row-sum correction; use "
@@ -89,17 +75,16 @@ class SPHALESolver(TankSolver):
         self._physics()
         self._passes()
         self._work_arrays()
-        self._restrict_wall_rows(self.corr, self.ghk, self.corr_op, self.rowsum)  # (these run over every row)
+        # (these run over every row)
+        self._restrict_wall_rows(self.correction, self.grad_h_pass, self.correction_own_h, self.rowsum)
         self._integration()
         self._args()
-        self.load([*self._probes(), self.fluxk, self.eos, self.health, self.diag_k, self.wallk, self.corr,
-                   self.corr_op, self.ghk,
-                   self.reck, self.momk, self.surfk, self.shiftk, self.derive, self.pack, self.copy_vec,
-                   *self.clock.kernels, *self.state_vector.kernels(),
-                   *(self.rowsum.kernels if self.rowsum is not None else [])])
+        self._pipelines()
+        self.load([*self._probes(), *self.rhs.kernels(), *self.step_end.kernels(), self.diagnostics, self.derive,
+                   *self.clock.kernels, *self.state_vector.kernels()])
         self.set_gravity(0.0)
         self.rates()
-        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.corr is not None else 0
+        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.correction is not None else 0
 
     # ------------------------------------------------------------------------------------------- set-up
 
@@ -147,34 +132,35 @@ class SPHALESolver(TankSolver):
         if mirror == "normal" and why:
             raise InputError(f"wall_mirror=normal reflects the velocity across the walls' normals at free-slip walls, "
                              f"but this case {why}; use wall_mirror=pair")
-        self.fluxk = passes.flux_kernel(spec.name, kname, dim, dtype, periodic, terms, params["riemann"], self.order,
-                                        params["limiter"], params["dissipation"], visc.name, self.setup.shifting,
-                                        mirror)
+        self.riemann_fluxes = passes.flux_kernel(spec.name, kname, dim, dtype, periodic, terms, params["riemann"],
+                                                 self.order, params["limiter"], params["dissipation"], visc.name,
+                                                 self.setup.shifting, mirror)
         # delta+ shifting as a transport velocity (quasi-Lagrangian ALE): the wcsph shifting pass with the time scale
         # tau = 0.25 h / c0 in place of dt, du = dx_shift / tau (its 0.2 dx cap per tau: |du| <= 0.8 dx c0 / h)
-        self.shiftk = wcsph_passes.shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
+        self.shifting = shifting_kernel(kname, dim, dtype, periodic, self.setup.free_surface) \
             if self.setup.shifting else None
-        self.surfk = wcsph_passes.surface_indicator_kernel(kname, dim, dtype, periodic) \
+        self.surface_indicator = surface_indicator_kernel(kname, dim, dtype, periodic) \
             if self.setup.shifting and self.setup.free_surface else None  # the band without the shift's normal part
-        self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
+        self.laplacian_moments = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
             if visc.normalised and "laminar_viscosity" in terms else None
-        (_, _, self.copy_vec, _, self.health) = wcsph_elementwise.elementwise_kernels(dtype, dim, periodic)
-        self.eos = wcsph_elementwise.eos_kernel(dtype, self.setup.gamma)
-        self.derive, self.pack = passes.elementwise_kernels(dtype)
-        self.wallk = wcsph_passes.wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if self.nw else None
+        (_, _, self.copy_vec, _, self.health) = elementwise_kernels(dtype, dim, periodic)
+        self.eos = eos_kernel(dtype, self.setup.gamma)
+        self.derive, self.pack_muscl = passes.elementwise_kernels(dtype)
+        self.wall_state = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms) if self.nw else None
         rec = operator_info(self.operators["reconstruction"])
-        self.reck = gradient_kernel(rec.name, kname, dim, periodic, dtype, 4, ordered=True) if self.order == 2 \
-            else None
+        self.muscl_gradients = gradient_kernel(rec.name, kname, dim, periodic, dtype, 4, ordered=True) \
+            if self.order == 2 else None
         own_B = spec.needs_correction and spec.pair_gradient == "own_h"
         mean_B = (spec.needs_correction and not own_B) or (self.order == 2 and rec.needs_correction) \
             or spec.needs_grad_h
         surface = float(params["surface_lambda"]) > 0.0
-        self.corr = correction_kernel(kname, dim, periodic, dtype, ordered=True, surface=surface) if mean_B else None
-        self.corr_op = correction_kernel(kname, dim, periodic, dtype, "own_h", True, ordered=True, surface=surface) \
-            if own_B else None
-        self.ghk = gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, 1, ordered=True) \
+        self.correction = correction_kernel(kname, dim, periodic, dtype, ordered=True, surface=surface) \
+            if mean_B else None
+        self.correction_own_h = correction_kernel(kname, dim, periodic, dtype, "own_h", True, ordered=True,
+                                                  surface=surface) if own_B else None
+        self.grad_h_pass = gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, 1, ordered=True) \
             if spec.needs_grad_h else None
-        self.diag_k = wcsph_elementwise.diagnostics_kernel(dtype)
+        self.diagnostics = diagnostics_kernel(dtype)
 
     def _work_arrays(self) -> None:
         n, device, T, vec, mat = self.n, self.device, self.T, self.vec, self.mat
@@ -183,21 +169,22 @@ class SPHALESolver(TankSolver):
         self.dw = wp.zeros(n, dtype=T, device=device)
         self.transport = wp.zeros(n, dtype=vec, device=device)
         self.bound = wp.zeros(n, dtype=T, device=device)
-        self.B = wp.zeros(n if self.corr is not None else 1, dtype=mat, device=device)
-        self.B_op = wp.zeros(n, dtype=mat, device=device) if self.corr_op is not None else self.B
+        self.B = wp.zeros(n if self.correction is not None else 1, dtype=mat, device=device)
+        self.B_op = wp.zeros(n, dtype=mat, device=device) if self.correction_own_h is not None else self.B
         self.flag = wp.zeros(n, dtype=wp.int32, device=device)
-        self.grad_h = wp.zeros(n if self.ghk is not None else 1, dtype=vec, device=device)
-        self.grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if self.ghk is not None else None
-        self.recf = wp.zeros((n, 4), dtype=T, device=device) if self.reck is not None else None
-        self.slope = wp.zeros((n if self.reck is not None else 1, 4), dtype=vec, device=device)
+        self.grad_h = wp.zeros(n if self.grad_h_pass is not None else 1, dtype=vec, device=device)
+        self.grad_h2 = wp.zeros((n, 1), dtype=vec, device=device) if self.grad_h_pass is not None else None
+        self.muscl_fields = wp.zeros((n, 4), dtype=T, device=device) if self.muscl_gradients is not None else None
+        self.slope = wp.zeros((n if self.muscl_gradients is not None else 1, 4), dtype=vec, device=device)
         self.no_vec = wp.zeros(1, dtype=vec, device=device)
-        self.shift = wp.zeros(n if self.shiftk is not None else 1, dtype=vec, device=device)
-        self.surf = wp.zeros(n if self.surfk is not None else 1, dtype=wp.int32, device=device)  # walls stay 0
+        self.shift = wp.zeros(n if self.shifting is not None else 1, dtype=vec, device=device)
+        # walls stay 0
+        self.surf = wp.zeros(n if self.surface_indicator is not None else 1, dtype=wp.int32, device=device)
         self.tau = 0.25 * self.hval / self.setup.c0
         self.tau_clock = wp.array(np.array([0.0, self.tau, self.tau, 0.0]).astype(numpy_dtype(self.dtype)), dtype=T,
                                   device=device)
-        self.lap_n = moment_array(self.operators["viscosity"], n if self.momk is not None else 1, self.dtype,
-                                  device)
+        self.lap_n = moment_array(self.operators["viscosity"], n if self.laplacian_moments is not None else 1,
+                                  self.dtype, device)
         self._diagnostic_arrays()
         self.rowsum = None
         if self.spec.needs_row_sum:
@@ -242,48 +229,62 @@ class SPHALESolver(TankSolver):
         a.q = self.rowsum.q if self.rowsum is not None else self.no_vec
         a.dm, a.dP, a.dw, a.transport, a.dt_bound = self.dm, self.dP, self.dw, self.transport, self.bound
         a.shift, a.inv_tau = self.shift, T(1.0 / self.tau)
-        if self.shiftk is not None:
-            s = self.shift_args = wcsph_passes.shifting_args(self.dtype)()
+        if self.shifting is not None:
+            s = self.shift_args = shifting_args(self.dtype)()
             s.clock, s.U, s.dx, s.rho0 = self.tau_clock, T(self.setup.U_ref), T(self.dx), T(self.setup.rho0)
             s.m, s.rho, s.h, s.surf, s.out = self.m, self.rho, self.h, self.surf, self.shift
-        if self.momk is not None:
-            mo = self.mom_args = moment_args(self.dtype, tensor)()
+        if self.laplacian_moments is not None:
+            mo = self.laplacian_moment_args = moment_args(self.dtype, tensor)()
             mo.w, mo.n = self.w, self.lap_n
-        wa = self.wall_args = wcsph_passes.wall_args(self.dtype)()
+        wa = self.wall_args = wall_args(self.dtype)()
         wa.nf, wa.phys, wa.v, wa.rho, wa.p, wa.wall_v = self.nf, self.phys, self.v, self.rho, self.p, self.wall_v
         self._correction_args(self.w)
-        if self.reck is not None:
-            r = self.rec_args = gradient_args(self.dtype)()
-            r.w, r.grad_h, r.B, r.q, r.f, r.out = self.w, self.no_vec, self.B, self.no_vec, self.recf, self.slope
+        if self.muscl_gradients is not None:
+            r = self.muscl_args = gradient_args(self.dtype)()
+            r.w, r.grad_h, r.B, r.q, r.f, r.out = self.w, self.no_vec, self.B, self.no_vec, self.muscl_fields, \
+                self.slope
+
+    # ------------------------------------------------------------------------------------ the pipelines
+
+    def _pipelines(self) -> None:
+        """The right-hand side (``rhs``: neighbours, EOS, walls, corrections, MUSCL gradients, the shifting transport
+        velocity, the Riemann pair fluxes) and the end of a step (``step_end``: the health check), declared once."""
+        nf, n, T = self.nf, self.n, self.T
+        p = self.rhs = Pipeline(self.grid, self.x, self.h, self.device)
+        p.build_grid()
+        p.launch("eos", self.eos, nf, [self.phys, self.rho, self.p])
+        p.gather("walls", self.wall_state, self.wall_args, (nf, n))
+        p.gather("laplacian moment", self.laplacian_moments, getattr(self, "laplacian_moment_args", None), (0, nf))
+        p.gather("correction matrix", self.correction, self.correction_args, (0, n))
+        if self.grad_h_pass is not None:
+            p.gather("grad h", self.grad_h_pass, self.grad_h_args, (0, n))
+            p.launch("grad h", self.copy_vec, n, [self.grad_h2.reshape((n,)), self.grad_h])
+        p.gather("correction matrix (own h)", self.correction_own_h, getattr(self, "correction_own_h_args", None),
+                 (0, n))
+        if self.rowsum is not None:
+            rs, iterations = self.rowsum, int(self.params["row_sum_iterations"])
+            p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations, ROW_SUM_START_TOL),
+                   rs.kernels)
+        if self.muscl_gradients is not None:
+            p.launch("MUSCL gradients", self.pack_muscl, n, [nf, self.p, self.v, self.wall_v, self.muscl_fields])
+            p.gather("MUSCL gradients", self.muscl_gradients, self.muscl_args, (0, nf))
+        shift_args = getattr(self, "shift_args", None)
+        p.gather("surface indicator", self.surface_indicator, shift_args, (0, nf))
+        p.gather("shifting (transport velocity)", self.shifting, shift_args, (0, nf))
+        p.gather("riemann fluxes", self.riemann_fluxes, self.flux_args, (0, nf))
+        e = self.step_end = Pipeline(self.grid, self.x, self.h, self.device)
+        lo, hi = (float(self.params[k]) - 1.0 for k in ("fail_density_below", "fail_density_above"))
+        e.launch("health", self.health, nf, [T(self.setup.rho0), T(lo), T(hi), self.dom_lo, self.dom_hi, self.x,
+                                             self.v, self.rho, self.clock.clock, self.clock.counter,
+                                             *self.failures.arrays], listed=False)
+        if self.rowsum is not None:
+            rs, clock, failures = self.rowsum, self.clock, self.failures
+            e.call("row-sum check", lambda: rs.check(clock, failures, nf), listed=False)
 
     # ----------------------------------------------------------------------------- the right-hand side
 
     def rates(self) -> None:
-        d, nf, n = self.device, self.nf, self.n
-        grid, x, h = self.grid, self.x, self.h
-        grid.build(x)
-        wp.launch(self.eos, dim=nf, inputs=[self.phys, self.rho, self.p], device=d)
-        if self.wallk is not None:
-            self.wallk.launch(grid, x, h, self.wall_args, (nf, n))
-        if self.momk is not None:
-            self.momk.launch(grid, x, h, self.mom_args, (0, nf))
-        if self.corr is not None:
-            self.corr.launch(grid, x, h, self.corr_args, (0, n))
-        if self.ghk is not None:
-            self.ghk.launch(grid, x, h, self.gh_args, (0, n))
-            wp.launch(self.copy_vec, dim=n, inputs=[self.grad_h2.reshape((n,)), self.grad_h], device=d)
-        if self.corr_op is not None:
-            self.corr_op.launch(grid, x, h, self.corr_op_args, (0, n))
-        if self.rowsum is not None:
-            self.rowsum.step(self.grad_h, self.B_op, int(self.params["row_sum_iterations"]), ROW_SUM_START_TOL)
-        if self.reck is not None:
-            wp.launch(self.pack, dim=n, inputs=[nf, self.p, self.v, self.wall_v, self.recf], device=d)
-            self.reck.launch(grid, x, h, self.rec_args, (0, nf))
-        if self.surfk is not None:
-            self.surfk.launch(grid, x, h, self.shift_args, (0, nf))
-        if self.shiftk is not None:
-            self.shiftk.launch(grid, x, h, self.shift_args, (0, nf))
-        self.fluxk.launch(grid, x, h, self.flux_args, (0, nf))
+        self.rhs.run()
 
     def choose_dt(self) -> None:
         self.clock.choose(self.bound)
@@ -293,13 +294,7 @@ class SPHALESolver(TankSolver):
                   device=self.device)
 
     def end_of_step(self) -> None:
-        f = self.failures
-        lo, hi = (float(self.params[k]) - 1.0 for k in ("fail_density_below", "fail_density_above"))
-        wp.launch(self.health, dim=self.nf, inputs=[self.T(self.setup.rho0), self.T(lo), self.T(hi), self.dom_lo,
-                                                    self.dom_hi, self.x, self.v, self.rho, self.clock.clock,
-                                                    self.clock.counter, *f.arrays], device=self.device)
-        if self.rowsum is not None:
-            self.rowsum.check(self.clock, f, self.nf)
+        self.step_end.run()
 
     # ------------------------------------------------------------------------------------------ hooks
 
@@ -325,13 +320,7 @@ class SPHALESolver(TankSolver):
         return out
 
     def passes(self) -> list:
-        return ["eos"] + (["walls"] if self.wallk else []) + (["laplacian moment"] if self.momk else []) \
-            + (["correction matrix"] if self.corr else []) + (["grad h"] if self.ghk else []) \
-            + (["correction matrix (own h)"] if self.corr_op else []) \
-            + (["row-sum correction"] if self.rowsum else []) + (["MUSCL gradients"] if self.reck else []) \
-            + (["surface indicator"] if self.surfk else []) \
-            + (["shifting (transport velocity)"] if self.shiftk else []) \
-            + ["riemann fluxes"]
+        return self.rhs.names() + self.step_end.names()
 
     def summary(self, res) -> dict:
         pairs = self.fluid_pairs(res)

@@ -23,12 +23,12 @@ Modules: :mod:`.physics` (constants, EOS, pair terms, the term table), :mod:`.pa
 :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.simulation import NEIGHBOUR_SKIN, Param, SchemeSpec
+from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec
 
-from .passes import NO_SLIP_EXTRAPOLATIONS
-from .setup import WCSPHSetup, block, walls_around
-from .solver import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_PAIRS, WCSPHSolver, build, \
-    check_operators
+from ..tank.setup import WCSPHSetup, block, walls_around
+from ..tank.walls import NO_SLIP_EXTRAPOLATIONS
+from .rules import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_PAIRS, check_operators
+from .solver import WCSPHSolver, build
 
 SCHEME = SchemeSpec(
     name="wcsph",
@@ -51,6 +51,7 @@ SCHEME = SchemeSpec(
         "reorder_every": Param(100, "steps between physical sorts of the particle arrays by grid cell (rounded to "
                                     "whole diag_every chunks; 0: never)", int, low=0),
         "neighbour_skin": NEIGHBOUR_SKIN,
+        "cell_divisions": CELL_DIVISIONS,
         "allow_pairing": Param(False, "run an operator pairing the scheme would refuse (recorded in the result)",
                                bool),
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,

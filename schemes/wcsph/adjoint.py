@@ -1,6 +1,6 @@
 # NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
 """The differentiable run of the weakly-compressible scheme: backward-enabled variants of its passes and the step
-model that :func:`warp_sph.adjoint_run.gradient_of_run` drives (docs/differentiable.md, "Differentiable runs").
+model that :func:`warp_sph.gradient_of_run` drives (docs/differentiable.md, "Differentiable runs").
 
 The particles move, so the geometry is on the tape at every evaluation: positions, smoothing lengths and volumes
 reach every pass, and the correction matrices (and grad h, the density gradient, the Laplacian's moments) are
@@ -17,7 +17,7 @@ What is built (separate memoised variants; the forward kernels keep ``enable_bac
   arithmetic (``step_from``, ``blend``, ``accumulate``) into new arrays, with the periodic wrap written as one vector
   expression (Warp's adjoint of an in-place component store doubles it).
 
-The integrator objects of :mod:`warp_sph.integrators` drive the step unchanged: :class:`_Stepper` offers them the
+The integrator objects of :mod:`warp_sph.integrators` drive the step unchanged: :class:`Stepper` offers them the
 solver protocol (``rates``, ``choose_dt``, ``after_update``, ``state_vector``) over arrays that are rebound, never
 overwritten, so that a window of steps recorded on one tape keeps every intermediate state it needs.
 
@@ -31,215 +31,22 @@ not built for the tape), a free surface, summation density, variable h, the row-
 solve per evaluation: its implicit adjoint exists for one evaluation, not yet per step) and a gravity ramp.
 """
 
-import functools
-
 import numpy as np
 import warp as wp
 
-from warp_sph import factory
-from warp_sph.errors import InputError
-from warp_sph.laplacian import laplacian_info, moment_args, moment_kernel
-from warp_sph.neighbours import NeighbourGrid
-from warp_sph.registry import operator_info
-from warp_sph.types import warp_types
+from warp_sph.plugin import (InputError, NeighbourGrid, correction_ad_args, correction_kernel, gradient_args,
+                             gradient_kernel, laplacian_info, moment_args, moment_kernel, operator_info, warp_types)
 
-from . import passes
-from .physics import physics_struct, tait_func
-from .solver import AUX_GRADIENT
+from ..tank.physics import AUX_GRADIENT
+from ..tank.shifting import shifting_args, shifting_kernel
+from .adjoint_kernels import elementwise_ad_kernels, state_ad_kernels
+from .adjoint_stepper import NoTape, State, Stepper
+from .passes import interaction_args, interaction_kernel
 
 #: par = [nu, alpha, c0, delta, tait_B]: the scalar parameters a run is differentiated with respect to (B = rho0
 #: c0^2 / gamma as the forward solver forms it on the host, so that the variant's numbers equal the forward's;
 #: dL/dc0 collects dL/dB 2 B / c0)
 PAR_NU, PAR_ALPHA, PAR_C0, PAR_DELTA, PAR_B = range(5)
-
-
-@functools.cache
-def wrap_ad_func(dtype: str, periodic: tuple):
-    """The periodic wrap of :func:`warp_sph.integrators.wrap_func` (the same numbers) as one vector expression."""
-    T, vec, _ = warp_types(dtype)
-    per = tuple(periodic) + (False,) * (3 - len(periodic))
-
-    @wp.func
-    def axis(x: T, lo: T, L: T):
-        return lo + wp.mod(wp.mod(x - lo, L) + L, L)
-
-    @wp.func
-    def wrap_ad(xn: vec, lo: vec, L: vec):
-        x0 = xn[0]
-        x1 = xn[1]
-        x2 = xn[2]
-        if wp.static(per[0]):
-            x0 = axis(x0, lo[0], L[0])
-        if wp.static(per[1]):
-            x1 = axis(x1, lo[1], L[1])
-        if wp.static(per[2]):
-            x2 = axis(x2, lo[2], L[2])
-        return vec(x0, x1, x2)
-
-    return wrap_ad
-
-
-@functools.cache
-def state_ad_kernels(dtype: str, kind: str, periodic: tuple = ()):
-    """(step_from, blend, accumulate) of :func:`warp_sph.integrators.state_kernels` into a new array, dt a host
-    value: out = wrap(base + c dt rate), out = a U0 + b (U + dt rate), out = acc + c dt rate."""
-    T, vec, _ = warp_types(dtype)
-    E = T if kind == "scalar" else vec
-    wraps = kind == "vec" and any(periodic)
-    wrap = wrap_ad_func(dtype, tuple(periodic)) if wraps else None
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def step_from(dt: T, c: T, base: wp.array(dtype=E), rate: wp.array(dtype=E), lo: vec, L: vec,
-                  out: wp.array(dtype=E)):
-        i = wp.tid()
-        val = base[i] + (c * dt) * rate[i]
-        if wp.static(wraps):
-            val = wrap(val, lo, L)
-        out[i] = val
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def blend(dt: T, a: T, b: T, U0: wp.array(dtype=E), U: wp.array(dtype=E), rate: wp.array(dtype=E),
-              out: wp.array(dtype=E)):
-        i = wp.tid()
-        out[i] = a * U0[i] + b * (U[i] + dt * rate[i])
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def accumulate(dt: T, c: T, rate: wp.array(dtype=E), acc: wp.array(dtype=E), out: wp.array(dtype=E)):
-        i = wp.tid()
-        out[i] = acc[i] + (c * dt) * rate[i]
-
-    return step_from, blend, accumulate
-
-
-@functools.cache
-def elementwise_ad_kernels(dtype: str, periodic: tuple, gamma: float):
-    """(eos, volume, shift): p = B tait(rho') + p_bg with B = par[4] (the forward EOS, physics.tait_func), V = m /
-    (rho0 + rho'), x' = wrap(x + d) into new arrays."""
-    T, vec, _ = warp_types(dtype)
-    P = physics_struct(dtype)
-    tait = tait_func(dtype, gamma)
-    wrap = wrap_ad_func(dtype, tuple(periodic))
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def eos(phys: P, par: wp.array(dtype=T), rho: wp.array(dtype=T), p: wp.array(dtype=T)):
-        i = wp.tid()
-        p[i] = par[4] * tait(phys, rho[i]) + phys.p_bg
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def volume(m: wp.array(dtype=T), rho: wp.array(dtype=T), rho0: T, out: wp.array(dtype=T)):
-        i = wp.tid()
-        out[i] = m[i] / (rho0 + rho[i])
-
-    @wp.kernel(enable_backward=True, module="unique")
-    def shift(x: wp.array(dtype=vec), d: wp.array(dtype=vec), lo: vec, L: vec, out: wp.array(dtype=vec)):
-        i = wp.tid()
-        out[i] = wrap(x[i] + d[i], lo, L)
-
-    return eos, volume, shift
-
-
-class State:
-    """The state after a step: positions, velocities and density deviations of the fluid particles, and the rates
-    of the last evaluation (position Verlet's half step reads them)."""
-
-    def __init__(self, x, v, rho, dv, drho, bound=None):
-        self.x, self.v, self.rho, self.dv, self.drho = x, v, rho, dv, drho
-        self.bound = bound  # the last evaluation's dt bound (not differentiated: the next verlet dt)
-
-    @property
-    def arrays(self) -> tuple:
-        return self.x, self.v, self.rho, self.dv, self.drho
-
-
-class _NoTape:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
-class _Stepper:
-    """The solver protocol an integrator object drives (warp_sph.integrators), over rebound arrays: every update
-    writes a new array (recorded on the tape when one is given), nothing is overwritten."""
-
-    def __init__(self, model, st: State, dt, tape):
-        self.m, self.tape = model, tape
-        self.dt_given = dt
-        self.dt = None
-        self.cur = {"x": st.x, "v": st.v, "rho": st.rho}
-        self.rate = {"v": st.dv, "rho": st.drho}
-        self.bound = st.bound
-        self.saved = None
-        self.sum = None
-        self.state_vector = self
-
-    def ctx(self):
-        return self.tape if self.tape is not None else _NoTape()
-
-    def _rate_of(self, name):
-        return self.cur["v"] if name == "x" else self.rate[name]
-
-    def _new(self, name):
-        m = self.m
-        return wp.zeros(m.nf, dtype=m.T if name == "rho" else m.vec, device=m.device, requires_grad=True)
-
-    def _kernels(self, name):
-        return self.m.k_pos if name == "x" else self.m.k_vec if name == "v" else self.m.k_scal
-
-    # ------------------------------------------------------------------ the solver's side
-
-    def rates(self):
-        d = self.m.rates(self.cur["x"], self.cur["v"], self.cur["rho"], self.tape)
-        self.rate = {"v": d[0], "rho": d[1]}
-        self.bound = d[2]
-
-    def choose_dt(self):
-        self.dt = self.dt_given if self.dt_given is not None else self.m.choose_dt(self.bound)
-
-    def after_update(self):
-        pass
-
-    # -------------------------------------------------------------- the state vector's side
-
-    def save(self, groups=("positions", "fields")):
-        self.saved = dict(self.cur)  # (rebinding: every group costs nothing)
-
-    def step_from(self, positions=("saved", 0.0), fields=("saved", 0.0)):
-        m, T = self.m, self.m.T
-        for name in ("x", "v", "rho"):
-            base, c = positions if name == "x" else fields
-            src = self.saved[name] if base == "saved" else self.cur[name]
-            out = self._new(name)
-            with self.ctx():
-                wp.launch(self._kernels(name)[0], dim=m.nf, inputs=[T(self.dt), T(c), src, self._rate_of(name), m.lo,
-                                                                    m.L, out], device=m.device)
-            self.cur[name] = out
-
-    def blend(self, a: float, b: float):
-        m, T = self.m, self.m.T
-        for name in ("x", "v", "rho"):
-            U0 = self.saved[name] if self.saved is not None else self.cur[name]
-            out = self._new(name)
-            with self.ctx():
-                wp.launch(self._kernels(name)[1], dim=m.nf, inputs=[T(self.dt), T(a), T(b), U0, self.cur[name],
-                                                                    self._rate_of(name), out], device=m.device)
-            self.cur[name] = out
-
-    def begin_sum(self):
-        self.sum = dict(self.saved)
-
-    def accumulate(self, c: float):
-        m, T = self.m, self.m.T
-        for name in ("x", "v", "rho"):
-            out = self._new(name)
-            with self.ctx():
-                wp.launch(self._kernels(name)[2], dim=m.nf, inputs=[T(self.dt), T(c), self._rate_of(name),
-                                                                    self.sum[name], out], device=m.device)
-            self.sum[name] = out
-
-    def end_sum(self):
-        self.cur = dict(self.sum)
 
 
 class WCSPHAdjoint:
@@ -273,21 +80,21 @@ class WCSPHAdjoint:
         kname, dim, dtype, periodic, terms = s.kname, s.dim, s.dtype, s.periodic, s.terms
         sd, sp = operator_info(s.operators["divergence"]), operator_info(s.operators["pressure_gradient"])
         visc = laplacian_info(s.operators["viscosity"])
-        self.inter = passes.interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name,
+        self.inter = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name,
                                                differentiable=True)
         self.momk = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True, differentiable=True) \
-            if s.momk is not None else None
+            if s.laplacian_moments is not None else None
         surface = float(s.params["surface_lambda"]) > 0.0
-        self.corr = factory.correction_kernel(kname, dim, periodic, dtype, "mean_h", False, True, surface, True) \
-            if s.corr is not None else None
-        self.corr_op = factory.correction_kernel(kname, dim, periodic, dtype, "own_h", True, True, surface, True) \
-            if s.corr_op is not None else None
-        aux = lambda: factory.gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, 1,  # noqa: E731
+        self.corr = correction_kernel(kname, dim, periodic, dtype, "mean_h", False, True, surface, True) \
+            if s.correction is not None else None
+        self.corr_op = correction_kernel(kname, dim, periodic, dtype, "own_h", True, True, surface, True) \
+            if s.correction_own_h is not None else None
+        aux = lambda: gradient_kernel(AUX_GRADIENT, kname, dim, periodic, dtype, 1,  # noqa: E731
                                               differentiable=True, ordered=True)
-        self.ghk = aux() if s.ghk is not None else None
-        self.grho = aux() if s.grho is not None else None
-        self.shiftk = passes.shifting_kernel(kname, dim, dtype, periodic, False, differentiable=True) \
-            if s.shiftk is not None else None
+        self.ghk = aux() if s.grad_h_pass is not None else None
+        self.grho = aux() if s.grad_rho_pass is not None else None
+        self.shiftk = shifting_kernel(kname, dim, dtype, periodic, False, differentiable=True) \
+            if s.shifting is not None else None
         self.k_eos, self.k_volume, self.k_shift = elementwise_ad_kernels(dtype, periodic, s.setup.gamma)
         self.k_pos = state_ad_kernels(dtype, "vec", periodic)
         self.k_vec = state_ad_kernels(dtype, "vec")
@@ -319,7 +126,7 @@ class WCSPHAdjoint:
                        f"lacome or a renormalised pair)")
         if "gravity" in terms and s.setup.gravity_ramp > 0:
             why.append("a gravity ramp")
-        if getattr(s, "shift_corr", None) is not None:
+        if getattr(s, "shift_correction", None) is not None:
             why.append("the Taylor correction of shifted fields (shifting_correction=taylor: its gradient pass is not "
                        "built for the tape; use shifting_correction=none)")
         if why:
@@ -440,7 +247,7 @@ class WCSPHAdjoint:
 
     def _correction(self, kernel, grid, x, h, vol, grad_h, rows):
         s, T = self.s, self.T
-        a = factory.correction_ad_args(s.dtype)()
+        a = correction_ad_args(s.dtype)()
         a.w, a.grad_h = vol, grad_h
         a.det_min, a.cond_max, a.lam_min = T(1e-6), T(1e3), T(float(s.params["surface_lambda"]))
         a.B = self._zeros(self.n, self.mat)
@@ -452,7 +259,7 @@ class WCSPHAdjoint:
 
     def _aux_gradient(self, kernel, grid, x, h, vol, B, f, rows):
         """grad f (the AUX_GRADIENT operator) of a scalar field f into an (n,) vec array (a view of (n, 1))."""
-        g = factory.gradient_args(self.s.dtype)()
+        g = gradient_args(self.s.dtype)()
         g.w, g.grad_h, g.B, g.q, g.f = vol, self.s.no_vec, B, self.s.no_vec, f.reshape((self.n, 1))
         g.out = self._zeros(self.n, self.vec, (self.n, 1))
         kernel.launch(grid, x, h, g, (0, rows))
@@ -465,7 +272,7 @@ class WCSPHAdjoint:
         h, par = self.inp["h"], self.inp["par"]
         grid = self._grid(tape, first)
         grid.build(x)  # outside the tape: the pairs are fixed
-        ctx = tape if tape is not None else _NoTape()
+        ctx = tape if tape is not None else NoTape()
         with ctx:
             p = self._zeros(n)
             wp.launch(self.k_eos, dim=nf, inputs=[self.phys, par, rho, p], device=dev)
@@ -486,7 +293,7 @@ class WCSPHAdjoint:
             B_op = self._correction(self.corr_op, grid, x, h, vol, grad_h, n) if self.corr_op is not None else B
             grad_rho = self._aux_gradient(self.grho, grid, x, h, vol, B, rho, nf) if self.grho is not None \
                 else s.grad_rho
-            a = passes.interaction_args(s.dtype)()
+            a = interaction_args(s.dtype)()
             a.nf, a.phys, a.v, a.rho, a.m, a.p, a.h = nf, self.phys, v, rho, self.m, p, h
             a.grad_h, a.B, a.wall_v, a.wall_n, a.grad_rho = grad_h, B_op, s.wall_v, s.wall_n, grad_rho
             a.q, a.lap_n, a.par = s.no_vec, lap_n, par
@@ -508,13 +315,13 @@ class WCSPHAdjoint:
         """One step from `st` recorded on `tape` (None: not recorded) into new arrays: (state, dt). dt None
         chooses it as the solver does (from the last evaluation's bound for position Verlet)."""
         s = self.s
-        run = _Stepper(self, st, dt, tape)
+        run = Stepper(self, st, dt, tape)
         s.integrator.step(run)
         x = run.cur["x"]
         if self.shiftk is not None:  # delta+ shifting after the step (WCSPHSolver.end_of_step)
             grid = self._grid(tape, False)
             grid.build(x)
-            sh = passes.shifting_args(s.dtype)()
+            sh = shifting_args(s.dtype)()
             sh.clock = wp.array([0.0, run.dt, run.dt], dtype=self.T, device=self.device)
             sh.U, sh.dx, sh.rho0 = s.shift_args.U, s.shift_args.dx, s.shift_args.rho0
             sh.m, sh.rho, sh.h = self.m, run.cur["rho"], self.inp["h"]

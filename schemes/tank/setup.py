@@ -1,0 +1,94 @@
+"""What a case hands the weakly-compressible scheme: fluid and wall particles, physics terms and constants, and
+the lattice helpers cases build them with."""
+
+import numpy as np
+
+from warp_sph.plugin import check_choice
+
+
+class WCSPHSetup:
+    """What a case hands the scheme: fluid and wall particles, physics terms and constants."""
+
+    def __init__(self, dim, fluid_x, fluid_v, rho0, dx, wall_x=None, wall_v=None, box=None, periodic=None,
+                 gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
+                 no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
+                 free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False, wall_n=None,
+                 probes=None):
+        self.dim = int(dim)
+        self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
+        self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
+        self.wall_x = (np.zeros((0, self.dim)) if wall_x is None else
+                       np.asarray(wall_x, dtype=np.float64).reshape(-1, self.dim))
+        self.wall_v = np.zeros_like(self.wall_x) if wall_v is None else np.asarray(wall_v, dtype=np.float64)
+        # the walls' unit normals into the fluid (None: the case gives none; see wall_normals)
+        self.wall_n = None if wall_n is None else np.asarray(wall_n, dtype=np.float64).reshape(-1, self.dim)
+        self.rho0, self.dx = float(rho0), float(dx)
+        self.fluid_rho = (np.full(len(self.fluid_x), self.rho0) if fluid_rho is None else
+                          np.asarray(fluid_rho, dtype=np.float64))
+        self.box = None if box is None else np.asarray(box, dtype=np.float64)
+        self.periodic = tuple(periodic) if periodic is not None else (False,) * self.dim
+        self.gravity = None if gravity is None else np.asarray(gravity, dtype=np.float64)
+        self.nu, self.alpha, self.c0, self.gamma, self.p_bg = float(nu), float(alpha), float(c0), float(gamma), \
+            float(p_bg)
+        check_choice("diffusion", diffusion, ("none", "molteni", "antuono"))
+        self.diffusion, self.delta, self.no_slip, self.wall_clamp = diffusion, float(delta), bool(no_slip), \
+            bool(wall_clamp)
+        self.gravity_ramp = float(gravity_ramp)
+        self.reference = reference or {}
+        self.shifting, self.free_surface, self.U_ref = bool(shifting), bool(free_surface), float(U_ref)
+        check_choice("density", density, ("continuity", "summation"))
+        self.density = density
+        self.fluid_m = None if fluid_m is None else np.asarray(fluid_m, dtype=np.float64)
+        self.variable_h = bool(variable_h)
+        # pressure gauges: name -> point; every diagnostics row gets pressure_<name> (the Shepard average of the
+        # fluid pressures in reach, elementwise.probe_kernel)
+        self.probes = {str(k): np.asarray(v, dtype=np.float64).reshape(self.dim) for k, v in (probes or {}).items()}
+
+    def terms(self) -> tuple:
+        t = []
+        if self.gravity is not None and np.any(self.gravity != 0):
+            t.append("gravity")
+        if self.nu > 0:
+            t.append("laminar_viscosity")
+        if self.alpha > 0:
+            t.append("artificial_viscosity")
+        if self.diffusion != "none":
+            t.append(f"diffusion_{self.diffusion}")
+        if len(self.wall_x):
+            t.append("walls")
+            if self.no_slip and self.nu > 0:
+                t.append("no_slip")
+        if self.shifting:
+            t.append("shifting_free_surface" if self.free_surface else "shifting")
+        if self.density == "summation":
+            t.append("summation_density")
+        if self.variable_h:
+            t.append("variable_h")
+        return tuple(t)
+
+
+def block(lo, hi, dx, dim):
+    """Cell-centred lattice points filling the box [lo, hi] (per-axis)."""
+    axes = [np.arange(lo[a] + 0.5 * dx, hi[a] - 1e-9 * dx, dx) for a in range(dim)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in mesh], axis=1)
+
+
+def wall_normals(walls, lo, hi):
+    """Unit normals of wall particles outside the box [lo, hi]: towards the box's nearest point (perpendicular to a
+    face beside it, diagonal in a corner block)."""
+    walls = np.asarray(walls, dtype=np.float64)
+    d = np.clip(walls, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)) - walls
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def walls_around(lo, hi, dx, layers, dim, sides):
+    """Wall particles in `layers` rows outside the faces of [lo, hi] named in sides (e.g. 'left','right','bottom',
+    'top'), corners included."""
+    glo = [lo[a] - (layers * dx if (a == 0 and "left" in sides) or (a == 1 and "bottom" in sides) else 0.0)
+           for a in range(dim)]
+    ghi = [hi[a] + (layers * dx if (a == 0 and "right" in sides) or (a == 1 and "top" in sides) else 0.0)
+           for a in range(dim)]
+    pts = block(glo, ghi, dx, dim)
+    inside = np.all((pts > np.asarray(lo)[:dim]) & (pts < np.asarray(hi)[:dim]), axis=1)
+    return pts[~inside]

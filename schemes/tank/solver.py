@@ -1,0 +1,269 @@
+"""What the particle schemes of a tank with Adami walls share: :class:`TankSolver` (wcsph, and sph_ale, which runs
+the wcsph cases): the particle layout, the domain bounds and neighbour grid, the constants struct, the correction
+arguments, the gravity ramp, the cell-order sorting on absolute chunk numbers, the diagnostics row and the
+pressure probes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from warp_sph.plugin import (NeighbourGrid, Solver, blocks, correction_args, get_kernel, gradient_args, numpy_dtype,
+                             pair_counts)
+
+from .elementwise import column_histogram_kernel, probe_args, probe_kernel
+from .physics import physics_struct
+
+#: the row-sum correction of operators that read it (lacome_consistent) is solved to ROW_SUM_START_TOL at set-up;
+#: then every right-hand side runs `row_sum_iterations` CG iterations warm-started from the last q, and a row
+#: residual max |rho_i| h_i above `row_sum_tol` fails the run. Rows whose Shepard sum is below `row_sum_surface`
+#: (a free surface) are left free, walls keep q = 0
+ROW_SUM_START_TOL = 1e-10
+
+
+#: the wall strip of the dam break's water depth at the left wall, as a fraction of the initial fluid's width: at a
+#: free-slip wall the surface leaves the wall level (dh/dx = 0 there by symmetry), so the strip's mean depth is
+#: the depth at the wall to O(strip^2), and it sees several columns of particles, not the one that touches the wall
+WALL_STRIP = 0.1
+
+
+class TankSolver(Solver):
+    """What the particle schemes of a tank with Adami walls share (wcsph, and sph_ale, which runs its cases): the
+    gravity ramp, the cell-order sorting on absolute chunk numbers, the failing particle's set-up number and the
+    diagnostics row. A subclass names the argument structs that carry the constants (``phys_holders``) and may add
+    to the row (``extra_record``)."""
+
+    #: attribute names of the argument structs holding ``phys`` (updated when gravity ramps)
+    phys_holders = ("wall_args",)
+
+    # ------------------------------------------------------------------------------------------- set-up
+
+    def _layout(self):
+        """Counts, spacing and smoothing length of the fluid-then-walls set; returns (kernel, positions, velocities,
+        pad) with positions and velocities as (n, dim) numpy arrays and pad(a) widening them to 3 components."""
+        setup, params = self.setup, self.params
+        self.kname = params["kernel"]
+        self.dim = setup.dim
+        self.nf, self.nw = nf, nw = len(setup.fluid_x), len(setup.wall_x)
+        self.n = nf + nw
+        self.particles = nf
+        self.dx = setup.dx
+        self.hf = float(params["h_factor"])
+        self.hval = self.hf * self.dx
+        xs = np.concatenate([setup.fluid_x, setup.wall_x]) if nw else setup.fluid_x
+        vs = np.concatenate([setup.fluid_v, setup.wall_v]) if nw else setup.fluid_v
+        return get_kernel(self.kname), xs, vs, lambda a: np.pad(a, ((0, 0), (0, 3 - a.shape[1])))
+
+    def _domain(self, xs, K, h_max: float) -> None:
+        """Periodic box, the bounds a particle must stay inside (a particle beyond the walls' extent, or without
+        walls half the set's size away, has left the domain) and the neighbour grid for smoothing lengths up to
+        h_max."""
+        setup, dim, nw, hval, vec = self.setup, self.dim, self.nw, self.hval, self.vec
+        self.periodic = periodic = tuple(setup.periodic)
+        box = setup.box
+        self.lo = vec(*(list(box[:, 0]) + [0.0] * (3 - dim))) if box is not None else vec()
+        self.L = vec(*(list(box[:, 1] - box[:, 0]) + [1.0] * (3 - dim))) if box is not None else vec(1.0, 1.0, 1.0)
+        span = xs.max(axis=0) - xs.min(axis=0)
+        big = 1e30
+        dlo = [xs[:, a].min() - (0.5 * span[a] if nw == 0 else 4 * hval) if not periodic[a] else -big
+               for a in range(dim)]
+        dhi = [xs[:, a].max() + (0.5 * span[a] if nw == 0 else 4 * hval) if not periodic[a] else big
+               for a in range(dim)]
+        self.dom_lo = vec(*(dlo + [-big] * (3 - dim)))
+        self.dom_hi = vec(*(dhi + [big] * (3 - dim)))
+        extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
+        self.grid = NeighbourGrid(self.x, dim, K.support * h_max, K.support, box, periodic, self.dtype, self.device,
+                                  extent=extent, skin=float(self.params["neighbour_skin"]),
+                                  cell_divisions=int(self.params["cell_divisions"]))
+
+    def _set_physics(self, alpha: float, delta: float) -> None:
+        """The constants struct every kernel reads (artificial viscosity alpha and diffusion delta as the scheme
+        uses them)."""
+        setup, T, vec = self.setup, self.T, self.vec
+        phys = self.phys = physics_struct(self.dtype)()
+        g = np.zeros(3)
+        if setup.gravity is not None:
+            g[: self.dim] = setup.gravity
+        self.g_full = g.copy()
+        phys.g = vec(*g)
+        phys.nu, phys.alpha, phys.delta, phys.c0 = T(setup.nu), T(alpha), T(delta), T(setup.c0)
+        phys.rho0, phys.gamma, phys.p_bg = T(setup.rho0), T(setup.gamma), T(setup.p_bg)
+        self.tait_B = setup.rho0 * setup.c0**2 / setup.gamma  # p = B ((rho/rho0)^gamma - 1) + p_bg
+        phys.tait_B = T(self.tait_B)
+        phys.wall_clamp = int(setup.wall_clamp)
+
+    def _correction_args(self, w) -> None:
+        """The argument structs of the correction-matrix passes (mean-h, and own-h where an operator reads it) and
+        of the grad h estimate, with quadrature weights w."""
+        T = self.T
+        lam = T(float(self.params["surface_lambda"]))
+        c = self.correction_args = correction_args(self.dtype)()
+        c.w, c.grad_h, c.det_min, c.cond_max, c.lam_min, c.B, c.flag = w, self.no_vec, T(1e-6), T(1e3), lam, \
+            self.B, self.flag
+        if self.correction_own_h is not None:
+            c = self.correction_own_h_args = correction_args(self.dtype)()
+            c.w, c.grad_h, c.det_min, c.cond_max, c.lam_min, c.B, c.flag = w, self.grad_h, T(1e-6), T(1e3), lam, \
+                self.B_op, self.flag
+        if self.grad_h_pass is not None:
+            g = self.grad_h_args = gradient_args(self.dtype)()
+            g.w, g.grad_h, g.B, g.q, g.f, g.out = w, self.no_vec, self.B, self.no_vec, self.h.reshape((self.n, 1)), \
+                self.grad_h2
+
+    # ------------------------------------------------------------------------------------------ hooks
+
+    def set_gravity(self, t: float) -> None:
+        ramp = self.setup.gravity_ramp
+        if ramp > 0 and "gravity" in self.terms:  # Adami (2012) eq. 13: g ramped over t_damp
+            f = 0.5 * (math.sin(math.pi * (min(t / ramp, 1.0) - 0.5)) + 1.0)
+            self.phys.g = self.vec(*(self.g_full * f))
+            for name in self.phys_holders:
+                getattr(self, name).phys = self.phys
+
+    after_chunk = set_gravity
+
+    def after_restore(self, t: float) -> None:
+        self.set_gravity(t)
+        self.grid.refill_at_reference()  # the neighbour list of the restored state (bit-identical restarts)
+        # the wall normals are set-up data, not state: put them in the restored slot order
+        self.wall_n.assign(self.normals[self.cells.order.numpy()].astype(numpy_dtype(self.dtype)))
+
+    def _not_free_slip(self, terms, normals: bool) -> str:
+        """Why this case's walls are not free-slip walls (with the normals the case gives, where asked): the
+        reason, for a refusal, or '' where they are."""
+        if "walls" not in terms:
+            return "has no walls"
+        if "no_slip" in terms:
+            return "has no-slip walls (their friction is the viscous term's, and real)"
+        if normals and self.setup.wall_n is None:
+            return "has walls without normals (it gives no wall normals: WCSPHSetup(wall_n=...))"
+        return ""
+
+    def _restrict_wall_rows(self, *passes_over_walls) -> None:
+        """The neighbour list's wall rows keep only their fluid neighbours where no pass but the wall pass (which
+        reads only those) runs over them: most wall rows are then empty and the wall pass costs little. The walls
+        sit behind the fluid in slot order (CellOrder's split); a pass over wall rows that is not declared to read
+        only fluid neighbours is refused at its launch (GatherKernel.below_split_only), so a pass left out of
+        ``passes_over_walls`` cannot read a truncated row."""
+        if self.nw and not any(k is not None for k in passes_over_walls):
+            self.grid.restrict_rows(self.nf)
+
+    def _wall_normals(self, pad) -> None:
+        """The walls' unit normals the case gives (zero rows for the fluid, and everywhere where it gives none),
+        kept in the set-up's order (self.normals) and on the device (self.wall_n, which follows the cell sorts)."""
+        setup, nf, dim = self.setup, self.nf, self.dim
+        normals = np.zeros((self.n, dim)) if setup.wall_n is None else \
+            np.concatenate([np.zeros((nf, dim)), setup.wall_n])
+        self.normals = pad(normals)
+        self.wall_n = wp.array(self.normals.astype(numpy_dtype(self.dtype)), dtype=self.vec, device=self.device)
+
+    def before_chunk(self, counter: int) -> None:
+        # on absolute chunk numbers, so that a restart sorts where the uninterrupted run did
+        if self.reorder_chunks and (counter // self.chunk) % self.reorder_chunks == 0:
+            self.cells.apply(self.x)
+
+    def _diagnostic_arrays(self) -> None:
+        """The per-block partial sums of the diagnostics and the dam break's gauges: the floor rows and the wall
+        column of the initial fluid (its front on the floor and residual column height; harmless elsewhere), a
+        histogram of the wall column's heights in bins of dx / 2 (the bottom-connected column height), and the
+        wall strip: the first WALL_STRIP of the initial fluid's width (x from its left edge), whose fluid volume
+        over its area in the other directions (its width times the fluid's extent in z) is the water depth at the
+        left wall."""
+        self.diag_parts = wp.zeros((blocks(self.nf), 12), dtype=wp.float64, device=self.device)
+        x0 = self.setup.fluid_x
+        self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
+        self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
+        edge = float(x0[:, 0].min()) - 0.5 * self.dx
+        width = WALL_STRIP * (float(x0[:, 0].max()) + 0.5 * self.dx - edge)
+        self.strip_x = edge + width
+        self.strip_area = width * (float(np.ptp(x0[:, 2])) + self.dx if self.dim > 2 else 1.0)
+        self.col_bin = 0.5 * self.dx
+        top = float(x0[:, 1].max()) if self.dim > 1 else 0.0
+        self.col_hist = wp.zeros(int(top / self.col_bin) + 8, dtype=wp.int32, device=self.device)
+        self.col_hist_k = column_histogram_kernel(self.dtype)
+
+    def _connected_column(self) -> float:
+        """The top of the fluid in the wall column that is connected to the floor: the upper edge of the last
+        occupied bin (dx / 2) below the first gap of at least two spacings (four empty bins), so that drops and
+        particles detached from the column above it do not count (the column's highest centre, column_y, does).
+        NaN where the column's lowest particle is not on the floor (within the floor rows)."""
+        if self.dim < 2:
+            return float("nan")
+        self.col_hist.zero_()
+        wp.launch(self.col_hist_k, dim=self.nf, inputs=[self.x, self.diag_col, 1.0 / self.col_bin, self.col_hist],
+                  device=self.device)
+        occupied = np.flatnonzero(self.col_hist.numpy() > 0)
+        if occupied.size == 0 or occupied[0] * self.col_bin > self.diag_floor:
+            return float("nan")  # no fluid at the wall, or none on the floor there (no column to measure)
+        gaps = np.flatnonzero(np.diff(occupied) > 4)  # more than four bins between occupied ones: >= 2 dx empty
+        last = occupied[gaps[0]] if gaps.size else occupied[-1]
+        return float((last + 1) * self.col_bin)
+
+    def fluid_pairs(self, res) -> int:
+        """Interacting pairs of the fluid particles at the final positions (-1 after a failure)."""
+        if res.status != "ok":
+            return -1
+        self.grid.build(self.x)
+        return int(pair_counts(self.grid, self.x, self.h, (0, self.nf)).numpy().astype(np.int64).sum())
+
+    def capture_key(self):
+        return tuple(self.phys.g)
+
+    def dt_particle(self) -> int:
+        return int(np.argmin(self.bound.numpy()[: self.nf]))
+
+    def particle_id(self, slot: int) -> int:
+        return int(self.cells.order.numpy()[slot])
+
+    def extra_record(self, row: dict) -> None:
+        """Add scheme-specific diagnostics to a row (default: nothing)."""
+
+    def _probes(self) -> list:
+        """The pressure gauges the case names (setup.probes): their kernel (to load with the scheme's), or []."""
+        names = list(self.setup.probes)
+        self.probe_names = names
+        self.probe_pass = None
+        if not names:
+            return []
+        pts = np.zeros((len(names), 3))
+        pts[:, : self.dim] = np.stack([self.setup.probes[k] for k in names])
+        self.probe_x = wp.array(pts.astype(numpy_dtype(self.dtype)), dtype=self.vec, device=self.device)
+        self.probe_out = wp.zeros(len(names), dtype=wp.float64, device=self.device)
+        self.probe_pass = probe_kernel(self.kname, self.dim, self.dtype, self.periodic)
+        a = self.probe_args = probe_args(self.dtype)()
+        a.p, a.m, a.rho, a.nf, a.rho0, a.out = self.p, self.m, self.rho, self.nf, self.T(self.setup.rho0), \
+            self.probe_out
+        return [self.probe_pass]
+
+    def _record_probes(self, row: dict) -> None:
+        if self.probe_pass is None:
+            return
+        self.probe_pass.launch(self.grid, self.probe_x, self.x, self.h, self.probe_args)
+        for name, v in zip(self.probe_names, self.probe_out.numpy()):
+            row[f"pressure_{name}"] = float(v)
+
+    def record(self) -> dict:
+        """Reduced on the device in float64 per block of particles; the host reads 12 numbers per block."""
+        wp.launch(self.diagnostics, dim=self.diag_parts.shape[0], inputs=[self.nf, self.x, self.v, self.rho, self.m,
+                                                                     self.diag_floor, self.diag_col,
+                                                                     self.setup.rho0, self.strip_x, 1.0 / self.dx,
+                                                                     self.diag_parts], device=self.device)
+        P = self.diag_parts.numpy()
+        c = self.clock.clock.numpy()
+        rho0 = self.setup.rho0
+        row = {"t": float(c[0]), "dt": float(c[2]), "mass": math.fsum(P[:, 0]),
+               "kinetic_energy": 0.5 * math.fsum(P[:, 1]), "max_velocity": float(np.sqrt(P[:, 2].max())),
+               "density_min": rho0 + float(P[:, 3].min()), "density_max": rho0 + float(P[:, 4].max())}
+        for a, k in enumerate(("momentum_x", "momentum_y", "momentum_z")):
+            row[k] = math.fsum(P[:, 5 + a]) if a < self.dim else 0.0
+        row["front_x"] = float(P[:, 8].max())
+        row["front_floor_x"] = float(P[:, 9].max())
+        row["column_y"] = float(P[:, 10].max())
+        row["column_connected_y"] = self._connected_column()
+        row["wall_depth"] = math.fsum(P[:, 11]) / self.strip_area
+        self._record_probes(row)
+        self.extra_record(row)
+        if self.rowsum is not None:  # the row residual max |rho_i| h_i the last step's iterations left
+            row["row_sum_residual"] = self.rowsum.residual()
+        return row

@@ -1,0 +1,158 @@
+"""One row of a study: a run (or its refusal, or its failure) as a flat record of the study table."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import warnings
+
+import numpy as np
+import warp as wp
+
+from ..base.errors import InputError
+from ..run.simulate import check_run, simulate
+from ..run.specs import get_case, get_scheme
+
+#: Columns every row has (errors come as error_<name> columns besides these)
+COLUMNS = ["key", "case", "scheme", "operators", "pairing", "operator", "kernel", "dim", "particles", "dx", "h_dx",
+           "dtype", "device", "device_name", "wall_time_s", "warmup_s", "compile_time_s", "steps", "particle_steps_per_s", "pairs",
+           "status", "failure", "time_to_failure", "seed", "repeats", "params"]
+
+
+def row_key(cfg: dict) -> str:
+    return hashlib.sha1(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def has_dim(case: str) -> bool:
+    """Whether a case takes the study's `dims` axis (its scheme has a `dim` parameter)."""
+    return "dim" in get_scheme(get_case(case).scheme).all_params()
+
+
+def _row_params(cfg: dict) -> dict:
+    """The keyword arguments of simulate() for one row."""
+    params = dict(cfg["params"])
+    params.update(dx=cfg["dx"], dtype=cfg["dtype"], device=cfg["device"], seed=cfg["seed"])
+    if has_dim(cfg["case"]):
+        params["dim"] = cfg["dim"]
+    if "kernel" not in params and cfg["kernel"]:
+        params["kernel"] = cfg["kernel"]
+    return params
+
+
+def row_refusal(cfg: dict) -> str | None:
+    """Why a row would be refused (bad input, found without building or running anything), or None."""
+    if cfg.get("refused"):
+        return cfg["refused"]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            check_run(cfg["case"], operators=cfg["operators"], **_row_params(cfg))
+    except InputError as exc:
+        return str(exc)
+    return None
+
+
+def refuse_if_all_refused(configs: list, what: str = "study") -> None:
+    """Stop (InputError, exit code 2) before running when every row would be refused: the reasons, each once."""
+    if not configs:
+        return
+    reasons = [row_refusal(c) for c in configs]
+    if all(reasons):
+        distinct = list(dict.fromkeys(reasons))
+        raise InputError(f"every row of this {what} would be refused, so nothing was run: " + "; ".join(distinct))
+
+
+def row_failure(row: dict):
+    """A row's failure as an object: the failure record of a failed run (a dict), the reason of a refused row
+    (a string), or None."""
+    f = row.get("failure")
+    if not f:
+        return None
+    if isinstance(f, str) and f.startswith("{"):
+        try:
+            return json.loads(f)
+        except json.JSONDecodeError:
+            return f
+    return f
+
+
+def row_as_json(row: dict) -> dict:
+    """A table row with its nested columns (failure, params) as objects."""
+    out = dict(row)
+    out["failure"] = row_failure(row)
+    if isinstance(row.get("params"), str):
+        try:
+            out["params"] = json.loads(row["params"])
+        except json.JSONDecodeError:
+            pass
+    return out
+
+
+def device_name(device) -> str:
+    """The name of the card (or CPU) a Warp device alias stands for, e.g. 'NVIDIA H100 80GB HBM3' for 'cuda:0'."""
+    try:
+        dev = wp.get_device(device or None)
+    except Exception:  # an alias this process cannot resolve: the row keeps its alias in `device`
+        return ""
+    if dev.is_cpu:
+        return f"CPU ({_cpu_model()}, {os.cpu_count()} cores)"
+    return str(dev.name)
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _scheme_row(cfg: dict) -> dict:
+    params = _row_params(cfg)
+    try:
+        runs = [simulate(cfg["case"], operators=cfg["operators"], **params)
+                for _ in range(max(1, int(cfg["repeats"])))]
+    except InputError as exc:
+        return dict(status="refused", failure=str(exc), errors={})
+    r = runs[0]
+    return dict(scheme=r.scheme, particles=r.particles, h_dx=float(r.params.get("h_factor", float("nan"))),
+                dim=int(r.summary.get("dim", 1)),
+                wall_time_s=float(np.median([x.run_time_s for x in runs])), warmup_s=float(r.compile_time_s),
+                compile_time_s=float(r.compile_time_s), steps=r.steps,
+                particle_steps_per_s=float(np.median([x.particle_steps_per_s for x in runs])),
+                pairs=int(r.summary.get("pairs", -1)) * max(r.steps, 1) if r.summary.get("pairs", -1) >= 0 else -1,
+                status=r.status, failure=json.dumps(r.failure) if r.failure else "",
+                time_to_failure=float(r.failure["time"]) if r.failure else float("nan"), errors=dict(r.errors),
+                measures=dict(r.measures), device=str(r.params.get("device") or ""))
+
+
+def run_row(cfg: dict) -> dict:
+    """Run one study row (a top-level function, so process pools can pickle it)."""
+    row = {k: cfg.get(k) for k in ("key", "case", "kernel", "dim", "dx", "dtype", "device", "seed", "repeats")}
+    row["operators"] = ",".join(f"{k}={v}" for k, v in sorted(cfg["operators"].items()))
+    row["pairing"] = cfg.get("pairing") or ""
+    row["operator"] = cfg["operator"]
+    row["params"] = json.dumps(cfg["params"], sort_keys=True)
+    if cfg.get("refused"):
+        res = dict(status="refused", failure=cfg["refused"], errors={})
+    else:
+        try:
+            res = _scheme_row(cfg)
+        except InputError as exc:
+            res = dict(status="refused", failure=str(exc), errors={})
+    row["device_name"] = device_name(row.get("device")) if res.get("status") != "refused" else ""
+    errors = res.pop("errors", {})
+    measures = res.pop("measures", {})
+    row.update(res)
+    for k, v in errors.items():
+        row[f"error_{k}"] = float(v)
+    for k, v in measures.items():
+        row[f"measure_{k}"] = float(v)
+    for c in COLUMNS:
+        row.setdefault(c, float("nan") if c not in ("failure", "scheme", "status") else "")
+    return row
