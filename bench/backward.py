@@ -59,7 +59,7 @@ def forward_identities():
                 k = factory.flux_pair_kernel(op, "wendland_c2", dim, (True,) * dim, "float64", ordered)[0]
                 out[f"flux_pair {op} {dim}D ordered={ordered}"] = k.module.name
             if spec.needs_row_sum:
-                k = rowsum.row_sum_kernel(op, "wendland_c2", dim, (True,) * dim, "float64", ordered)
+                k = rowsum.system_kernel(op, "wendland_c2", dim, (True,) * dim, "float64", ordered)
                 out[f"row_sum {op} {dim}D ordered={ordered}"] = k.module.name
     for dim, ordered in itertools.product([1, 2], [True, False]):
         out[f"row_sum_matvec {dim}D ordered={ordered}"] = rowsum.matvec_kernel(

@@ -78,5 +78,6 @@ CASES = [CaseSpec(name=f"gradient_{kind}", scheme="gradient",
                   summary=f"gradient of a smooth field on the {kind} verification set (unit box, dx = 1/n)",
                   params={"dx": (1 / 32, "particle spacing (n = 1/dx per axis)"),
                           "t_end": Param(0.0, "unused (one evaluation, not time-stepped)", float, low=0.0)},
-                  setup=(lambda k: lambda params: k)(kind), errors=_errors, error_names=("l1", "l2", "linf"), primary="l2",
+                  setup=(lambda k: lambda params: k)(kind), errors=_errors, error_names=("l1", "l2", "linf"),
+                  primary="l2",
                   reference="docs/theory.md §2, §7") for kind in SETS]

@@ -123,10 +123,11 @@ def test_wcsph_runs_the_linear_pair_on_moving_particles():
 
 def test_a_weak_and_strong_pair_compiles_one_set_of_solver_kernels():
     # the row-sum and moment kernels are keyed by the flux pair's owner: the partners share them (compile time)
-    from warp_sph.ops import moment_kernels, rowsum_kernels
+    from warp_sph.ops import rowsum_kernels
 
     args = ("wendland_c2", 2, (True, True), "float64", True)
     assert rowsum_kernels.flux_owner(LINEAR[1]) == LINEAR[0] and rowsum_kernels.flux_owner("lacome") == "lacome"
-    assert rowsum_kernels.row_sum_kernel(LINEAR[1], *args) is rowsum_kernels.row_sum_kernel(LINEAR[0], *args)
-    assert moment_kernels.first_moment_kernel(LINEAR[1], *args) is moment_kernels.first_moment_kernel(LINEAR[0], *args)
-    assert rowsum_kernels.row_sum_kernel("lacome_consistent_strong", *args) is not rowsum_kernels.row_sum_kernel(LINEAR[0], *args)
+    system = rowsum_kernels.system_kernel
+    assert system(LINEAR[1], *args) is system(LINEAR[0], *args)
+    assert system(LINEAR[1], *args, moments=True) is system(LINEAR[0], *args, moments=True)
+    assert system("lacome_consistent_strong", *args) is not system(LINEAR[0], *args)

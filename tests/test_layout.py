@@ -16,8 +16,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 CORE = ROOT / "warp_sph"
 
 #: the floors of the core, bottom first: a module imports only from its own floor or below
-FLOORS = {"_version": 0, "_build_info": 0, "base": 1, "kernels": 2, "particles": 2, "neighbours": 2, "io": 2, "ops": 3, "run": 4,
-          "tools": 5, "cli": 6, "plugin": 7, "__init__": 7, "__main__": 7, "_legacy": 7}
+FLOORS = {"_version": 0, "_build_info": 0, "base": 1, "kernels": 2, "particles": 2, "neighbours": 2, "io": 2, "ops": 3,
+          "run": 4, "tools": 5, "cli": 6, "plugin": 7, "__init__": 7, "__main__": 7, "_legacy": 7}
 
 #: files allowed over MAX_LINES, with the reason (kernel factories: a Warp kernel's closures are one unit)
 MAX_LINES = 400

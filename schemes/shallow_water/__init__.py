@@ -70,8 +70,9 @@ SCHEME = SchemeSpec(
                                  choices=operator_names),
         "fail_depth_below": Param(0.0, "a depth below this fails the run (0: a negative depth)", float),
         "row_sum_tol": Param(0.0, "row-sum corrected flux operators (lacome_consistent): the solve's tolerance on "
-                                  "max_i |sum_j w_j A_ij| h_i on fixed particles (0: 1e-12 in float64, 1e-5 in float32); on "
-                                  "moving ones the residual above which the run fails (0: 1e-4)", float, low=0.0),
+                                  "max_i |sum_j w_j A_ij| h_i on fixed particles (0: 1e-12 in float64, 1e-5 in "
+                                  "float32); on moving ones the residual above which the run fails (0: 1e-4)", float,
+                             low=0.0),
         "row_sum_iterations": Param(20, "row-sum corrected flux operators on moving particles: warm-started CG "
                                         "iterations per right-hand side", int, low=1),
         "moment_mu": Param(1e-2, "first-moment corrected flux operators (consistent_linear): the regularisation of "

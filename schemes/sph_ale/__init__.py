@@ -52,7 +52,8 @@ Modules: :mod:`.riemann` (the 1-D solvers, numpy edge :func:`~.riemann.star_stat
 flux loop), :mod:`.solver` (the run state and right-hand side).
 """
 
-from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec, build_solver as _build_solver, simulate as _simulate
+from warp_sph.plugin import (CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec, build_solver as _build_solver,
+                             simulate as _simulate)
 
 from .passes import DISSIPATIONS, LIMITERS, WALL_MIRRORS
 from .riemann import SOLVERS, star_state

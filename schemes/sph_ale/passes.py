@@ -306,7 +306,8 @@ def flux_kernel(operator: str, kernel: str, dim: int, dtype: str, periodic: tupl
             bound = wp.min(bound, T(0.5) * hi * hi / a.phys.nu)
         a.dt_bound[i] = bound
 
-    return gather_kernel(f"sph_ale_flux_{riemann}_o{order}{'_shift' if shifting else ''}", dtype, periodic, True, Args, init, pair, finish)
+    return gather_kernel(f"sph_ale_flux_{riemann}_o{order}{'_shift' if shifting else ''}", dtype, periodic, True,
+                         Args, init, pair, finish)
 
 
 @functools.cache

@@ -15,8 +15,8 @@ import warp as wp
 
 from warp_sph.plugin import (CellOrder, DeviceClock, FailureRecord, InputError, Pipeline, RowSumSolver, StateVar,
                              StateVector, check_choice, check_support, correction_kernel, get_kernel, gradient_args,
-                             gradient_kernel, init, laplacian_info, moment_args, moment_array, moment_kernel,
-                             numpy_dtype, operator_info, require_flux_pair, resolve_device, resolve_dtype, warp_types)
+                             gradient_kernel, laplacian_info, moment_args, moment_array, moment_kernel, numpy_dtype,
+                             operator_info, require_flux_pair)
 
 from ..tank.elementwise import diagnostics_kernel, elementwise_kernels, eos_kernel
 from ..tank.physics import AUX_GRADIENT
@@ -60,31 +60,15 @@ class SPHALESolver(TankSolver):
     # array, and SPH-ALE's velocity is derived (P/m) after the update, not advanced
     integrators = ("predictor_corrector", "rk4", "ssp_rk2", "euler")
 
-    def __init__(self, case, params: dict, ops: dict):
-        init()
-        super().__init__(case, params, ops, resolve_device(params["device"]), resolve_dtype(params["dtype"]),
-                         params["integrator"])
-        setup = self.setup = case.setup(params)
-        if not isinstance(setup, WCSPHSetup):
-            raise InputError(f"case {case.name!r} hands the sph_ale scheme a {type(setup).__name__}; it runs the "
-                             f"cases of the wcsph scheme (their WCSPHSetup)")
-        self.T, self.vec, self.mat = warp_types(self.dtype)
-        self.spec = operator_info(ops["flux"])
-        self.order = int(params["order"])
-        self._particles()
-        self._physics()
-        self._passes()
-        self._work_arrays()
-        # (these run over every row)
-        self._restrict_wall_rows(self.correction, self.grad_h_pass, self.correction_own_h, self.rowsum)
-        self._integration()
-        self._args()
-        self._pipelines()
-        self.load([*self._probes(), *self.rhs.kernels(), *self.step_end.kernels(), self.diagnostics, self.derive,
-                   *self.clock.kernels, *self.state_vector.kernels()])
-        self.set_gravity(0.0)
-        self.rates()
-        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.correction is not None else 0
+    def _prepare(self) -> None:
+        if not isinstance(self.setup, WCSPHSetup):
+            raise InputError(f"case {self.case.name!r} hands the sph_ale scheme a {type(self.setup).__name__}; it runs "
+                             f"the cases of the wcsph scheme (their WCSPHSetup)")
+        self.spec = operator_info(self.operators["flux"])
+        self.order = int(self.params["order"])
+
+    def _extra_kernels(self) -> list:
+        return [self.derive]  # after_update's: the velocity and pressure from the advanced mass, momentum, volume
 
     # ------------------------------------------------------------------------------------------- set-up
 

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import warp as wp
 
-from warp_sph.plugin import (NeighbourGrid, Solver, blocks, correction_args, get_kernel, gradient_args, numpy_dtype,
-                             pair_counts)
+from warp_sph.plugin import (NeighbourGrid, Solver, blocks, correction_args, get_kernel, gradient_args, init,
+                             numpy_dtype, pair_counts, resolve_device, resolve_dtype, warp_types)
 
 from .elementwise import column_histogram_kernel, probe_args, probe_kernel
 from .physics import physics_struct
@@ -37,6 +37,42 @@ class TankSolver(Solver):
 
     #: attribute names of the argument structs holding ``phys`` (updated when gravity ramps)
     phys_holders = ("wall_args",)
+
+    def __init__(self, case, params: dict, ops: dict):
+        """The construction every tank scheme goes through, in this order; a subclass gives the steps (``_prepare``,
+        ``_particles``, ``_physics``, ``_passes``, ``_work_arrays``, ``_integration``, ``_args``, ``_pipelines``) and
+        may add to what is compiled (``_extra_kernels``) and to the passes that read wall rows
+        (``_passes_over_walls``)."""
+        init()
+        super().__init__(case, params, ops, resolve_device(params["device"]), resolve_dtype(params["dtype"]),
+                         params["integrator"])
+        self.setup = case.setup(params)
+        self.T, self.vec, self.mat = warp_types(self.dtype)
+        self._prepare()
+        self._particles()
+        self._physics()
+        self._passes()
+        self._work_arrays()
+        self._restrict_wall_rows(*self._passes_over_walls())
+        self._integration()
+        self._args()
+        self._pipelines()
+        self.load([*self._probes(), *self.rhs.kernels(), *self.step_end.kernels(), self.diagnostics,
+                   *self._extra_kernels(), *self.clock.kernels, *self.state_vector.kernels()])
+        self.set_gravity(0.0)
+        self.rates()
+        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.correction is not None else 0
+
+    def _prepare(self) -> None:
+        """Scheme-specific checks and settings before the particles are laid out (default: nothing)."""
+
+    def _passes_over_walls(self) -> tuple:
+        """The passes (None where not built) that run over the wall rows besides the wall pass."""
+        return (self.correction, self.grad_h_pass, self.correction_own_h, self.rowsum)
+
+    def _extra_kernels(self) -> list:
+        """Kernels launched outside the pipelines, to compile before the run (default: none)."""
+        return []
 
     # ------------------------------------------------------------------------------------------- set-up
 

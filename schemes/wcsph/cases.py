@@ -120,7 +120,8 @@ def poiseuille_series(y, t, F, nu, L, terms=200):
     u = F / (2 * nu) * y * (L - y)
     for k in range(terms):
         n = 2 * k + 1
-        u -= 4 * F * L**2 / (nu * np.pi**3 * n**3) * np.sin(n * np.pi * y / L) * np.exp(-(n**2) * np.pi**2 * nu * t / L**2)
+        u -= 4 * F * L**2 / (nu * np.pi**3 * n**3) * np.sin(n * np.pi * y / L) \
+            * np.exp(-(n**2) * np.pi**2 * nu * t / L**2)
     return u
 
 

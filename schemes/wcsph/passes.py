@@ -59,7 +59,8 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
 
     with <div u> from the `divergence` operator and <grad p> from the `pressure_gradient` operator (their pair
     terms with weights V_j = m_j / rho_j), <nu lap u> from the `viscosity` Laplacian's pair weight (normalised
-    ones by the fluid rows' moments lap_n; a wall neighbour takes the row's own), and the per-particle bound min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu)).
+    ones by the fluid rows' moments lap_n; a wall neighbour takes the row's own), and the per-particle bound
+    min(h/(c0 + |u|), sqrt(h/|a|), h^2/(2 nu)).
 
     differentiable: the backward-enabled variant (schemes/wcsph/adjoint.py), the same arithmetic with nu, alpha, c0
     and delta read from ``args.par`` (one array, so that they get adjoints) instead of ``args.phys``."""

@@ -25,7 +25,8 @@ def check_operators(ops: dict, params: dict) -> None:
     div, grad = operator_info(ops["divergence"]), operator_info(ops["pressure_gradient"])
     forms = {s.pair_gradient for s in (div, grad) if s.needs_correction}
     if len(forms) > 1:
-        raise InputError(f"the divergence {div.name!r} and the pressure gradient {grad.name!r} read correction matrices "
+        raise InputError(f"the divergence {div.name!r} and the pressure gradient {grad.name!r} read correction "
+                         f"matrices "
                          f"of different pair gradients ({', '.join(sorted(forms))}); pair operators of one family, "
                          f"e.g. renormalised / renormalised_conservative or lacome_consistent_strong / "
                          f"lacome_consistent")

@@ -12,8 +12,9 @@ import numpy as np
 import warp as wp
 
 from warp_sph.plugin import (CellOrder, DeviceClock, FailureRecord, InputError, Pipeline, RowSumSolver, StateVar,
-                             StateVector, check_choice, correction_args, correction_kernel, gradient_args, gradient_kernel, init, laplacian_info, moment_args, moment_array,
-                             moment_kernel, numpy_dtype, operator_info, resolve_device, resolve_dtype, warp_types)
+                             StateVector, check_choice, correction_args, correction_kernel, gradient_args,
+                             gradient_kernel, laplacian_info, moment_args, moment_array, moment_kernel, numpy_dtype,
+                             operator_info)
 
 from ..tank.elementwise import diagnostics_kernel, elementwise_kernels, eos_kernel, shift_correction_kernels
 from ..tank.physics import AUX_GRADIENT, TERMS
@@ -29,26 +30,10 @@ class WCSPHSolver(TankSolver):
     integrators = INTEGRATORS
     phys_holders = ("interaction_args", "wall_args")
 
-    def __init__(self, case, params: dict, ops: dict):
-        init()
-        super().__init__(case, params, ops, resolve_device(params["device"]), resolve_dtype(params["dtype"]),
-                         params["integrator"])
-        self.setup = case.setup(params)
-        self.T, self.vec, self.mat = warp_types(self.dtype)
-        self._particles()
-        self._physics()
-        self._passes()
-        self._work_arrays()
-        self._restrict_wall_rows(self.correction if self.n_corr > self.nf else None, self.grad_h_pass,
-                                 self.correction_own_h, self.rowsum)
-        self._integration()
-        self._args()
-        self._pipelines()
-        self.load([*self._probes(), *self.rhs.kernels(), *self.step_end.kernels(), self.diagnostics,
-                   *self.clock.kernels, *self.state_vector.kernels()])
-        self.set_gravity(0.0)
-        self.rates()
-        self.fallbacks = int(self.flag.numpy()[: self.n].sum()) if self.correction is not None else 0
+    def _passes_over_walls(self) -> tuple:
+        # the mean-h correction runs over the walls only where a pair term reads B_j of a wall neighbour
+        return (self.correction if self.n_corr > self.nf else None, self.grad_h_pass, self.correction_own_h,
+                self.rowsum)
 
     def _particles(self) -> None:
         """Fluid then wall particles on the device, their smoothing lengths, the neighbour grid, the domain bounds."""
@@ -85,7 +70,8 @@ class WCSPHSolver(TankSolver):
         the wall pairs), refused where the case's walls cannot take them."""
         wall = self.params["wall_pairs_uncorrected"]
         if wall != "none" and "walls" in terms:
-            terms = terms + ("wall_divergence_uncorrected",) + (("wall_gradient_uncorrected",) if wall == "both" else ())
+            terms = terms + ("wall_divergence_uncorrected",) \
+                + (("wall_gradient_uncorrected",) if wall == "both" else ())
         wall_av = self.params["wall_artificial_viscosity"]
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
         if wall_av != "full":
@@ -275,7 +261,8 @@ class WCSPHSolver(TankSolver):
         if self.grad_h_pass is not None:
             p.gather("grad h", self.grad_h_pass, self.grad_h_args, (0, n))
             p.launch("grad h", self.copy_vec, n, [self.grad_h2.reshape((n,)), self.grad_h])
-        p.gather("correction matrix (own h)", self.correction_own_h, getattr(self, "correction_own_h_args", None), (0, n))
+        p.gather("correction matrix (own h)", self.correction_own_h, getattr(self, "correction_own_h_args", None),
+                 (0, n))
         if self.rowsum is not None:  # warm-started from the last step's q
             rs, iterations = self.rowsum, int(self.params["row_sum_iterations"])
             p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations, ROW_SUM_START_TOL),

@@ -81,7 +81,8 @@ def resolve_dtype(dtype) -> str:
         except TypeError:
             key = repr(dtype)
     if key not in _DTYPES:
-        raise InputError(f"unsupported dtype {dtype!r}; use 'float32' (speed) or 'float64' (identities, reference runs)")
+        raise InputError(f"unsupported dtype {dtype!r}; use 'float32' (speed) or 'float64' (identities, reference "
+                         f"runs)")
     return key
 
 

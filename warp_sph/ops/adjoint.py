@@ -29,9 +29,10 @@ import numpy as np
 import warp as wp
 
 from ..base.errors import ConvergenceError, InputError
+from .moment_kernels import refuse_undifferentiable
 from .passes import correction_ad_args, correction_kernel, gradient_args, gradient_kernel
 from .rowsum import SolveReport
-from .rowsum_kernels import refuse_undifferentiable, residual_args, residual_kernel
+from .rowsum_kernels import residual_args, residual_kernel
 from .spec import operator_info
 
 

@@ -22,7 +22,8 @@ def pair_context(dtype: str):
     """The struct an operator's pair term reads (``p`` in ``pair(f_i, f_j, p)``). Always filled: x_ij = x_i - x_j
     (minimum image), r, h_i, h_j, w_j and g_ij (the pair kernel gradient seen from i, pointing from i to j). Filled
     where the pair term reads them: g_ji (seen from j), B_i, B_j (correction matrices), W_ij = W(r, h_ij), w_i, and
-    the row-sum correction q_i, q_j with its symmetric pair weight psi_ij = |dW/dr(r, max(h_i, h_j))| (the support of the pair relation) (see
+    the row-sum correction q_i, q_j with its symmetric pair weight psi_ij = |dW/dr(r, max(h_i, h_j))| (the support of
+    the pair relation) (see
     :mod:`warp_sph.rowsum`: q makes sum_j w_j flux_pair(p) vanish at every particle), and the first-moment
     correction matrices Q_i, Q_j (which bring sum_j w_j flux_pair(p) (x_j - x_i)^T to the identity)."""
     T, vec, mat = warp_types(dtype)

@@ -11,7 +11,8 @@ which stays antisymmetric for any q. The factory chooses q so that the rows sum 
 
 on every particle whose support is complete. A is affine in q, so from the current q each solve finds the change
 dq with L dq = -rho(q) (dq = 0 on the rows left free, whose q a scheme may set, e.g. the mirror images of ghost
-particles): a warm start is the current q, and a solve can be repeated on a moving set. Then sum_j w_j (f_i + f_j) A_ij is conservative (antisymmetry) and
+particles): a warm start is the current q, and a solve can be repeated on a moving set. Then sum_j w_j (f_i + f_j) A_ij
+is conservative (antisymmetry) and
 exact for constants (zero rows), and sum_j w_j (f_j - f_i) A_ij is its exact negative adjoint. The system is solved
 in its symmetric form M q = -W b, M = W L (positive semi-definite; its null space, the constants, is orthogonal to
 W b because sum_i w_i b_i = 0 by antisymmetry), by Jacobi-preconditioned conjugate gradients on the device: every
@@ -49,10 +50,9 @@ import warp as wp
 
 from ..base.failures import blocks
 from ..base.types import warp_types
-from .moment_kernels import (first_moment_args, first_moment_kernel, moment_matvec_args, moment_matvec_kernel,
-                             moment_regularisation)
+from .moment_kernels import moment_matvec_args, moment_matvec_kernel, moment_regularisation, refuse_undifferentiable
 from .rowsum_kernels import (cg_kernels, check_kernel, correction_slots, mask_kernel, matvec_args, matvec_kernel,
-                             refuse_undifferentiable, row_sum_args, row_sum_kernel)
+                             system_args, system_kernel)
 from .solve_report import SolveReport
 from .spec import operator_info
 
@@ -82,7 +82,7 @@ class RowSumSolver:
         self.T = T
         spec = operator_info(operator)
         self.moments = spec.needs_moments
-        self.rowk = row_sum_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
+        self.rowk = system_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
         self.mvk = matvec_kernel(kernel, dim, tuple(periodic), dtype, ordered)
         (self.dot_partial, self.dot_finish, self.start_k, self.advance_k, self.direction_k, self.shift_k,
          self.stop_k, self.apply_k) = cg_kernels(dtype)
@@ -97,8 +97,8 @@ class RowSumSolver:
         self.scalars = wp.zeros(4, dtype=wp.float64, device=self.device)  # r.z, p.Mp, new r.z, stopping level
         self.nb = blocks(n)
         self.partials = wp.zeros(self.nb, dtype=wp.float64, device=self.device)
-        a = self.row_args = row_sum_args(dtype)()
-        a.w, a.h, a.q, a.surface_threshold = w, h, self.q, T(surface_threshold)
+        a = self.row_args = system_args(dtype)()
+        a.w, a.h, a.q, a.n, a.surface_threshold, a.mu = w, h, self.q, n, T(surface_threshold), T(0.0)
         a.rows = n if rows is None else int(rows)
         self.rows = a.rows
         self.tol = 1e-6  # the per-step check's tolerance (schemes set it)
@@ -111,7 +111,7 @@ class RowSumSolver:
         self.moment_mu = moment_regularisation(moment_mu)
         if self.moments:  # stage 1: 4 vectors per particle (q and the columns of Q)
             N = self.N = 4 * n
-            self.mk = first_moment_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered)
+            self.mk = system_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered, moments=True)
             self.mmvk = moment_matvec_kernel(kernel, dim, tuple(periodic), dtype, ordered)
             self.m_dq, self.m_r, self.m_z, self.m_p, self.m_Mp, self.m_rhs = (z(N) for _ in range(6))
             self.m_diag = wp.ones(N, dtype=T, device=self.device)
@@ -125,7 +125,7 @@ class RowSumSolver:
             self.m_stop_rel = 1e-12 if dtype == "float64" else 1e-8
             self.dim = int(dim)
             self._m_reference = False
-            ma = self.m_args = first_moment_args(dtype)()
+            ma = self.m_args = system_args(dtype)()
             ma.w, ma.h, ma.q, ma.n, ma.rows = w, h, self.q, n, self.rows
             ma.surface_threshold, ma.mu = T(surface_threshold), T(self.moment_mu)
             ma.rhs, ma.diag, ma.mask = self.m_rhs, self.m_diag, self.mask

@@ -8,7 +8,6 @@ import functools
 
 import warp as wp
 
-from ..base.errors import InputError
 from ..base.failures import BLOCK, failure_recorder, register_failure
 from ..base.types import warp_types
 from ..kernels import kernel_functions
@@ -18,33 +17,27 @@ from .spec import OPERATORS, operator_info
 
 
 @functools.cache
-def row_sum_args(dtype: str):
+def system_args(dtype: str):
+    """The arguments of the system kernel (:func:`system_kernel`): the row-sum solve's, and the first-moment
+    solve's (n, mu; 4 n vectors in rhs and diag)."""
     T, vec, mat = warp_types(dtype)
 
     @wp.struct
-    class RowSumArgs:
+    class SystemArgs:
         w: wp.array(dtype=T)
         h: wp.array(dtype=T)
         grad_h: wp.array(dtype=vec)
         B: wp.array(dtype=mat)
-        q: wp.array(dtype=vec)  # the current correction
+        q: wp.array(dtype=vec)  # the current correction: n vectors q (then the columns of Q, n per column)
+        n: int
         rows: int  # rows i >= rows are left free (e.g. ghost particles, whose q the scheme sets)
         surface_threshold: T
-        rhs: wp.array(dtype=vec)  # -w_i rho_i(q) on rows that are solved for, 0 on free rows
-        diag: wp.array(dtype=T)  # the diagonal of M (1 on free rows)
+        mu: T  # first moments: the regularisation (0: the plain residual, what moment_residual reads)
+        rhs: wp.array(dtype=vec)  # -w_i rho_i(q) (moments: -W R(y) - mu D y, 4 n) on solved rows, 0 on free rows
+        diag: wp.array(dtype=T)  # the diagonal of M (moments: (1 + mu) D, 4 n); 1 on free rows
         mask: wp.array(dtype=wp.int32)  # 1: the row is solved for (complete support)
 
-    return RowSumArgs
-
-
-def refuse_undifferentiable(*names) -> None:
-    """InputError naming the first gradient operator among `names` (others, e.g. Laplacians, are skipped) that has
-    no adjoint: the first-moment correction's two regularised stages have none here."""
-    for name in names:
-        if name in OPERATORS and not operator_info(name).differentiable:
-            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (its "
-                             f"two regularised stages); differentiate lacome_consistent instead, or run {name} "
-                             f"without gradients")
+    return SystemArgs
 
 
 def flux_owner(operator: str) -> str:
@@ -57,9 +50,10 @@ def flux_owner(operator: str) -> str:
     return spec.name
 
 
-def row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
-    """See :func:`_row_sum_kernel` (keyed by the flux pair's owner, :func:`flux_owner`)."""
-    return _row_sum_kernel(flux_owner(operator), kernel, dim, tuple(periodic), dtype, ordered)
+def system_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool,
+                  moments: bool = False):
+    """See :func:`_system_kernel` (keyed by the flux pair's owner, :func:`flux_owner`)."""
+    return _system_kernel(flux_owner(operator), kernel, dim, tuple(periodic), dtype, ordered, bool(moments))
 
 
 def residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
@@ -68,23 +62,30 @@ def residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
 
 
 @functools.cache
-def _row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool):
-    """rho_i(q) = sum_j w_j A_ij (the operator's flux pair with the current q), the diagonal w_i sum_j w_j psi_ij of
-    M and the Shepard test that decides which rows are solved for; writes rhs = -w_i rho_i (0 on free rows), diag,
-    mask."""
+def _system_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool, moments: bool):
+    """The system at the current correction, per particle: the row sum rho_i(q) = sum_j w_j A_ij (the operator's
+    flux pair with the current q), the diagonal w_i sum_j w_j psi_ij of M and the Shepard test that decides which
+    rows are solved for; writes rhs = -w_i rho_i (0 on free rows), diag, mask.
+
+    moments (stage 1 of the first-moment correction, at the current (q, Q)): also the first moments
+    M_i = sum_j w_j A_ij x_ji^T and the diagonal of K for the columns of Q (w_i sum_j w_j psi_ij x_ji,c^2); writes
+    rhs = -w_i (b_i, M_i - I) - mu D y and diag = (1 + mu) D over the 4 n unknowns."""
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
     context = context_func(operator, kernel, dim, dtype)
     inputs = inputs_for(spec, dtype)
     kf = kernel_functions(kernel, dim, dtype)
     flux = spec.flux_pair
-    Args = row_sum_args(dtype)
+    Args = system_args(dtype)
+    D = int(dim)
 
     @wp.struct
     class Acc:
         inputs: particle_inputs_struct(dtype)
         b: vec
+        M: mat  # (moments only)
         d: T
+        e: vec  # (moments only)
         shepard: T
 
     @wp.func
@@ -98,7 +99,12 @@ def _row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     def pair(a: Args, p: pair_geometry(dtype), s: Acc):
         wj = a.w[p.j]
         c = context(p, a.w[p.i], wj, s.inputs, inputs(a.grad_h, a.B, a.q, p.j))
-        s.b = s.b + wj * flux(c)
+        A = flux(c)
+        s.b = s.b + wj * A
+        if wp.static(moments):
+            xji = -p.x_ij
+            s.M = s.M + wj * wp.outer(A, xji)
+            s.e = s.e + (wj * c.psi_ij) * wp.cw_mul(xji, xji)
         s.d = s.d + wj * c.psi_ij
         s.shepard = s.shepard + wj * kf.W(p.r, p.h_i)
         return s
@@ -107,15 +113,38 @@ def _row_sum_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
     def finish(a: Args, i: int, s: Acc):
         wi = a.w[i]
         if i < a.rows and s.shepard >= a.surface_threshold and s.d > T(0.0):
-            a.rhs[i] = -wi * s.b
-            a.diag[i] = wi * s.d
+            if wp.static(moments):
+                dq = wi * s.d
+                a.rhs[i] = -wi * s.b - (a.mu * dq) * s.inputs.q
+                a.diag[i] = (T(1.0) + a.mu) * dq
+                R = wp.transpose(s.M)  # row c: column c of the moments
+                Qt = wp.transpose(s.inputs.Q)
+                for c in range(3):
+                    dc = wi * s.e[c]
+                    if dc > T(0.0):
+                        target = vec()
+                        if c < wp.static(D):
+                            target[c] = T(1.0)
+                        a.rhs[(c + 1) * a.n + i] = -wi * (R[c] - target) - (a.mu * dc) * Qt[c]
+                        a.diag[(c + 1) * a.n + i] = (T(1.0) + a.mu) * dc
+                    else:
+                        a.rhs[(c + 1) * a.n + i] = vec()
+                        a.diag[(c + 1) * a.n + i] = T(1.0)
+            else:
+                a.rhs[i] = -wi * s.b
+                a.diag[i] = wi * s.d
             a.mask[i] = 1
         else:
             a.rhs[i] = vec()
             a.diag[i] = T(1.0)
+            if wp.static(moments):
+                for c in range(3):
+                    a.rhs[(c + 1) * a.n + i] = vec()
+                    a.diag[(c + 1) * a.n + i] = T(1.0)
             a.mask[i] = 0
 
-    return gather_kernel(f"row_sum_{operator}", dtype, periodic, ordered, Args, init, pair, finish)
+    name = "moment_system" if moments else "row_sum"
+    return gather_kernel(f"{name}_{operator}", dtype, periodic, ordered, Args, init, pair, finish)
 
 
 @functools.cache
@@ -139,7 +168,7 @@ def _residual_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtyp
     """The backward-enabled residual F_i = w_i rho_i(q) = w_i sum_j w_j A_ij of the row-sum system on the rows
     solved for, as a function of the geometry (x, h, w, grad h, B) at a fixed q: what the implicit-function adjoint
     of the solve differentiates (dL/dtheta = -lambda . dF/dtheta with M lambda = dL/dq, see
-    :meth:`RowSumSolver.adjoint_solve`). Same pair terms as :func:`row_sum_kernel`."""
+    :meth:`RowSumSolver.adjoint_solve`). Same pair terms as :func:`system_kernel`."""
     spec = operator_info(operator)
     T, vec, mat = warp_types(dtype)
     context = context_func(operator, kernel, dim, dtype)

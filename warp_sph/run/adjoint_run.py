@@ -40,7 +40,7 @@ import warp as wp
 
 from ..base.errors import InputError
 from ..ops.adjoint import tape_nbytes
-from ..ops.rowsum_kernels import refuse_undifferentiable
+from ..ops.moment_kernels import refuse_undifferentiable
 from .simulate import build_solver, resolve_run
 from .specs import get_case, get_scheme
 

@@ -76,7 +76,8 @@ def scheme_table() -> str:
 
 def case_table() -> str:
     """Every registered case: its scheme, what it is, its errors (the primary one first) and measures."""
-    rows = ["| case | scheme | what it is | errors (primary first) | measures | reference |", "|---|---|---|---|---|---|"]
+    rows = ["| case | scheme | what it is | errors (primary first) | measures | reference |",
+            "|---|---|---|---|---|---|"]
     for name in case_names():
         c = get_case(name)
         errors = [c.primary_error] + [e for e in c.error_names if e != c.primary_error]

@@ -17,8 +17,8 @@ from ..run.specs import get_case, get_scheme
 
 #: Columns every row has (errors come as error_<name> columns besides these)
 COLUMNS = ["key", "case", "scheme", "operators", "pairing", "operator", "kernel", "dim", "particles", "dx", "h_dx",
-           "dtype", "device", "device_name", "wall_time_s", "warmup_s", "compile_time_s", "steps", "particle_steps_per_s", "pairs",
-           "status", "failure", "time_to_failure", "seed", "repeats", "params"]
+           "dtype", "device", "device_name", "wall_time_s", "warmup_s", "compile_time_s", "steps",
+           "particle_steps_per_s", "pairs", "status", "failure", "time_to_failure", "seed", "repeats", "params"]
 
 
 def row_key(cfg: dict) -> str:
