@@ -32,7 +32,7 @@ import warp as wp
 
 from warp_sph.plugin import InputError, gradient_args, gradient_kernel, operator_info, warp_types
 
-from .passes import GHOST_INFLOW, GHOST_OUTFLOW, GHOST_WALL, flux_ad_args, flux_kernel, pack_kernels
+from .passes import GHOST_WALL, flux_ad_args, flux_kernel, ghost_state_func, pack_kernels
 
 
 @functools.cache
@@ -40,6 +40,7 @@ def elementwise_ad_kernels(dtype: str):
     """(conserved, bed_fill, fill, stage, pack_Hq, pack_slope, pack_Hu), backward-enabled, no array updated in
     place."""
     T, vec, mat = warp_types(dtype)
+    ghost_state = ghost_state_func(dtype)
 
     @wp.kernel(enable_backward=True, module="unique")
     def conserved(w: wp.array(dtype=T), h: wp.array(dtype=T), q: wp.array(dtype=T), wh: wp.array(dtype=T),
@@ -69,16 +70,7 @@ def elementwise_ad_kernels(dtype: str):
         else:
             g = i - nf
             m = mother[g]
-            hk = h[m]
-            qk = q[m]
-            c = kind[g]
-            if c == GHOST_WALL:
-                qk = -qk
-            if c == GHOST_INFLOW:
-                qk = value[g]
-            if c == GHOST_OUTFLOW:
-                if hk <= T(0.0) or qk * qk < grav[0] * hk * hk * hk:
-                    hk = value[g]
+            hk, qk = ghost_state(kind[g], h[m], q[m], value[g], grav[0])
             depth[i] = hk
             discharge[i] = qk
 

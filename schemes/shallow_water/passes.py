@@ -228,9 +228,33 @@ def pack_kernels(dtype: str, differentiable: bool):
 
 
 @functools.cache
+def ghost_state_func(dtype: str):
+    """(kind, h_m, q_m, value, g) -> (h, q): a ghost's state from its mother's: wall (q -> -q), transmissive,
+    inflow (q = value), outflow (h = value while the outflow is subcritical, |u| < sqrt(g h); transmissive once it
+    is supercritical). The forward ghosts kernel and the differentiable run's fill share it."""
+    T = warp_types(dtype)[0]
+
+    @wp.func
+    def ghost_state(c: int, hk: T, qk: T, value: T, grav: T):
+        h_out = hk
+        q_out = qk
+        if c == GHOST_WALL:
+            q_out = -qk
+        if c == GHOST_INFLOW:
+            q_out = value
+        if c == GHOST_OUTFLOW:
+            if hk <= T(0.0) or qk * qk < grav * hk * hk * hk:
+                h_out = value
+        return h_out, q_out
+
+    return ghost_state
+
+
+@functools.cache
 def elementwise_kernels(dtype: str):
     """(derive, ghosts, ghost_slopes, ghost_geometry, health, pack_Hq, pack_slope, pack_Hu)."""
     T, vec, mat = warp_types(dtype)
+    ghost_state = ghost_state_func(dtype)
     record_failure = failure_recorder(dtype)
     F_DEPTH, F_DISCHARGE = int(Failure.NONFINITE_DEPTH), int(Failure.NONFINITE_DISCHARGE)
     F_NEGATIVE, F_WEIGHT = int(Failure.NEGATIVE_DEPTH), int(Failure.NONPOSITIVE_WEIGHT)
@@ -260,16 +284,7 @@ def elementwise_kernels(dtype: str):
         x[k] = vec(T(2.0) * mirror[g] - xm[0], T(0.0), T(0.0))
         w[k] = w[m]
         Z[k] = Z[m]
-        hk = h[m]
-        qk = q[m]
-        c = kind[g]
-        if c == GHOST_WALL:
-            qk = -qk
-        if c == GHOST_INFLOW:
-            qk = value[g]
-        if c == GHOST_OUTFLOW:
-            if hk <= T(0.0) or qk * qk < grav * hk * hk * hk:
-                hk = value[g]
+        hk, qk = ghost_state(kind[g], h[m], q[m], value[g], grav)
         h[k] = hk
         q[k] = qk
 

@@ -291,17 +291,8 @@ class SPHALESolver(TankSolver):
     def extra_record(self, row: dict) -> None:
         row["volume"] = math.fsum(self.w.numpy()[: self.nf].astype(np.float64))
 
-    def fields(self) -> dict:
-        nf, dim, setup = self.nf, self.dim, self.setup
-        order = self.cells.order_numpy()
-        f = {"x": self.x.numpy()[:nf, :dim], "velocity": self.v.numpy()[:nf, :dim],
-             "density_deviation": self.rho.numpy()[:nf], "mass": self.m.numpy()[:nf],
-             "volume": self.w.numpy()[:nf], "smoothing_length": self.h.numpy()[:nf]}
-        out = {k: self.cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
-        dev = out.pop("density_deviation")
-        out["density"] = setup.rho0 + dev
-        out["pressure"] = self.tait_B * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) + setup.p_bg
-        return out
+    def _field_arrays(self) -> dict:
+        return {**super()._field_arrays(), "volume": self.w}
 
     def passes(self) -> list:
         return self.rhs.names() + self.step_end.names()

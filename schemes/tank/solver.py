@@ -279,6 +279,25 @@ class TankSolver(Solver):
         for name, v in zip(self.probe_names, self.probe_out.numpy()):
             row[f"pressure_{name}"] = float(v)
 
+    def _field_arrays(self) -> dict:
+        """The per-particle device arrays reported as fields (a scheme adds its own)."""
+        return {"x": self.x, "velocity": self.v, "density_deviation": self.rho, "mass": self.m,
+                "smoothing_length": self.h}
+
+    def fields(self) -> dict:
+        """The fluid fields in the set-up's particle order; the pressure from the fields' own density (the
+        device's p is that of the last rate evaluation)."""
+        nf, dim, setup = self.nf, self.dim, self.setup
+        order = self.cells.order_numpy()
+        out = {}
+        for k, a in self._field_arrays().items():
+            v = a.numpy()[:nf]
+            out[k] = self.cells.to_user((v[:, :dim] if v.ndim == 2 else v).astype(np.float64), order)
+        dev = out.pop("density_deviation")
+        out["density"] = setup.rho0 + dev
+        out["pressure"] = self.tait_B * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) + setup.p_bg
+        return out
+
     def record(self) -> dict:
         """Reduced on the device in float64 per block of particles; the host reads 12 numbers per block."""
         wp.launch(self.diagnostics, dim=self.diag_parts.shape[0], inputs=[self.nf, self.x, self.v, self.rho, self.m,

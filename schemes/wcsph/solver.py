@@ -317,20 +317,6 @@ class WCSPHSolver(TankSolver):
 
     # -------------------------------------------------------------------------------- what is reported
 
-    def fields(self) -> dict:
-        """The fluid fields in the set-up's particle order."""
-        nf, dim, setup = self.nf, self.dim, self.setup
-        order = self.cells.order_numpy()
-        f = {"x": self.x.numpy()[:nf, :dim], "velocity": self.v.numpy()[:nf, :dim],
-             "density_deviation": self.rho.numpy()[:nf], "mass": self.m.numpy()[:nf],
-             "smoothing_length": self.h.numpy()[:nf]}
-        out = {k: self.cells.to_user(a.astype(np.float64), order) for k, a in f.items()}
-        dev = out.pop("density_deviation")
-        out["density"] = setup.rho0 + dev
-        # the equation of state of the fields' own density (the device's p is that of the last rate evaluation)
-        out["pressure"] = self.tait_B * np.expm1(setup.gamma * np.log1p(dev / setup.rho0)) + setup.p_bg
-        return out
-
     def passes(self) -> list:
         return self.rhs.names() + self.step_end.names()
 
