@@ -15,7 +15,7 @@ import time
 import numpy as np
 import warp as wp
 
-from warp_sph.plugin import SETS, CaseSpec, Evaluator, Param, RunResult, SchemeSpec, make_set, smooth_field
+from warp_sph.plugin import SETS, CaseSpec, Evaluator, InputError, Param, RunResult, SchemeSpec, make_set, smooth_field
 
 
 def _errors(res, params) -> dict:
@@ -63,12 +63,22 @@ def run(case, params: dict, ops: dict) -> RunResult:
     return res
 
 
+def check_operators(ops: dict, params: dict) -> None:
+    # the verification set of a case fixes its disorder (gradient_jittered: 0.2 dx): a jitter would be ignored
+    if float(params["jitter"]):
+        raise InputError(f"jitter = {params['jitter']:g}: the operator-level cases evaluate on the fixed "
+                         f"verification sets, whose disorder is the case's (gradient_jittered: 0.2 dx of jitter); "
+                         f"use gradient_jittered, or a scheme case for a jitter of your own")
+
+
 SCHEME = SchemeSpec(
     name="gradient",
     summary="one operator evaluation on a verification set, timed, against the exact gradient of a smooth field",
     slots={"gradient": ("classic", "the operator evaluated")},
-    check_operators=lambda ops, params: None,
+    check_operators=check_operators,
     run=run,
+    particles=lambda case, p: (max(4, int(round(1.0 / float(p["dx"])))) ** int(p["dim"]), int(p["dim"])),
+    bytes_per_particle={1: 400, 2: 600, 3: 1500},  # the Evaluator's set, correction matrices, list and outputs
     params={"dim": Param(2, "dimension (1, 2 or 3)", int, choices=(1, 2, 3)),
             "repeats": Param(5, "timed evaluations (median) after the warm-up", int, low=1)},
     fields=("x", "field", "gradient", "exact_gradient", "volume", "smoothing_length"),

@@ -149,7 +149,7 @@ def test_dam_break_3d_takes_the_2d_case_shifting():
     # the parameter reaches the set-up (shifting with the free-surface band, as the 2-D case's) and is on by
     # default, as the 2-D case's (without it the default pair leaks at dx 0.03); the set-up only, nothing compiled
     case = warp_sph.get_case("dam_break_3d")
-    p = {k: (v.default if hasattr(v, "default") else v[0]) for k, v in case.params.items()}
+    p = {k: v.default for k, v in case.all_params().items()}
     assert p["shifting"] is True and warp_sph.get_case("dam_break").params["shifting"].default is True
     off, on = case.setup({**p, "shifting": False}), case.setup(p)
     assert (off.shifting, off.free_surface) == (False, False) and (on.shifting, on.free_surface) == (True, True)

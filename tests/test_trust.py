@@ -209,7 +209,7 @@ KILL_SCRIPT = textwrap.dedent("""
         if self.count == 3:  # killed at once, as by the OOM killer or kill -9, after the third snapshot
             os.kill(os.getpid(), signal.SIGKILL)
     run_io.RunWriter.snapshot = snapshot
-    warp_sph.simulate("stoker", dx=0.1, output=sys.argv[1], output_interval=0.25)
+    warp_sph.simulate("stoker", dx=0.1, output=sys.argv[1], output_interval=0.25, overwrite=True)
 """)
 
 
@@ -238,7 +238,7 @@ def test_the_final_write_is_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runfile, "write_xdmf", crash)
     with pytest.raises(OSError):
-        warp_sph.simulate("stoker", dx=0.1, output=str(out), output_interval=0.5)
+        warp_sph.simulate("stoker", dx=0.1, output=str(out), output_interval=0.5, overwrite=True)
     assert out.read_bytes() == before
 
 
@@ -428,7 +428,7 @@ def test_xdmf_matches_its_hdf5_with_and_without_snapshots(tmp_path):
     meshio = pytest.importorskip("meshio")
     out = tmp_path / "run.h5"
     warp_sph.simulate("stoker", dx=0.1, output=str(out), output_interval=0.25)
-    warp_sph.simulate("stoker", dx=0.1, output=str(out))  # fewer groups now: the XDMF follows
+    warp_sph.simulate("stoker", dx=0.1, output=str(out), overwrite=True)  # fewer groups now: the XDMF follows
     refs = _xdmf_refs(tmp_path / "run.xdmf")
     with h5py.File(out) as f:
         assert refs and all(name == "run.h5" and grp in f for name, grp in refs)

@@ -37,7 +37,7 @@ MOVED = {
     "simulation": ("run.params", "run.specs", "run.simulate"),
     "solver": ("run.solver",),
     "stability": ("tools.stability", "tools.plot"),
-    "study": ("tools.study", "tools.rows", "tools.analysis", "tools.plot", "tools.executors"),
+    "study": ("tools.study", "tools.pairings", "tools.rows", "tools.analysis", "tools.plot", "tools.executors"),
     "timestep": ("base.failures", "run.clock"),
     "types": ("base.types",),
     "verify": ("tools.verify", "tools.verify_laplacians"),

@@ -33,11 +33,11 @@ from .run.params import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param
 from .run.pipeline import Pipeline
 from .run.simulate import build_solver, simulate
 from .run.solver import Solver
-from .run.specs import CaseSpec, SchemeSpec
+from .run.specs import CaseSpec, SchemeSpec, scaled_count
 
 __all__ = [
     # contracts: operators, Laplacians, schemes, cases, parameters
-    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "Param", "NEIGHBOUR_SKIN", "CELL_DIVISIONS",
+    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "scaled_count", "Param", "NEIGHBOUR_SKIN", "CELL_DIVISIONS",
     "operator_info", "operator_names", "laplacian_info", "require_flux_pair",
     # errors and choices
     "InputError", "check_choice", "check_support",

@@ -26,7 +26,7 @@ Modules: :mod:`.fluxes` (numerical fluxes and forms), :mod:`.passes` (the kernel
 hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.plugin import Param, SchemeSpec, operator_names
+from warp_sph.plugin import Param, SchemeSpec, operator_names, scaled_count
 
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
 from .setup import ShallowWaterSetup, as_bathymetry, particle_line
@@ -40,6 +40,8 @@ SCHEME = SchemeSpec(
     # particles lacome_consistent is the one that converges (docs/validation.md)
     slots={"flux": ("renormalised_conservative", "antisymmetric pair gradient A_ij of the pair fluxes (its flux_pair)"),
            "reconstruction": ("renormalised", "gradient of (H, q) for the MUSCL reconstruction (order 2)")},
+    particles=lambda case, p: scaled_count(case, p, lambda s: (len(s.x), 1)),
+    bytes_per_particle={1: 600},  # measured 247 B (stoker), with a margin for ghosts and the row-sum solve
     check_operators=check_operators,
     build=build,
     params={

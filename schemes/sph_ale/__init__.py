@@ -55,6 +55,7 @@ flux loop), :mod:`.solver` (the run state and right-hand side).
 from warp_sph.plugin import (CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec, build_solver as _build_solver,
                              simulate as _simulate)
 
+from ..tank.setup import SPH_ALE_BYTES, tank_particles
 from .passes import DISSIPATIONS, LIMITERS, WALL_MIRRORS
 from .riemann import SOLVERS, star_state
 from .solver import SPHALESolver, build, check_operators
@@ -71,6 +72,8 @@ SCHEME = SchemeSpec(
            "viscosity": ("morris_normalised", "Laplacian of the laminar viscous term (a Laplacian plugin)")},
     slot_kinds={"viscosity": "laplacian"},
     case_schemes=CASE_SCHEMES,
+    particles=tank_particles,
+    bytes_per_particle=SPH_ALE_BYTES,
     check_operators=check_operators,
     build=build,
     params={

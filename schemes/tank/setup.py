@@ -3,7 +3,7 @@ the lattice helpers cases build them with."""
 
 import numpy as np
 
-from warp_sph.plugin import check_choice
+from warp_sph.plugin import check_choice, scaled_count
 
 
 class WCSPHSetup:
@@ -92,3 +92,15 @@ def walls_around(lo, hi, dx, layers, dim, sides):
     pts = block(glo, ghi, dx, dim)
     inside = np.all((pts > np.asarray(lo)[:dim]) & (pts < np.asarray(hi)[:dim]), axis=1)
     return pts[~inside]
+
+
+def tank_particles(case, params: dict) -> tuple:
+    """(particles, dimension) of a tank case at params["dx"], fluid and walls, estimated from a coarser set-up
+    (the memory check before anything is built)."""
+    return scaled_count(case, params, lambda s: (len(s.fluid_x) + len(s.wall_x), int(s.dim)))
+
+
+#: device bytes per particle of the tank schemes, by dimension: wcsph's dam break measured 387 B (2-D, neighbour
+#: list) and about 4 B per list slot more in 3-D (~142 slots), sph_ale about 1.5 times wcsph; with a margin
+WCSPH_BYTES = {2: 600, 3: 1200}
+SPH_ALE_BYTES = {2: 900, 3: 1800}

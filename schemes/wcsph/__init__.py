@@ -25,7 +25,7 @@ Modules: :mod:`.physics` (constants, EOS, pair terms, the term table), :mod:`.pa
 
 from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec
 
-from ..tank.setup import WCSPHSetup, block, walls_around
+from ..tank.setup import WCSPH_BYTES, WCSPHSetup, block, tank_particles, walls_around
 from ..tank.walls import NO_SLIP_EXTRAPOLATIONS
 from .rules import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_PAIRS, check_operators
 from .solver import WCSPHSolver, build
@@ -44,6 +44,8 @@ SCHEME = SchemeSpec(
     check_operators=check_operators,
     build=build,
     primary_slot="pressure_gradient",
+    particles=tank_particles,
+    bytes_per_particle=WCSPH_BYTES,
     params={
         "integrator": Param("verlet", "verlet (symplectic position Verlet), predictor_corrector or rk4", str,
                             choices=WCSPHSolver.integrators),

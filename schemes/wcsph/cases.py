@@ -22,12 +22,16 @@ def check_fits(name: str, dx: float, length: float, what: str, across: int = 4) 
 
 
 def jitter_positions(x, p, box=None, periodic=False):
+    """The fluid positions moved by uniform noise of p["jitter"] dx per axis (seeded by p["seed"]; the walls stay
+    regular), wrapped into the box along the periodic axes (periodic: True for every axis, or one flag per axis).
+    A fluid particle half a spacing from a wall stays inside it (jitter < 0.5)."""
     j = float(p["jitter"])
     if j:
         rng = np.random.default_rng(int(p["seed"]))
         x = x + rng.uniform(-j, j, x.shape) * float(p["dx"])
-        if periodic:
-            x = box[:, 0] + np.mod(x - box[:, 0], box[:, 1] - box[:, 0])
+        axes = [a for a in range(x.shape[1]) if (periodic if isinstance(periodic, bool) else periodic[a])]
+        for a in axes:
+            x[:, a] = box[a, 0] + np.mod(x[:, a] - box[a, 0], box[a, 1] - box[a, 0])
     return x
 
 
@@ -139,6 +143,7 @@ def _pf_setup(p):
     umax = F * L**2 / (8 * nu)
     c0 = max(float(p["c0"]), 10 * umax, np.sqrt(nu * umax / (L * 0.01)), np.sqrt(F * L / 0.01))
     box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
+    fluid = jitter_positions(fluid, p, box, (True, False))
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, box=box, periodic=(True, False),
                       gravity=[F, 0.0], nu=nu, c0=c0, diffusion="none", reference={"umax": umax})
 
@@ -186,6 +191,7 @@ def _cf_setup(p):
     wall_v[len(lower):, 0] = V0  # the upper plate slides at V0
     c0 = max(float(p["c0"]), 10 * V0, np.sqrt(nu * V0 / (L * 0.01)))
     box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
+    fluid = jitter_positions(fluid, p, box, (True, False))
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, wall_v=wall_v, box=box,
                       periodic=(True, False), nu=nu, c0=c0)
 

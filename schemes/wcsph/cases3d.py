@@ -220,7 +220,9 @@ def _hs3_setup(p):
     dx = float(p["dx"])
     Lx, H, g = float(p["Lx"]), float(p["H"]), float(p["g"])
     W = _width("hydrostatic_3d", dx, float(p["w"]))
-    fluid = _extrude(block([0, 0], [Lx, H], dx, 2), dx, W)
+    fluid = jitter_positions(_extrude(block([0, 0], [Lx, H], dx, 2), dx, W), p,
+                             np.array([[0.0, 0.0]] * 2 + [[0.0, W]]),
+                             (False, False, True))
     walls = _extrude(walls_around([0, 0], [Lx, H + 0.2 * H], dx, 3, 2, ("left", "right", "bottom")), dx, W)
     c0 = float(p["c0"]) * np.sqrt(g * H)
     U = np.sqrt(g * H)
@@ -248,7 +250,8 @@ def _db3_setup(p):
     dx = float(p["dx"])
     a, g = float(p["a"]), float(p["g"])
     W = _width("dam_break_3d", dx, float(p["w"]) * a)
-    fluid = _extrude(block([0, 0], [a, 2 * a], dx, 2), dx, W)
+    fluid = jitter_positions(_extrude(block([0, 0], [a, 2 * a], dx, 2), dx, W), p,
+                             np.array([[0.0, 0.0]] * 2 + [[0.0, W]]), (False, False, True))
     tank = float(p["tank"]) * a
     walls = _extrude(walls_around([0, 0], [tank, tank], dx, 3, 2, ("left", "right", "bottom", "top")), dx, W)
     c0 = float(p["c0"]) * np.sqrt(2 * g * 2 * a)

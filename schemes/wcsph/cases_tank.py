@@ -12,13 +12,13 @@ import numpy as np
 from warp_sph.plugin import CaseSpec, Param
 
 from ..tank.setup import WCSPHSetup, block, wall_normals, walls_around
-from .cases import DIFFUSION, check_fits
+from .cases import DIFFUSION, check_fits, jitter_positions
 
 
 def _hs_setup(p):
     dx = float(p["dx"])
     Lx, H, g = float(p["Lx"]), float(p["H"]), float(p["g"])
-    fluid = block([0, 0], [Lx, H], dx, 2)
+    fluid = jitter_positions(block([0, 0], [Lx, H], dx, 2), p)
     layers = 3
     walls = walls_around([0, 0], [Lx, H + 0.2 * H], dx, layers, 2, ("left", "right", "bottom"))
     c0 = float(p["c0"]) * np.sqrt(g * H)
@@ -119,7 +119,7 @@ DB_TIMES = (1.0, 2.0, 3.0)
 def _db_setup(p):
     dx = float(p["dx"])
     a, g = float(p["a"]), float(p["g"])
-    fluid = block([0, 0], [a, 2 * a], dx, 2)
+    fluid = jitter_positions(block([0, 0], [a, 2 * a], dx, 2), p)
     tank = float(p["tank"]) * a
     walls = walls_around([0, 0], [tank, tank], dx, 3, 2, ("left", "right", "bottom", "top"))
     c0 = float(p["c0"]) * np.sqrt(2 * g * 2 * a)

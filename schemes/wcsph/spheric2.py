@@ -10,7 +10,7 @@ import numpy as np
 from warp_sph.plugin import CaseSpec, InputError, Param
 
 from ..tank.setup import WCSPHSetup, block, wall_normals
-from .cases import check_fits
+from .cases import check_fits, jitter_positions
 from .cases_tank import outside_tank, tank_excursion
 
 #: Kleefsman et al. (2005) / SPHERIC test 2, in the coordinates of ../shared/reference/theory.md §5 with y vertical:
@@ -87,7 +87,7 @@ def _sph2_setup(p):
     dx, g = float(p["dx"]), float(p["g"])
     G = SPHERIC2
     H = G["water"][1]
-    fluid = block([0.0, 0.0, 0.0], G["water"], dx, 3)
+    fluid = jitter_positions(block([0.0, 0.0, 0.0], G["water"], dx, 3), p)
     tank = _tank_walls(G["tank"], dx, 3)
     obstacle = block(G["box_lo"], G["box_hi"], dx, 3)
     tank_n = wall_normals(tank, [0.0, 0.0, 0.0], G["tank"])

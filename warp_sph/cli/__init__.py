@@ -8,6 +8,7 @@ checkpointing is on). ``--json`` output is strict JSON: NaN and infinities are n
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -15,7 +16,8 @@ from .._version import __version__
 from ..base.config import init
 from ..base.errors import InputError, RestartWarning, RunInterrupted
 from .common import show_warning
-from .run import add_docs_parser, add_info_parser, add_list_parser, add_run_parser, add_verify_parser
+from .listing import add_list_parser, run_case_help
+from .run import add_docs_parser, add_info_parser, add_run_parser, add_verify_parser
 from .studies import add_stability_parser, add_study_parser
 
 
@@ -46,7 +48,15 @@ def _requested_device(args) -> str | None:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help: `run CASE --help` adds the case's parameters to argparse's help
+        if exc.code == 0:
+            extra = run_case_help(argv)
+            if extra:
+                print("\n" + extra)
+        raise
     try:
         with warnings.catch_warnings():
             warnings.showwarning = show_warning
@@ -62,6 +72,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("warp-sph: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (`warp-sph list | head`): not an error of the run
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

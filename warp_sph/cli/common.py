@@ -6,6 +6,11 @@ from __future__ import annotations
 import json
 import sys
 
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
 import numpy as np
 
 from ..base.errors import InputError
@@ -59,3 +64,14 @@ def show_warning(message, category, filename, lineno, file=None, line=None):
 
 def param_entry(p) -> dict:
     return {"default": p.default, "description": p.description, "accepts": p.describe()}
+
+
+def load_toml(path):
+    """A TOML file as a dict (bad input where it is missing or not TOML)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"config file {path!r} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"config file {path!r} is not valid TOML: {exc}") from None

@@ -16,67 +16,14 @@ from ..base.errors import InputError
 from ..io.checkpoint import read_checkpoint
 from ..io.runfile import info
 from ..kernels import get_kernel, kernel_names
-from ..ops.spec import laplacian_info, laplacian_names, operator_info, operator_names
-from ..run.params import param_table
+from ..ops.spec import operator_info, operator_names
 from ..run.progress import format_seconds
 from ..run.simulate import as_slots, simulate
 from ..run.specs import case_names, get_case, get_scheme, scheme_names
 from ..tools import docs
 from ..tools.verify import VerifyReport, verify
 from ..tools.verify_laplacians import laplacian_table, lattice_moments, verify_laplacians
-from .common import fmt, param_entry, parse_sets, print_json, progress_default
-
-
-def cmd_list(args) -> int:
-    ops = []
-    for name in operator_names():
-        spec = operator_info(name)
-        ops.append({"name": name, "summary": spec.summary, "formula": spec.formula, **spec.properties()})
-    laps = [{"name": n, "summary": laplacian_info(n).summary, "formula": laplacian_info(n).formula,
-             **laplacian_info(n).properties()} for n in laplacian_names()]
-    kernels = [{"name": k, "support": get_kernel(k).support, "summary": get_kernel(k).summary} for k in kernel_names()]
-    schemes = [{"name": n, "summary": get_scheme(n).summary, "primary_slot": get_scheme(n).primary()
-                if get_scheme(n).slots else None,
-                "slots": {k: {"default": v[0], "description": v[1]} for k, v in get_scheme(n).slots.items()},
-                "params": {k: param_entry(v) for k, v in param_table(get_scheme(n).params).items()},
-                "fields": list(get_scheme(n).fields)}
-               for n in scheme_names()]
-    cases = [{"name": n, "scheme": get_case(n).scheme, "summary": get_case(n).summary,
-              "errors": list(get_case(n).error_names), "measures": list(get_case(n).measure_names),
-              "params": {k: param_entry(v) for k, v in get_case(n).all_params().items()}}
-             for n in case_names()]
-    if args.json:
-        print_json({"operators": ops, "laplacians": laps, "kernels": kernels, "schemes": schemes, "cases": cases})
-        return 0
-    print("operators:")
-    for o in ops:
-        flags = [f for f in ("exact_constant", "exact_linear", "conservative", "needs_grad_h", "needs_correction")
-                 if o.get(f)]
-        adj = f", adjoint {o['adjoint']}" if o["adjoint"] else ""
-        print(f"  {o['name']:26s} {o['summary']}")
-        print(f"  {'':26s}   {o['formula']}  [{', '.join(flags) or 'no guarantees'}{adj}]")
-    print("laplacians (the viscosity slot):")
-    for o in laps:
-        flags = [f for f in ("symmetric", "exact_quadratic_lattice", "normalised") if o.get(f)]
-        print(f"  {o['name']:26s} {o['summary']}")
-        print(f"  {'':26s}   {o['formula']}  [{', '.join(flags) or 'no guarantees'}]")
-    print("smoothing kernels:")
-    for k in kernels:
-        print(f"  {k['name']:26s} {k['summary']}")
-    print("schemes:")
-    for sc in schemes:
-        print(f"  {sc['name']:26s} {sc['summary']}")
-        for slot, v in sc["slots"].items():
-            primary = " (primary: --operator sets it)" if slot == sc["primary_slot"] else ""
-            print(f"  {'':26s}   operator slot {slot}{primary}, default {v['default']}: {v['description']}")
-        for k, v in sc["params"].items():
-            print(f"  {'':26s}   {k} = {fmt(v['default'])}: {v['description']} [{v['accepts']}]")
-    print("cases:")
-    for c in cases:
-        print(f"  {c['name']:26s} [{c['scheme']}] {c['summary']}; errors: {', '.join(c['errors'])}")
-        for k, v in c["params"].items():
-            print(f"  {'':26s}   {k} = {fmt(v['default'])}: {v['description']} [{v['accepts']}]")
-    return 0
+from .common import fmt, load_toml, parse_sets, print_json, progress_default
 
 
 def _operators(args):
@@ -126,14 +73,32 @@ def _print_run(res) -> None:
         print(f"  checkpoint: {res.params['checkpoint']}")
 
 
+def _config(path) -> tuple[dict, dict]:
+    """(parameters, operators) of a run's TOML file: its keys are --set's (numbers, booleans and strings as TOML
+    writes them), an [operators] table {slot = name} the operators."""
+    cfg = load_toml(path)
+    ops = cfg.pop("operators", {})
+    if not isinstance(ops, dict) or not all(isinstance(v, str) for v in ops.values()):
+        raise InputError(f"config file {path!r}: [operators] must map slots to operator names (divergence = "
+                         f"\"classic\")")
+    for k, v in cfg.items():
+        if isinstance(v, (dict, list)):
+            raise InputError(f"config file {path!r}: {k!r} must be a number, boolean or string (the keys of "
+                             f"--set), not a table or list")
+    return {k.replace("-", "_"): v for k, v in cfg.items()}, ops
+
+
 def cmd_run(args) -> int:
-    params = parse_sets(args.set)
+    cfg, cfg_ops = _config(args.config) if args.config else ({}, {})
+    params = {**cfg, **parse_sets(args.set)}
     for k in ("dx", "t_end", "jitter", "dtype", "device", "output", "output_interval", "output_fields",
               "output_format", "checkpoint", "checkpoint_every", "restart"):
         v = getattr(args, k)
         if v is not None:
             params[k] = v
     params["progress"] = progress_default(args)
+    if args.overwrite:
+        params["overwrite"] = True
     if args.restart and not args.output:
         try:
             first = read_checkpoint(args.restart).get("output")
@@ -142,7 +107,10 @@ def cmd_run(args) -> int:
         if first:
             sys.stderr.write(f"warp-sph: note: this restart writes no run file (the checkpointed run wrote {first}; "
                              f"give --output FILE, that file to continue it)\n")
-    res = simulate(args.case, scheme=args.scheme, operators=_operators(args), **params)
+    ops = _operators(args)
+    if cfg_ops:  # the command line's operators over the file's
+        ops = {**cfg_ops, **(as_slots(get_scheme(args.scheme or get_case(args.case).scheme), ops) if ops else {})}
+    res = simulate(args.case, scheme=args.scheme, operators=ops, **params)
     if args.json:
         print_json(res.to_dict())
     else:
@@ -244,13 +212,6 @@ def cmd_docs(args) -> int:
 # --------------------------------------------------------------------------------------------- parsers
 
 
-def add_list_parser(sub, progress_help: str) -> None:
-    """`warp-sph list`."""
-    q = sub.add_parser("list", help="registered operators, kernels, schemes and cases with their parameters")
-    q.add_argument("--json", action="store_true", help="machine-readable output on stdout")
-    q.set_defaults(func=cmd_list)
-
-
 def add_verify_parser(sub, progress_help: str) -> None:
     """`warp-sph verify`."""
     v = sub.add_parser("verify", help="check every declared operator property on lattice, jittered, graded and "
@@ -283,6 +244,8 @@ def add_run_parser(sub, progress_help: str) -> None:
                    "pressure_gradient, shallow_water: flux), as in `study --operators`; other slots keep their "
                    "defaults unless --slot sets them")
     r.add_argument("--slot", action="append", metavar="SLOT=NAME", help="operator for one slot (repeatable)")
+    r.add_argument("--config", default=None, metavar="FILE.toml", help="parameters as TOML, the keys of --set "
+                   "(and an [operators] table of slot = name); the command line's values override it")
     try:
         slot_names = sorted({s for n in scheme_names() for s in get_scheme(n).slots})
     except InputError:
@@ -309,6 +272,8 @@ def add_run_parser(sub, progress_help: str) -> None:
                    "checkpoints (default: only at the end)")
     r.add_argument("--restart", default=None, metavar="FILE.h5", help="continue the run saved in this checkpoint "
                    "(it writes no file unless --output / --checkpoint are given)")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing --output / --checkpoint file of "
+                   "another run (default: refused; a restart always writes into the files of the run it continues)")
     r.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help=progress_help)
     r.add_argument("--json", action="store_true", help="one JSON object on stdout")
     r.set_defaults(func=cmd_run)

@@ -5,11 +5,6 @@ from __future__ import annotations
 import argparse
 import math
 
-try:
-    import tomllib
-except ImportError:  # Python 3.10
-    import tomli as tomllib
-
 import numpy as np
 
 from ..base.errors import InputError
@@ -18,21 +13,11 @@ from ..tools.plot import plot_stability
 from ..tools.rows import row_as_json
 from ..tools.stability import SWEEPS, save_stability_map, stability
 from ..tools.study import study
-from .common import fmt, parse_sets, print_json, progress_default
-
-
-def _load_toml(path):
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"config file {path!r} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"config file {path!r} is not valid TOML: {exc}") from None
+from .common import fmt, load_toml, parse_sets, print_json, progress_default
 
 
 def _study_inputs(args) -> dict:
-    cfg = _load_toml(args.config) if args.config else {}
+    cfg = load_toml(args.config) if args.config else {}
     known = {"cases", "operators", "pairings", "resolutions", "kernels", "dtypes", "device", "repeats", "dims", "seed",
              "params", "out", "workers", "target_error", "executor", "scheduler", "gpus"}
     unknown = set(cfg) - known
@@ -101,7 +86,7 @@ def cmd_study(args) -> int:
     res = study(cfg["cases"], cfg.get("operators"), cfg["resolutions"], kernels=cfg.get("kernels", ["wendland_c2"]),
                 dtypes=cfg.get("dtypes", ["float64"]), device=cfg.get("device"), repeats=cfg.get("repeats", 3),
                 dims=cfg.get("dims", [2]), seed=cfg.get("seed", 0), params=cfg["params"], out=cfg.get("out"),
-                executor=None if executor == "processes" else executor, workers=workers,
+                executor=executor, workers=workers,
                 progress=progress_default(args), pairings=cfg.get("pairings"), target_error=cfg.get("target_error"),
                 scheduler=cfg.get("scheduler"), gpus=cfg.get("gpus"))
     plot = res.plot(args.plot) if args.plot else None
@@ -170,7 +155,7 @@ def cmd_stability(args) -> int:
             check_writable(stem + ext)
     res = stability(args.case, args.operators, sweep=args.sweep, values=args.values, params=params, out=args.out,
                     progress=progress_default(args), pairings=args.pairings,
-                    executor=None if executor == "processes" else executor, workers=args.workers,
+                    executor=executor, workers=args.workers,
                     scheduler=args.scheduler, gpus=args.gpus)
     files = []
     if args.out:

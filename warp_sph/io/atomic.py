@@ -97,9 +97,11 @@ def write_text_atomic(path: str, text: str) -> str:
     return path
 
 
-def check_writable(path: str) -> None:
+def check_writable(path: str, creates_folder: bool = False) -> None:
     """Refuse, before anything runs, a path the run could not write at its end: a directory, a path under a
-    file, a folder without write permission (``cannot write PATH: reason``). Creates nothing that stays."""
+    file, a folder that does not exist (creates_folder: its folder is the one the command makes, e.g. a study's
+    --out, so only that folder's parent must exist), a folder without write permission (``cannot write PATH:
+    reason``). Creates nothing that stays."""
     path = os.fspath(path)
     if not path:
         return
@@ -107,8 +109,11 @@ def check_writable(path: str) -> None:
         raise InputError(f"cannot write {path}: it is a directory")
     d = os.path.dirname(os.path.abspath(path))
     a = d
-    while not os.path.exists(a):
-        a = os.path.dirname(a)
+    if not os.path.exists(d) and creates_folder:
+        a = os.path.dirname(d)
+    if not os.path.exists(a):
+        raise InputError(f"cannot write {path}: the folder {a} does not exist; create it first (mkdir -p {a}) or "
+                         f"choose an existing folder")
     if not os.path.isdir(a):
         raise InputError(f"cannot write {path}: {a} is a file, not a directory")
     try:

@@ -32,6 +32,7 @@ from ..io.atomic import partial_path
 from ..io.checkpoint import read_checkpoint, write_checkpoint
 from ..io.results import RunResult
 from ..io.runfile import RunWriter, output_dtype, run_file_id
+from .outputs import OutputGrid, warn_output_volume
 from .progress import LoopResult, Progress, Stepping, log, sigint_requests_stop, wall_fields
 
 #: state arrays a checkpoint may lack, and why a restart can do without them
@@ -69,6 +70,8 @@ class RunLoop:
             meta = {"case": self.case, "scheme": self.scheme, "operators": dict(self.ops), "params": dict(params)}
             self.writer = RunWriter(params["output"], meta, output_dtype(params),
                                            params.get("output_format") or "xdmf", run_id=self.run_id)
+        self.outputs = OutputGrid(params, self._dev)
+        warn_output_volume(params, self.clock, self.solver, bool(self.restart))
 
     # ------------------------------------------------------------------------------------------ chunks
 
@@ -127,24 +130,10 @@ class RunLoop:
     # ------------------------------------------------------------------------------------- output times
 
     def _out_time(self, k: int) -> float:
-        return k * float(self.params["output_interval"])
+        return self.outputs.time(k)
 
     def _first_output_after(self, t: float) -> int:
-        """The smallest k with k * interval (as the device stores it) > t (an interval below the resolution of t
-        skips to the first grid time the device can tell from t)."""
-        interval = float(self.params["output_interval"])
-        k = max(1, int(math.floor(t / interval)))
-        while k > 1 and float(self._dev(self._out_time(k - 1))) > t:
-            k -= 1
-        for _ in range(8):
-            if float(self._dev(self._out_time(k))) > t:
-                return k
-            k += 1
-        nxt = float(np.nextafter(self._dev(t), self._dev(np.inf)))
-        k = max(k, int(math.ceil(nxt / interval)))
-        while float(self._dev(self._out_time(k))) <= t:
-            k = max(k + 1, int(k * 1.5))
-        return k
+        return self.outputs.first_after(t)
 
     def _set_stop(self) -> None:
         t_end = float(self.params["t_end"])
@@ -179,8 +168,8 @@ class RunLoop:
         self.loop.update(rows=self._nrows(), chunk_t0=t)
         if ck["loop"]:
             self.loop.update(ck["loop"])
-        elif float(p["output_interval"]) > 0:
-            self.loop["k_out"] = self._first_output_after(t)
+        if float(p["output_interval"]) > 0:
+            self.loop["k_out"] = self.outputs.next_on_restart(t, ck["loop"].get("k_out") if ck["loop"] else None)
         self._ck_source = ck
         host_t = self.loop["host_time"]
         self.solver.after_restore(float(t if host_t is None else host_t))

@@ -205,6 +205,8 @@ COMMON_PARAMS = {
                         str),
     "checkpoint_every": Param(0, "steps between checkpoints (0: only at the end)", int, low=0),
     "restart": Param("", "continue from this checkpoint (case, operators and parameters come from it)", str),
+    "overwrite": Param(False, "replace an existing output or checkpoint file of another run (default: refuse; a "
+                              "restart may always write into the files of the run it continues)", bool),
     "progress": Param(False, "print progress (t, % of t_end, elapsed time, ETA) to stderr", bool),
     "max_energy_growth": Param(0.0, "fail when the kinetic energy exceeds this factor times its largest earlier "
                                     "value (0: off; for cases without energy input)", float, low=0.0),
@@ -247,8 +249,8 @@ LOOP_PARAMS = {
 
 #: Parameters that are about running, not about the numbers: a restart may change them without a warning
 RUN_CONTROL = ("t_end", "max_steps", "output", "output_fields", "output_format", "output_dtype", "checkpoint",
-               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min")
+               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min", "overwrite")
 
 
 #: Parameters a restart does not take from its checkpoint (the files of the first run are not replaced)
-NOT_INHERITED = ("output", "checkpoint", "restart", "progress")
+NOT_INHERITED = ("output", "checkpoint", "restart", "progress", "overwrite")

@@ -8,7 +8,10 @@ import time
 import warnings
 
 from ..base.errors import InputError, RestartWarning, unknown_name
+from ..base.config import resolve_device
 from ..io.atomic import check_writable, companion_paths
+from ..neighbours.grid import free_memory
+from ..io.runfile import run_file_id
 from ..io.checkpoint import read_checkpoint
 from ..io.results import RunResult
 from .loop import RunLoop
@@ -84,15 +87,32 @@ def output_field_list(params: dict) -> list:
     return [f.strip() for f in str(params.get("output_fields") or "").split(",") if f.strip()]
 
 
-def _check_files(p: dict) -> None:
-    """Every file the run will write, checked for writability now (bad input: before anything is built)."""
+def _refuse_replacing(path: str, flag: str, continues: str | None, overwrite: bool) -> None:
+    """An existing file at path is replaced only where it belongs to the run this one continues (its run id is the
+    checkpoint's: `continues`) or where the caller asked for it (overwrite)."""
+    if overwrite or not os.path.exists(path):
+        return
+    rid = run_file_id(path)
+    if rid is not None and rid == continues:
+        return
+    what = f"a file of another run (run id {rid})" if rid else "a file that is not a warp-sph run or checkpoint"
+    raise InputError(f"{path} exists: {what}, which this run would replace; pass --overwrite (overwrite=True) to "
+                     f"replace it, or choose another {flag}")
+
+
+def _check_files(p: dict, continues: str | None = None) -> None:
+    """Every file the run will write, checked now (bad input: before anything is built): writable, and not a file of
+    another run unless overwrite is asked (continues: the run id of the checkpoint a restart continues)."""
     out, ck = p.get("output") or "", p.get("checkpoint") or ""
+    overwrite = bool(p.get("overwrite"))
     if out:
         check_writable(out)
+        _refuse_replacing(out, "--output", continues, overwrite)
         for path in companion_paths(out, p.get("output_format") or "xdmf"):
             check_writable(path)
     if ck:
         check_writable(ck)
+        _refuse_replacing(ck, "--checkpoint", continues, overwrite)
     if out and ck and os.path.abspath(out) == os.path.abspath(ck):
         raise InputError(f"output and checkpoint are the same file ({out}); give them different names")
     if p.get("restart") and out and os.path.abspath(out) == os.path.abspath(p["restart"]):
@@ -134,6 +154,31 @@ def _restart_differences(ck: dict, cspec, sspec, p: dict, ops: dict) -> dict:
     return changed
 
 
+#: a run is refused where its estimated memory exceeds this fraction of what the device has free
+MEMORY_FRACTION = 0.8
+
+
+def check_memory(cspec, sspec, p: dict) -> None:
+    """Refuse, before anything is built, a run whose particles (the scheme's estimate from a coarse set-up) would
+    not fit on its device: the count, the bytes and the largest dx that fits."""
+    if sspec.particles is None:
+        return
+    n, dim = sspec.particles(cspec, p)
+    per = int(sspec.bytes_per_particle.get(dim, 0))
+    free = free_memory(resolve_device(p.get("device")))
+    if not (per and free and n):
+        return
+    need = n * per
+    if need <= MEMORY_FRACTION * free:
+        return
+    dx = float(p["dx"])
+    fits = dx * (need / (MEMORY_FRACTION * free)) ** (1.0 / dim)
+    raise InputError(f"case {cspec.name!r} at dx = {dx:g} would have about {n:.3g} particles, about "
+                     f"{need / 2**30:.3g} GiB at {per} B per particle ({sspec.name}, {dim}-D), more than "
+                     f"{MEMORY_FRACTION:.0%} of the {free / 2**30:.3g} GiB free on {resolve_device(p.get('device'))}; "
+                     f"use dx >= {fits:.3g} (or a device with more memory)")
+
+
 def resolve_run(case: str, scheme: str | None, operators, params: dict):
     """(case spec, scheme spec, parameters, operators) of a call, all checked before anything is built; a restart
     takes what it lacks from its checkpoint."""
@@ -154,7 +199,8 @@ def resolve_run(case: str, scheme: str | None, operators, params: dict):
     sspec.check_operators(ops, p)
     if sspec.fields:
         check_output_fields(output_field_list(p), sspec.fields, sspec.name)
-    _check_files(p)
+    _check_files(p, ck.get("run_id") if ck is not None else None)
+    check_memory(cspec, sspec, p)
     restart = None
     if ck is not None:
         t_ck = float(ck["clock"][0])

@@ -97,6 +97,10 @@ class SchemeSpec:
     slot_kinds: dict = field(default_factory=dict)
     #: other schemes whose cases this one runs (their set-up objects are what its build() takes)
     case_schemes: tuple = ()
+    #: (case, params) -> (particles, dimension) estimated before anything is built (None: not estimated)
+    particles: Callable[..., tuple] | None = None
+    #: device bytes per particle of a run, by dimension (what the memory check multiplies the estimate by)
+    bytes_per_particle: dict = field(default_factory=dict)
 
     def runs_cases_of(self, scheme: str) -> bool:
         return scheme == self.name or scheme in self.case_schemes
@@ -164,3 +168,24 @@ def get_scheme(name: str) -> SchemeSpec:
 
 def get_case(name: str) -> CaseSpec:
     return CASES.get(name)
+
+
+def scaled_count(case, params: dict, count) -> tuple[int, int]:
+    """(particles, dimension) of a case at params["dx"] without building it: its set-up at a coarser spacing
+    dx K (K from 64 down, the first the case accepts whose set has 2000 particles or more, or whose estimate is
+    small) scaled by K^dim; ``count(setup) -> (particles, dim)`` reads a set-up. Walls scale as K^(dim-1), so the
+    estimate errs on the large side. (0, 0) where no coarse set-up is accepted."""
+    dx = float(params["dx"])
+    est = (0, 0)
+    for K in (64, 32, 16, 8, 4, 2, 1):
+        q = dict(params, dx=dx * K, jitter=0.0)
+        try:
+            if case.check is not None:
+                case.check(q)
+            n, dim = count(case.setup(q))
+        except InputError:
+            continue
+        est = (int(n) * K**dim, dim)
+        if n >= 2000 or est[0] <= 2_000_000:
+            return est
+    return est

@@ -60,7 +60,7 @@ def stability(case, operators=None, sweep="cfl", values=None, params=None, out=N
     cspec = get_case(case)
     dx0 = cspec.all_params()["dx"].default
     if out:
-        check_writable(os.path.join(out, "rows.jsonl"))
+        check_writable(os.path.join(out, "rows.jsonl"), creates_folder=True)
 
     def value_params(v):
         p = dict(params)

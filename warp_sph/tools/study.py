@@ -33,12 +33,12 @@ from ..base.config import resolve_device, resolve_dtype
 from ..base.errors import InputError, unknown_name
 from ..io.atomic import atomic_h5, atomic_path, check_writable, jsonable, study_manifest, write_text_atomic
 from ..kernels import get_kernel
-from ..ops.spec import operator_info
 from ..run.progress import format_seconds
 from ..run.simulate import as_slots, coerce_params
 from ..run.specs import case_names, get_case, get_scheme
 from .analysis import convergence_orders, cost_at_accuracy, pareto_front
 from .executors import DASK_RETRIES, dask_client, import_distributed, lost_row, parse_gpus
+from .pairings import check_pairing_names, pairing_label, pairing_slots, parse_pairing
 from .plot import plot_study
 from .rows import COLUMNS, has_dim, refuse_if_all_refused, row_key, run_row
 
@@ -106,70 +106,6 @@ def _normalised_params(case: str, params: dict) -> dict:
         return dict(params or {})
 
 
-def parse_pairing(pairing) -> dict | list:
-    """One pairing as given: 'a/b' (names for the scheme's slots in their declared order, e.g. wcsph
-    divergence/pressure_gradient), 'slot=name,slot=name' or a {slot: name} dict. Returns a list of names for the
-    positional form (its slots are the scheme's, see :func:`pairing_slots`) or a {slot: name} dict."""
-    if isinstance(pairing, dict):
-        out = {str(k): str(v) for k, v in pairing.items()}
-    elif isinstance(pairing, str) and "=" in pairing:
-        out = {}
-        for item in pairing.split(","):
-            slot, _, name = item.partition("=")
-            slot, name = slot.strip(), name.strip()
-            if not slot or not name or "=" in name:
-                raise InputError(f"pairing {pairing!r}: expected slot=name,slot=name (for example "
-                                 f"divergence=classic,pressure_gradient=conservative), got {item!r}")
-            if slot in out:
-                raise InputError(f"pairing {pairing!r} names slot {slot!r} twice")
-            out[slot] = name
-    elif isinstance(pairing, str):
-        names = [n.strip() for n in pairing.split("/")]
-        if not all(names):
-            raise InputError(f"pairing {pairing!r}: expected operator names separated by '/' (for example "
-                             f"classic/conservative), one per operator slot of the scheme")
-        return names
-    else:
-        raise InputError(f"a pairing is 'a/b', 'slot=name,slot=name' or a {{slot: name}} dict, got {pairing!r}")
-    if not out:
-        raise InputError("a pairing names at least one slot")
-    return out
-
-
-def pairing_slots(scheme, parsed) -> tuple[dict, str | None]:
-    """({slot: name}, None) of a parsed pairing for one scheme, or ({}, reason) where it does not fit the scheme
-    (a positional pairing longer than its slots, a slot it does not have): that row is refused. A positional
-    pairing of k names sets the scheme's first k slots in their declared order (wcsph: divergence,
-    pressure_gradient, then any later slot); the others keep their defaults."""
-    slots = list(scheme.slots)
-    if isinstance(parsed, list):
-        if len(parsed) > len(slots):
-            return {}, (f"pairing {'/'.join(parsed)!r} names {len(parsed)} operator(s) but scheme {scheme.name!r} "
-                        f"has {len(slots)} slot(s) ({'/'.join(slots) or 'none'}): give at most one name per slot in "
-                        f"this order, or slot=name pairs")
-        return dict(zip(slots, parsed)), None  # the first len(parsed) slots; the others keep their defaults
-    unknown = [k for k in parsed if k not in scheme.slots]
-    if unknown:
-        return {}, (f"pairing {','.join(f'{k}={v}' for k, v in parsed.items())!r}: scheme {scheme.name!r} has no "
-                    f"slot {', '.join(map(repr, unknown))} (its slots: {', '.join(slots) or 'none'})")
-    return dict(parsed), None
-
-
-def _check_names(scheme, ops: dict) -> None:
-    """Unknown plugin names are bad input (refused before anything runs), looked up in each slot's registry."""
-    lookup = getattr(scheme, "slot_spec", None)
-    for slot, name in ops.items():
-        if lookup is not None and slot in scheme.slots:
-            lookup(slot, name)
-        else:
-            operator_info(name)
-
-
-def _pairing_label(scheme, ops: dict) -> str:
-    """The operators of the slots a row sets, in the scheme's slot order, joined by '/'."""
-    return "/".join(ops[s] for s in scheme.slots if s in ops) or ",".join(f"{k}={v}" for k, v in sorted(ops.items()))
-
-
 def expand_rows(cases, operators, resolutions, kernels, dtypes, device, repeats, dims, seed, params,
             pairings=()) -> list[dict]:
     parsed = [parse_pairing(p) for p in pairings or ()]
@@ -181,12 +117,12 @@ def expand_rows(cases, operators, resolutions, kernels, dtypes, device, repeats,
         choices = []  # (slots, label, refusal)
         for ops in operators or ():
             ops_d = as_slots(scheme, ops)
-            _check_names(scheme, ops_d)
-            choices.append((ops_d, _pairing_label(scheme, ops_d), None))
+            check_pairing_names(scheme, ops_d)
+            choices.append((ops_d, pairing_label(scheme, ops_d), None))
         for given, pr in zip(pairings or (), parsed):
             ops_d, why = pairing_slots(scheme, pr)
-            _check_names(scheme, ops_d)
-            label = _pairing_label(scheme, ops_d) if not why else (given if isinstance(given, str) else
+            check_pairing_names(scheme, ops_d)
+            label = pairing_label(scheme, ops_d) if not why else (given if isinstance(given, str) else
                                                                    ",".join(f"{k}={v}" for k, v in pr.items()))
             choices.append((ops_d, label, why))
         for ops_d, label, why in choices:
@@ -227,9 +163,11 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
     the scheme refuses, is a refused row with the reason. resolutions: dx values. out: a folder for rows.jsonl,
     table.csv, study.h5, manifest.json (resumable). target_error: the error at which cost at equal accuracy is
     read (a number, {case: number}, default the finest error every operator reaches; see :func:`cost_at_accuracy`).
-    executor: "serial", "dask" (dask.distributed: the scheduler at `scheduler`, else a LocalCluster of `workers`
-    processes, or one worker per GPU of `gpus`: 'all' or ordinals), a dask Client, any concurrent.futures
-    Executor, or None for a local process pool of `workers` processes."""
+    executor: "serial" (this process: the cleanest timings), "processes" (a local pool of `workers` processes),
+    "dask" (dask.distributed: the scheduler at `scheduler`, else a LocalCluster of `workers` processes, or one
+    worker per GPU of `gpus`: 'all' or ordinals), a dask Client, or any concurrent.futures Executor; None (the
+    default): serial, or processes where workers > 1. A process pool re-imports the calling script in each worker
+    (spawn), so a script that calls study() with one needs the `if __name__ == "__main__":` guard."""
     cases = [cases] if isinstance(cases, str) else list(cases)
     operators = [] if operators is None else [operators] if isinstance(operators, (str, dict)) else list(operators)
     pairings = [] if pairings is None else [pairings] if isinstance(pairings, (str, dict)) else list(pairings)
@@ -253,6 +191,12 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
         resolve_dtype(dt)
     for k in kernels:
         get_kernel(k)
+    if executor is None:
+        executor = "processes" if workers is not None and int(workers) > 1 else "serial"
+    if isinstance(executor, str) and executor not in ("serial", "processes", "dask"):
+        raise InputError(f"executor must be 'serial', 'processes', 'dask', a dask Client or a concurrent.futures "
+                         f"Executor, got {executor!r}")
+    _refuse_pool_in_a_worker(executor)
     dask_kind = executor == "dask" or type(executor).__module__.startswith("distributed")
     if (gpus is not None or scheduler) and not dask_kind:
         raise InputError("gpus and scheduler are options of the dask executor: add executor='dask' "
@@ -264,7 +208,7 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
     if executor == "dask":
         import_distributed()  # refused before anything runs when dask is not installed
     if out:
-        check_writable(os.path.join(out, "rows.jsonl"))
+        check_writable(os.path.join(out, "rows.jsonl"), creates_folder=True)
     client = cluster = None
     if executor == "dask":
         client, cluster, dask_device = dask_client(scheduler, workers, gpus)
@@ -273,8 +217,7 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
         return _study(cases, operators, resolutions, kernels, dtypes, device, repeats, dims, seed, params, out,
                       executor if client is None else client, workers, progress, resume, refuse_all, pairings,
                       target_error, dict(executor="dask" if dask_kind else executor if isinstance(executor, str)
-                                         else type(executor).__name__ if executor is not None else "processes",
-                                         scheduler=scheduler, gpus=gpus))
+                                         else type(executor).__name__, scheduler=scheduler, gpus=gpus))
     finally:
         if client is not None:
             client.close()
@@ -319,17 +262,27 @@ def _progress_line(row: dict, k: int, total: int, elapsed: float, executor) -> s
             f"{row['dtype']} dx={row['dx']:g}: {row['status']} {err} {row['wall_time_s']:.3g} s{where}\n")
 
 
+def _refuse_pool_in_a_worker(executor) -> None:
+    """A study with a process pool called while a pool's worker imports the calling script (a script without the
+    __main__ guard): refused with the fix, instead of every row failing."""
+    if executor == "processes" and multiprocessing.parent_process() is not None and \
+            getattr(sys.modules.get("__main__"), "__name__", "") == "__mp_main__":
+        raise InputError("warp_sph.study(executor='processes') runs its rows in worker processes that import the "
+                         "calling script again, and this script calls study() when imported: put the call under "
+                         "`if __name__ == \"__main__\":` (or use executor='serial', the default)")
+
+
 def _run_rows(todo: list, executor, workers, finished) -> None:
-    """Run the rows in this process (serial), on a local process pool (executor None), a Dask client or any
+    """Run the rows in this process (serial), on a local process pool ("processes"), a Dask client or any
     concurrent.futures executor, calling ``finished(row, k, total, log)`` as each one ends."""
     total = len(todo)
-    if executor == "serial" or (total <= 1 and executor is None):
+    if executor == "serial" or (total <= 1 and executor == "processes"):
         for k, cfg in enumerate(todo, 1):
             finished(run_row(cfg), k, total)
         return
     if not total:
         return
-    own = executor is None
+    own = executor == "processes"
     if type(executor).__module__.startswith("distributed"):  # a dask Client: rows as independent tasks
         ex = executor.get_executor(retries=DASK_RETRIES, pure=False)
     elif own:
@@ -345,6 +298,13 @@ def _run_rows(todo: list, executor, workers, finished) -> None:
                 row, log = fut.result(), True
             except (InputError, KeyboardInterrupt):
                 raise
+            except concurrent.futures.process.BrokenProcessPool as exc:
+                if own and k == 1:  # the pool died before any row finished: the workers could not start
+                    raise InputError("the study's worker processes died before finishing a row (BrokenProcessPool): "
+                                     "a script that calls warp_sph.study(executor='processes') needs the call under "
+                                     "`if __name__ == \"__main__\":` (the workers import the script again), or "
+                                     "use executor='serial', the default") from exc
+                row, log = lost_row(futs[fut], exc), False
             except Exception as exc:  # a worker lost for good, a broken pool: this row only
                 row, log = lost_row(futs[fut], exc), False
             finished(row, k, total, log)
