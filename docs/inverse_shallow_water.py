@@ -16,6 +16,7 @@ linearly at the gauge positions) over the noise variance; its gradient comes fro
 """
 
 import argparse
+import os
 import json
 import time
 
@@ -101,6 +102,8 @@ def main(argv=None):
     ap.add_argument("--json")
     ap.add_argument("--maxiter", type=int, default=40)
     args = ap.parse_args(argv)
+    if os.environ.get("WARP_SPH_SMOKE"):  # the test suite's smoke run of this page's command: one iteration
+        args.maxiter = 1
     t_all = time.perf_counter()
     ref = Model("renormalised_conservative", 0.05, 0.0, 2)
     t0 = time.perf_counter()

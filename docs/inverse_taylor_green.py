@@ -16,6 +16,7 @@ over log(nu / 0.01) from nu = 0.025.
 """
 
 import argparse
+import os
 import json
 import time
 
@@ -120,6 +121,7 @@ def main(argv=None):
     ap.add_argument("--verbose", action="store_true", help="print every gradient evaluation")
     ap.add_argument("--replot", metavar="JSON", help="only redraw --out from an earlier --json file")
     args = ap.parse_args(argv)
+    smoke = bool(os.environ.get("WARP_SPH_SMOKE"))  # the test suite's smoke run: one pair, one secant step
     if args.replot:
         with open(args.replot) as fh:
             d = json.load(fh)
@@ -129,6 +131,8 @@ def main(argv=None):
     every = int(round(EVERY_T / DT))
     nsteps = int(round(T_END / DT))
     steps = list(range(every, nsteps + 1, every))
+    if smoke:  # two readings of the exact data
+        steps, nsteps, args.data = steps[:2], steps[1], args.data[:1]
     times = np.array(steps) * DT
     rng = np.random.default_rng(args.seed)
     sources = {}
@@ -141,12 +145,12 @@ def main(argv=None):
           f"noise {NOISE:g}; truth nu = {NU_TRUE:g}, start {NU_START:g}")
     rows = []
     for src, (clean, data, t_data) in sources.items():
-        for ip in args.pairs:
+        for ip in (args.pairs[:1] if smoke else args.pairs):
             pair = PAIRS[ip]
             model = Model(pair, data, steps)
             model.verbose = args.verbose
             t0 = time.perf_counter()
-            theta, value, iterations = secant(model, np.log(NU_START / NU_TRUE))
+            theta, value, iterations = secant(model, np.log(NU_START / NU_TRUE), maxiter=1 if smoke else 20)
             wall = time.perf_counter() - t0
             nu = NU_TRUE * float(np.exp(theta))
             truth_loss = model(np.array([0.0]))[0]

@@ -176,11 +176,11 @@ def test_vector_fields_are_laplacians_per_component():
 
 
 def test_the_viscosity_slot_takes_laplacians_only():
-    with pytest.raises(InputError, match="unknown laplacian 'classic'"):
+    with pytest.raises(InputError, match="'classic' is a gradient plugin, not a laplacian one: the 'viscosity' slot"):
         warp_sph.check_run("poiseuille", operators={"viscosity": "classic"}, dx=0.1)
     with pytest.raises(InputError, match="'morris_consistent' is not symmetric"):
         warp_sph.check_run("poiseuille", operators={"viscosity": "morris_consistent"}, dx=0.1)
-    with pytest.raises(InputError, match="unknown operator 'morris'"):
+    with pytest.raises(InputError, match="'morris' is a laplacian plugin, not a gradient one: the 'pressure_gradient' slot"):
         warp_sph.check_run("poiseuille", operators={"pressure_gradient": "morris"}, dx=0.1)
 
 

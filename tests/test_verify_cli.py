@@ -23,7 +23,9 @@ def test_all_declared_properties_hold(report):
             "lacome"} <= ops
     assert {(r.set, r.dim) for r in report.rows} == {(s, d) for s in SETS for d in (1, 2, 3)}
     for r in report.rows:
-        assert np.isfinite([r.zero_order, r.linear_error, r.conservation, r.order]).all()
+        assert np.isfinite([r.zero_order, r.linear_error, r.conservation]).all()
+        # the observed orders in 3-D only with full=True (a second, larger 3-D set): NaN (n/a) without it
+        assert np.isfinite(r.order) == (r.dim < 3)
 
 
 def test_verify_reports_expected_behaviour(report):

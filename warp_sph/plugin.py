@@ -37,7 +37,8 @@ from .run.specs import CaseSpec, SchemeSpec, scaled_count
 
 __all__ = [
     # contracts: operators, Laplacians, schemes, cases, parameters
-    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "scaled_count", "Param", "NEIGHBOUR_SKIN", "CELL_DIVISIONS",
+    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "scaled_count", "Param", "NEIGHBOUR_SKIN",
+    "CELL_DIVISIONS",
     "operator_info", "operator_names", "laplacian_info", "require_flux_pair",
     # errors and choices
     "InputError", "check_choice", "check_support",

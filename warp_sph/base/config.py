@@ -103,11 +103,15 @@ def resolve_device(device=None) -> str:
     """Check that a Warp device exists and return its alias ('cpu', 'cuda:0', ...)."""
     init(device)
     name = DEFAULT_DEVICE if device is None else str(device)
-    try:
-        dev = wp.get_device(name)
-    except Exception:
-        dev = None
+    dev = None
+    if not (name.lower().startswith("cuda") and not wp.is_cuda_available()):  # (asking Warp prints raw errors)
+        try:
+            dev = wp.get_device(name)
+        except Exception:
+            dev = None
     if dev is None:
         available = [d.alias for d in wp.get_devices()]
-        raise InputError(f"unknown or unavailable device {name!r}; available here: {', '.join(available)}")
+        why = " (no CUDA driver or GPU on this machine)" if name.lower().startswith("cuda") and \
+            not wp.is_cuda_available() else ""
+        raise InputError(f"unknown or unavailable device {name!r}{why}; available here: {', '.join(available)}")
     return dev.alias

@@ -150,8 +150,10 @@ def cmd_verify(args) -> int:
     t0 = time.perf_counter()
     reports = []
     for k, name in enumerate(names, 1):
+        if show:
+            sys.stderr.write(f"[verify {k}/{len(names)}] {name} (the first use of a variant compiles it, ~10 s)...\n")
         reports.append(verify(name, dims=tuple(args.dims), kernel=args.kernel, dtype=args.dtype, device=args.device,
-                              levels=args.levels))
+                              levels=args.levels, full=args.full))
         if show:
             el = time.perf_counter() - t0
             sys.stderr.write(f"[verify {k}/{len(names)}, {100 * k / len(names):.0f} %, elapsed {format_seconds(el)}, "
@@ -224,6 +226,8 @@ def add_verify_parser(sub, progress_help: str) -> None:
     v.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0 ... (default cpu, or "
                    "$WARP_SPH_DEVICE)")
     v.add_argument("--levels", type=int, default=3, help="refinement levels for the observed order (>= 2; default 3)")
+    v.add_argument("--full", action="store_true", help="also the observed orders in 3-D (a second, larger 3-D set "
+                   "per operator: the slow part, about a minute more)")
     v.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help=progress_help)
     v.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     v.add_argument("--laplacians", nargs="*", default=None, metavar="NAME", help="verify Laplacian plugins instead "

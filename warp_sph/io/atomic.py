@@ -99,9 +99,9 @@ def write_text_atomic(path: str, text: str) -> str:
 
 def check_writable(path: str, creates_folder: bool = False) -> None:
     """Refuse, before anything runs, a path the run could not write at its end: a directory, a path under a
-    file, a folder that does not exist (creates_folder: its folder is the one the command makes, e.g. a study's
-    --out, so only that folder's parent must exist), a folder without write permission (``cannot write PATH:
-    reason``). Creates nothing that stays."""
+    file, a folder that does not exist (creates_folder: its folder is one the command makes, e.g. a study's --out,
+    with its parents: then the nearest existing one must be a writable folder), a folder without write permission
+    (``cannot write PATH: reason``). Creates nothing that stays."""
     path = os.fspath(path)
     if not path:
         return
@@ -109,8 +109,8 @@ def check_writable(path: str, creates_folder: bool = False) -> None:
         raise InputError(f"cannot write {path}: it is a directory")
     d = os.path.dirname(os.path.abspath(path))
     a = d
-    if not os.path.exists(d) and creates_folder:
-        a = os.path.dirname(d)
+    while creates_folder and not os.path.exists(a):  # the command makes its folder, parents included (mkdir -p)
+        a = os.path.dirname(a)
     if not os.path.exists(a):
         raise InputError(f"cannot write {path}: the folder {a} does not exist; create it first (mkdir -p {a}) or "
                          f"choose an existing folder")

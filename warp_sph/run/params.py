@@ -207,7 +207,8 @@ COMMON_PARAMS = {
     "restart": Param("", "continue from this checkpoint (case, operators and parameters come from it)", str),
     "overwrite": Param(False, "replace an existing output or checkpoint file of another run (default: refuse; a "
                               "restart may always write into the files of the run it continues)", bool),
-    "progress": Param(False, "print progress (t, % of t_end, elapsed time, ETA) to stderr", bool),
+    "progress": Param(False, "print progress (t, % of t_end, elapsed time, ETA) to stderr (the API's default: off; "
+                             "the command line shows it on a terminal unless --no-progress or --json)", bool),
     "max_energy_growth": Param(0.0, "fail when the kinetic energy exceeds this factor times its largest earlier "
                                     "value (0: off; for cases without energy input)", float, low=0.0),
 }

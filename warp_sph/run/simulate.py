@@ -7,13 +7,14 @@ import os
 import time
 import warnings
 
-from ..base.errors import InputError, RestartWarning, unknown_name
 from ..base.config import resolve_device
+from ..base.errors import InputError, RestartWarning, unknown_name
+from ..base.smoke import smoke_steps
 from ..io.atomic import check_writable, companion_paths
-from ..neighbours.grid import free_memory
-from ..io.runfile import run_file_id
 from ..io.checkpoint import read_checkpoint
 from ..io.results import RunResult
+from ..io.runfile import run_file_id
+from ..neighbours.grid import free_memory
 from .loop import RunLoop
 from .params import COMMON_PARAMS, LOOP_PARAMS, NOT_INHERITED, RUN_CONTROL, SPH_PARAMS, param_table
 from .specs import CaseSpec, SchemeSpec, case_names, get_case, get_scheme
@@ -61,6 +62,10 @@ def as_slots(scheme: SchemeSpec, operators) -> dict:
         if not scheme.slots:
             raise InputError(f"scheme {scheme.name!r} has no operator slots; give no operator")
         return {scheme.primary(): operators}
+    if operators is not None and not isinstance(operators, dict):
+        raise InputError(f"operators must be a name (the {scheme.name} scheme's primary slot, "
+                         f"{scheme.primary() if scheme.slots else 'none'}) or a {{slot: name}} dict, got "
+                         f"{operators!r}; a study takes lists (warp_sph.study(cases, operators=[...]))")
     return dict(operators or {})
 
 
@@ -252,6 +257,9 @@ def simulate(case: str, scheme: str | None = None, operators=None, **params) -> 
     recorded, not raised; bad input raises InputError before anything is built; Ctrl-C raises
     :class:`~warp_sph.errors.RunInterrupted` (a KeyboardInterrupt) after writing a final checkpoint."""
     cspec, sspec, p, ops, restart = resolve_run(case, scheme, operators, params)
+    cap = smoke_steps()
+    if cap and sspec.time_stepped:  # WARP_SPH_SMOKE: a short run, as the docs' snippets run in the tests
+        p["max_steps"] = min(int(p["max_steps"]) or cap, cap)
     if not sspec.time_stepped:
         return sspec.run(cspec, p, ops)
     return run_solver(cspec, sspec, p, ops, restart)

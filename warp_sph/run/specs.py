@@ -122,7 +122,22 @@ class SchemeSpec:
     def slot_spec(self, slot: str, name: str):
         """The spec of the plugin `name` for `slot`, looked up in the slot's own registry (unknown names refused
         with the list of that registry)."""
-        return SLOT_KINDS[self.slot_kind(slot)](name)
+        kind = self.slot_kind(slot)
+        try:
+            return SLOT_KINDS[kind](name)
+        except InputError:
+            for other, lookup in SLOT_KINDS.items():  # a plugin of the other kind: say so, and which slot takes it
+                if other != kind:
+                    try:
+                        lookup(name)
+                    except InputError:
+                        continue
+                    takes = [s for s in self.slots if self.slot_kind(s) == other]
+                    verb = "takes" if len(takes) == 1 else "take"
+                    raise InputError(f"{name!r} is a {other} plugin, not a {kind} one: the {slot!r} slot of "
+                                     f"scheme {self.name!r} takes a {kind}" + (f"; {', '.join(takes)} {verb} a "
+                                                                               f"{other}" if takes else "")) from None
+            raise
 
     def primary(self) -> str:
         return self.primary_slot or next(iter(self.slots))

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 
 from ..base.errors import InputError
+from ..base.smoke import smoke_list
 from ..io.atomic import atomic_h5, atomic_path, check_writable, jsonable, study_manifest
 from ..run.specs import get_case
 from .executors import dask_client
@@ -47,7 +48,7 @@ def stability(case, operators=None, sweep="cfl", values=None, params=None, out=N
         param, default_values, _ = SWEEPS[sweep]
     else:
         param, default_values = sweep, None
-    values = list(values if values is not None else (default_values or []))
+    values = smoke_list(values if values is not None else (default_values or []))
     if not values:
         raise InputError(f"give values for sweep {sweep!r}; built-in sweeps: {', '.join(SWEEPS)}")
     params = dict(params or {})

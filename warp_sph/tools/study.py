@@ -31,6 +31,7 @@ import numpy as np
 
 from ..base.config import resolve_device, resolve_dtype
 from ..base.errors import InputError, unknown_name
+from ..base.smoke import smoke_list, smoke_steps
 from ..io.atomic import atomic_h5, atomic_path, check_writable, jsonable, study_manifest, write_text_atomic
 from ..kernels import get_kernel
 from ..run.progress import format_seconds
@@ -181,6 +182,8 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
             raise InputError(f"resolutions must be particle spacings dx > 0, got {dx!r}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise InputError(f"repeats must be an integer >= 1, got {repeats!r}")
+    if smoke_steps():  # WARP_SPH_SMOKE: the first two resolutions, one repeat
+        resolutions, repeats = smoke_list(resolutions), 1
     for t in (target_error.values() if isinstance(target_error, dict) else [target_error]):
         if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and
                                                                                             t > 0)):

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..base.config import resolve_device, resolve_dtype
 from ..base.errors import unknown_name
+from ..base.smoke import smoke_steps
 from ..kernels import get_kernel
 from ..ops.evaluate import Evaluator
 from ..ops.spec import operator_info, operator_names
@@ -76,6 +77,16 @@ class VerifyRow:
     checks: dict = field(default_factory=dict)  # property -> "ok" | "FAIL" | "violated" | "holds"
 
 
+#: what the columns and the words of the table mean
+LEGEND = """\
+columns: |D(1)|h the zero-order residual; lin.err the error on a linear field (interior particles); duality the
+defect against the declared adjoint; conserv. the conservation defect; flux the antisymmetry defect of the flux
+pair; order / w.order the observed pointwise / weak orders on a smooth field (n/a: one level only; 3-D with --full)
+words: ok = a declared property that holds; FAIL = a declared property that does not hold (exit 1); holds = not
+declared, holds on this set; violated = not declared, does not hold here (expected: e.g. classic is not
+conservative); a property declared for closed sets only is judged on the periodic sets and measured elsewhere"""
+
+
 @dataclass
 class VerifyReport:
     rows: list
@@ -104,6 +115,9 @@ class VerifyReport:
         def fmt(v):
             return "   n/a   " if v is None else f"{v:9.2e}"
 
+        def order(v, width):
+            return f"{'n/a':>{width}s}" if not math.isfinite(v) else f"{v:{width}.2f}"
+
         head = (f"{'operator':26s} {'set':9s} {'d':>1s} {'N':>6s} {'|D(1)|h':>9s} {'lin.err':>9s} "
                 f"{'duality':>9s} {'conserv.':>9s} {'flux':>9s} {'order':>6s} {'weak':>9s} {'w.order':>7s}  "
                 f"declared properties")
@@ -112,8 +126,8 @@ class VerifyReport:
             checks = " ".join(f"{k}:{v}" for k, v in r.checks.items())
             lines.append(f"{r.operator:26s} {r.set:9s} {r.dim:1d} {r.n:6d} {fmt(r.zero_order)} "
                          f"{fmt(r.linear_error)} {fmt(r.duality)} {fmt(r.conservation)} {fmt(r.flux_antisymmetry)} "
-                         f"{r.order:6.2f} {fmt(r.weak)} {r.weak_order:7.2f}  {checks}")
-        lines.append("all declared properties hold" if self.ok else "FAILED:\n  " + "\n  ".join(self.failures))
+                         f"{order(r.order, 6)} {fmt(r.weak)} {order(r.weak_order, 7)}  {checks}")
+        lines += [LEGEND, "all declared properties hold" if self.ok else "FAILED:\n  " + "\n  ".join(self.failures)]
         return "\n".join(lines)
 
 
@@ -215,7 +229,10 @@ def flux_antisymmetry(ev: Evaluator, operator: str) -> float:
 
 
 def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2", dtype: str = "float64",
-                    device=None, levels: int = 3, seed: int = 1) -> list[VerifyRow]:
+                    device=None, levels: int = 3, seed: int = 1, full: bool = False) -> list[VerifyRow]:
+    """The rows of one operator; the observed orders from `levels` refinements in 1-D and 2-D, in 3-D from two
+    where ``full`` (the second 3-D level is the slow part of a verification: 8000 particles, row-sum solves),
+    else none (the order is reported as NaN there; the properties are checked on every set all the same)."""
     spec = operator_info(name)
     if spec.adjoint is not None:
         operator_info(spec.adjoint)  # the declared partner must exist
@@ -249,7 +266,7 @@ def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendlan
             fb = ev.info(name).fallbacks
             # convergence on a smooth field at fixed h/dx: pointwise (weighted L2) and weak
             errs, weak, weak_h, dxs = [], [], [], []
-            for lev in range(levels if dim < 3 else 2):
+            for lev in range(levels if dim < 3 else (2 if full else 1)):
                 nl = n0 * 2**lev
                 pl = p if lev == 0 else make_set(kind, nl, dim, seed=seed + lev)
                 evl = ev if lev == 0 else Evaluator(pl, kernel, dtype, device)
@@ -269,8 +286,9 @@ def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendlan
 
 
 def verify(operators=None, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2", dtype: str = "float64",
-           device=None, levels: int = 3, seed: int = 1) -> VerifyReport:
-    """Verify the declared properties of the named operators (all registered ones by default).
+           device=None, levels: int = 3, seed: int = 1, full: bool = False) -> VerifyReport:
+    """Verify the declared properties of the named operators (all registered ones by default); full: also the
+    observed orders in 3-D (a second, larger 3-D set per operator and set kind).
 
     Returns a :class:`VerifyReport` (``.table()`` to print, ``.rows`` as data, ``.ok``)."""
     if operators is None:
@@ -285,7 +303,9 @@ def verify(operators=None, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2
     for s in sets:
         if s not in SETS:
             raise unknown_name("verification set", s, SETS)
+    if smoke_steps():  # WARP_SPH_SMOKE: two refinement levels
+        levels = min(levels, 2)
     rows = []
     for name in operators:
-        rows.extend(verify_operator(name, sets, dims, kernel, dtype, device, levels, seed))
+        rows.extend(verify_operator(name, sets, dims, kernel, dtype, device, levels, seed, full))
     return VerifyReport(rows, kernel, dtype, device, TOLERANCES[dtype])
