@@ -85,6 +85,7 @@ SCHEME = SchemeSpec(
 )
 
 CASES = [CaseSpec(name=f"gradient_{kind}", scheme="gradient",
+                  units="nondimensional: positions in the side of the unit box, the field as given",
                   summary=f"gradient of a smooth field on the {kind} verification set (unit box, dx = 1/n)",
                   params={"dx": (1 / 32, "particle spacing (n = 1/dx per axis)"),
                           "t_end": Param(0.0, "unused (one evaluation, not time-stepped)", float, low=0.0)},

@@ -8,7 +8,7 @@ Plugin authors (operators, Laplacians, schemes, cases) import from :mod:`warp_sp
 from . import _legacy
 from ._version import __version__
 from .base.errors import ConvergenceError, InputError, RestartWarning, RunInterrupted
-from .io import RunResult, read_checkpoint, read_result
+from .io import RunResult, read_checkpoint, read_h5md, read_result, write_h5md
 from .kernels import SmoothingKernel, evaluate_kernel, get_kernel, kernel_names, register_kernel
 from .ops.evaluate import Evaluator, GradientInfo, gradient
 from .ops.laplacian import laplacian
@@ -21,6 +21,7 @@ from .run.simulate import build_solver, check_run, simulate
 from .run.solver import Solver
 from .run.specs import (CaseSpec, SchemeSpec, case_names, get_case, get_scheme, register_case, register_scheme,
                         scheme_names, unregister_case, unregister_scheme)
+from .tools.runplot import plot_run
 from .tools.stability import read_stability_map, stability
 from .tools.study import StudyResult, study
 from .tools.verify import verify
@@ -39,10 +40,12 @@ __all__ = [
     # schemes, cases and runs
     "SchemeSpec", "CaseSpec", "Param", "Solver", "scheme_names", "case_names", "get_scheme", "get_case",
     "register_scheme", "register_case", "unregister_scheme", "unregister_case",
-    "simulate", "build_solver", "check_run", "RunResult", "read_result", "read_checkpoint",
+    "simulate", "build_solver", "check_run", "RunResult", "read_result", "read_checkpoint", "write_h5md", "read_h5md",
     "gradient_of_run", "RunGradient",
     # studies, stability maps, verification
     "study", "StudyResult", "stability", "read_stability_map", "verify",
+    # pictures of runs
+    "plot_run",
     # errors
     "InputError", "RestartWarning", "RunInterrupted", "ConvergenceError",
 ]

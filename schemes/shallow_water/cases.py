@@ -52,6 +52,7 @@ def _lake_errors(res, p):
 
 LAKE_AT_REST = CaseSpec(
     name="lake_at_rest", scheme="shallow_water",
+    units='SI',
     summary="lake at rest over the Goutal bump (H0 = 2 immersed, 0.15 emerged): exact well-balancing",
     params={"dx": (0.1, "particle spacing"), "t_end": (10.0, "end time"),
             "H0": Param(2.0, "still-water surface level (0.15 emerges the bump)", float, gt=0.0)},
@@ -173,6 +174,7 @@ def _dam_errors(res, p, hr):
 
 STOKER = CaseSpec(
     name="stoker", scheme="shallow_water",
+    units='SI',
     summary="wet-bed dam break (Stoker), flat frictionless bed, exact solution",
     params={"dx": (0.05, "particle spacing"), "t_end": (1.5, "end time"),
             "hl": Param(1.0, "upstream depth", float, gt=0.0),
@@ -188,6 +190,7 @@ STOKER = CaseSpec(
 
 RITTER = CaseSpec(
     name="ritter", scheme="shallow_water",
+    units='SI',
     summary="dry-bed dam break (Ritter), exact solution and front position",
     params={"dx": (0.05, "particle spacing"), "t_end": (1.0, "end time"),
             "hl": Param(1.0, "upstream depth", float, gt=0.0), "x0": Param(0.0, "dam position", float),
@@ -305,6 +308,7 @@ def _bump_case(kind, t_end, summary):
     measures = ("mass_rate",) + (("shock_position", "shock_reference") if kind == "shock" else ())
     return CaseSpec(
         name=f"bump_{kind}", scheme="shallow_water", summary=summary,
+    units='SI',
         params={"dx": (0.1, "particle spacing"), "t_end": (t_end, "end time (steady state)")},
         setup=lambda p: _bump_setup(p, kind), errors=lambda r, p: _bump_errors(r, p, kind), error_names=names,
         measure_names=measures,

@@ -72,3 +72,10 @@ def particle_line(lo: float, hi: float, dx: float, jitter: float = 0.0, h_factor
     w = np.diff(edges)
     ell = h_factor * d * (1.0 + h_variation * rng.uniform(-1.0, 1.0, n))
     return x, w, ell
+
+
+#: dimensions of the fields and diagnostics (warp_sph/io/units.py): a 1-D run is per unit width, its "mass" is
+#: the water volume sum_i w_i h_i (L2 per unit width) and its momentum sum_i w_i q_i
+DIMENSIONS = {"x": "L", "depth": "L", "surface": "L", "bed": "L", "velocity": "L T-1", "discharge": "L2 T-1",
+              "weight": "L", "smoothing_length": "L", "t": "T", "dt": "T", "step": "1", "mass": "L2",
+              "momentum": "L3 T-1", "max_velocity": "L T-1", "max_surface_deviation": "L", "min_depth": "L"}

@@ -19,6 +19,7 @@ from warp_sph.plugin import (DeviceClock, FailureRecord, InputError, NeighbourGr
 from . import passes
 from .adjoint import ShallowWaterAdjoint
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
+from .setup import DIMENSIONS
 
 #: the default tolerance of the row-sum solve (max_i |rho_i| h_i), parameter row_sum_tol = 0
 ROW_SUM_TOL = {"float64": 1e-12, "float32": 1e-5}
@@ -362,6 +363,9 @@ class ShallowWaterSolver(Solver):
                 "velocity": np.where(hh > h_dry, qq / np.where(hh > h_dry, hh, 1.0), 0.0), "surface": hh + ZZ,
                 "bed": ZZ, "weight": self.w.numpy()[:nf].astype(np.float64),
                 "smoothing_length": self.setup.ell.copy()}
+
+    def dimensions(self) -> dict:
+        return DIMENSIONS
 
     def snapshot_fields(self) -> dict:
         return {k: v for k, v in self.fields().items() if k == "x" or not self.out_fields or k in self.out_fields}

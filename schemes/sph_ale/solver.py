@@ -306,7 +306,8 @@ class SPHALESolver(TankSolver):
                 "limiter": self.params["limiter"] if self.order == 2 else None,
                 "dissipation": self.params["dissipation"], "wall_mirror": self.wall_mirror,
                 "pair_gradient": f"{self.spec.name}.flux_pair ({self.spec.pair_gradient})",
-                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary()}
+                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary(),
+                "box": None if self.setup.box is None else self.setup.box.tolist()}
 
 
 def build(case, params: dict, ops: dict) -> SPHALESolver:

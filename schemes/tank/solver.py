@@ -14,7 +14,7 @@ from warp_sph.plugin import (NeighbourGrid, Solver, blocks, correction_args, get
                              numpy_dtype, pair_counts, resolve_device, resolve_dtype, warp_types)
 
 from .elementwise import column_histogram_kernel, probe_args, probe_kernel
-from .physics import physics_struct
+from .physics import physics_struct, tank_dimensions
 
 #: the row-sum correction of operators that read it (lacome_consistent) is solved to ROW_SUM_START_TOL at set-up;
 #: then every right-hand side runs `row_sum_iterations` CG iterations warm-started from the last q, and a row
@@ -283,6 +283,9 @@ class TankSolver(Solver):
         """The per-particle device arrays reported as fields (a scheme adds its own)."""
         return {"x": self.x, "velocity": self.v, "density_deviation": self.rho, "mass": self.m,
                 "smoothing_length": self.h}
+
+    def dimensions(self) -> dict:
+        return tank_dimensions(self.dim)
 
     def fields(self) -> dict:
         """The fluid fields in the set-up's particle order; the pressure from the fields' own density (the

@@ -108,6 +108,8 @@ def vortex_params(Re: float) -> dict:
 
 TAYLOR_GREEN = CaseSpec(
     name="taylor_green", scheme="wcsph",
+    units=("nondimensional: lengths in the vortex period L (the unit box), velocities in the peak speed U, "
+           "densities in rho0; L = U = rho0 = 1, times in L / U"),
     summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",
     params={"dx": (0.02, "particle spacing"), "t_end": (1.0, "end time"), **vortex_params(100.0),
             "graded": Param(1.0, "> 1: variable resolution (graded lattice, spacing ratio), h_i from the volume",
@@ -160,6 +162,8 @@ def _pf_errors(res, p):
 
 POISEUILLE = CaseSpec(
     name="poiseuille", scheme="wcsph",
+    units=("nondimensional: lengths in the channel width L, densities in rho0, "
+           "the viscosity nu and body force F as given; L = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Poiseuille flow between no-slip plates (periodic in x), series solution",
     params={"dx": (0.05, "particle spacing"), "t_end": (0.5, "end time"),
             "L": Param(1.0, "channel width", float, gt=0.0),
@@ -205,6 +209,8 @@ def _cf_errors(res, p):
 
 COUETTE = CaseSpec(
     name="couette", scheme="wcsph",
+    units=("nondimensional: lengths in the gap L, velocities in the plate speed V0, densities in rho0; "
+           "L = V0 = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Couette flow (upper plate sliding at V0, periodic in x), series solution",
     params={"dx": (0.05, "particle spacing"), "t_end": (0.3, "end time"),
             "L": Param(1.0, "gap", float, gt=0.0),

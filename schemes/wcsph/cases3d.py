@@ -203,6 +203,8 @@ def _tg3_errors(res, p):
 
 TAYLOR_GREEN_3D = CaseSpec(
     name="taylor_green_3d", scheme="wcsph",
+    units=("nondimensional: lengths in L (the periodic box is 2 pi L), velocities in the initial peak speed U, "
+           "densities in rho0; L = U = rho0 = 1, times in L / U"),
     summary="3-D periodic Taylor-Green vortex, Re = 1600: eps(t) = -dE/dt against the 512^3 spectral DNS (L2 on "
             "[0, 10], peak 0.01286 at t = 8.97), initial dissipation (exact 3 nu/4)",
     params={"dx": (TWO_PI / 32, "particle spacing (must divide 2 pi)"), "t_end": (10.0, "end time"),
@@ -235,6 +237,8 @@ def _hs3_setup(p):
 
 HYDROSTATIC_3D = CaseSpec(
     name="hydrostatic_3d", scheme="wcsph",
+    units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
+           "pressures in rho0 g L"),
     summary="the hydrostatic tank extruded in z (periodic z): pressure against the compressed Tait column",
     params={**HYDROSTATIC_PARAMS,
             "w": Param(0.4, "periodic z width (rounded to whole layers, at least 6)", float, gt=0.0)},
@@ -266,6 +270,7 @@ def _db3_setup(p):
 
 DAM_BREAK_3D = CaseSpec(
     name="dam_break_3d", scheme="wcsph",
+    units=("SI"),
     summary="the 2-D dam-break column a x 2a extruded over a periodic width w: front against Martin & Moyce "
             "(1952), comparable with dam_break (both shift by default; without shifting the default pair lets "
             "fluid through the floor by T = 3.1 at dx <= 0.03 a, docs/cases-3d.md)",

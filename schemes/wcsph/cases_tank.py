@@ -88,6 +88,8 @@ DAM_BREAK_SHIFTING = dataclasses.replace(SURFACE_SHIFTING, default=True)
 
 HYDROSTATIC = CaseSpec(
     name="hydrostatic", scheme="wcsph",
+    units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
+           "pressures in rho0 g L"),
     summary="water at rest in a tank (Adami 2012 §6): pressure against rho0 g (H - y), spurious velocity",
     params={**HYDROSTATIC_PARAMS, "shifting": SURFACE_SHIFTING},
     check=lambda p: (check_fits("hydrostatic", p["dx"], p["H"], "the water depth H"),
@@ -216,6 +218,7 @@ DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(
 
 DAM_BREAK = CaseSpec(
     name="dam_break", scheme="wcsph",
+    units=("SI"),
     summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
     params={**DAM_BREAK_PARAMS, "shifting": DAM_BREAK_SHIFTING},
     check=lambda p: check_fits("dam_break", p["dx"], p["a"], "the column width a"),
@@ -255,6 +258,7 @@ def _dbv_errors(res, p):
 
 DAM_BREAK_VISCOUS = CaseSpec(
     name="dam_break_viscous", scheme="wcsph",
+    units=("SI"),
     summary="the dam break at a fixed viscosity (Re = 313, no artificial viscosity, free-slip walls): front and "
             "water depth at the wall against a converged reference",
     params={"dx": (0.02, "particle spacing"), "t_end": (0.69, "end time (T = t sqrt(2g/a) = 3.06)"),

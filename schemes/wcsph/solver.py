@@ -327,7 +327,8 @@ class WCSPHSolver(TankSolver):
                 "pairs": pairs, "wall_particles": self.nw, "correction_fallbacks": self.fallbacks, "h": self.hval,
                 "c0": self.setup.c0, "allow_pairing": bool(self.params["allow_pairing"]),
                 "shifting_correction": self.shifting_correction,
-                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary()}
+                "periodic": list(self.periodic), "neighbour_list": self.grid.list_summary(),
+                "box": None if self.setup.box is None else self.setup.box.tolist()}
 
 
 def build(case, params: dict, ops: dict) -> WCSPHSolver:

@@ -170,6 +170,7 @@ def _sph2_errors(res, p):
 
 DAM_BREAK_OBSTACLE_3D = CaseSpec(
     name="dam_break_obstacle_3d", scheme="wcsph",
+    units='SI',
     summary="SPHERIC benchmark 2: a 0.55 m water column released toward a box on the floor of a 3.22 m tank; the "
             "pressures at the box's face (P1, P3) against Kleefsman et al. (2005); run it with divergence=classic, "
             "pressure_gradient=conservative and wall_artificial_viscosity=normal (the default renormalised pair "

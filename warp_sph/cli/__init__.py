@@ -16,7 +16,9 @@ from .._version import __version__
 from ..base.config import init
 from ..base.errors import InputError, RestartWarning, RunInterrupted
 from .common import show_warning
+from .export import add_export_parser
 from .listing import add_list_parser, run_case_help
+from .plotting import add_plot_parser
 from .run import add_docs_parser, add_info_parser, add_run_parser, add_verify_parser
 from .studies import add_stability_parser, add_study_parser
 
@@ -32,8 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     progress_help = ("--progress forces the progress line on stderr (elapsed time, %% done, ETA), --no-progress "
                      "turns it off (default: on when stderr is a terminal and --json is not given)")
 
-    for add in (add_list_parser, add_verify_parser, add_run_parser, add_info_parser, add_study_parser,
-                add_stability_parser, add_docs_parser):
+    for add in (add_list_parser, add_verify_parser, add_run_parser, add_info_parser, add_export_parser,
+                add_plot_parser, add_study_parser, add_stability_parser, add_docs_parser):
         add(sub, progress_help)
     return p
 

@@ -39,6 +39,7 @@ def _case(name: str) -> dict:
     scheme = get_scheme(c.scheme)
     return {"kind": "case", "name": name, "scheme": c.scheme, "summary": c.summary, "reference": c.reference,
             "primary_error": c.primary_error, "errors": list(c.error_names), "measures": list(c.measure_names),
+            "units": c.units or "unstated",
             "params": {k: param_entry(v) for k, v in c.all_params().items()},
             "scheme_params": {k: param_entry(v) for k, v in param_table(scheme.params).items() if k not in c.params},
             "runs_with": [n for n in scheme_names() if get_scheme(n).runs_cases_of(c.scheme)]}
@@ -70,6 +71,7 @@ def case_text(entry: dict) -> str:
              f"  reference: {entry['reference'] or '-'}",
              f"  errors: {', '.join(entry['errors'])} (primary: {entry['primary_error']})",
              f"  measures: {', '.join(entry['measures']) or '-'}",
+             f"  units: {entry['units']}",
              "  parameters (--set KEY=VALUE, or a --config TOML file with the same keys):"]
     lines += _params_text(entry["params"], "    ")
     if entry["scheme_params"]:

@@ -269,8 +269,9 @@ def add_run_parser(sub, progress_help: str) -> None:
                    help="time between field snapshots: the output times are k * interval (default: final fields only)")
     r.add_argument("--fields", dest="output_fields", default=None, help="comma-separated fields to snapshot "
                    "(default: all; an unknown name is refused with the valid ones)")
-    r.add_argument("--format", dest="output_format", default=None, choices=["xdmf", "vtu"],
-                   help="viewer files beside the run file: xdmf (default) or vtu (also .vtu files and a .pvd series)")
+    r.add_argument("--format", dest="output_format", default=None, choices=["xdmf", "vtu", "h5md"],
+                   help="files beside the run file: xdmf (default), vtu (also .vtu files and a .pvd series) or h5md "
+                        "(also the trajectory in the H5MD layout, <run>.h5md)")
     r.add_argument("--checkpoint", default=None, metavar="FILE.h5", help="checkpoint file (atomic rewrites)")
     r.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None, help="steps between "
                    "checkpoints (default: only at the end)")

@@ -136,11 +136,18 @@ def pvd_path(path: str) -> str:
     return os.path.splitext(os.fspath(path))[0] + ".pvd"
 
 
+def h5md_path(path: str) -> str:
+    return os.path.splitext(os.fspath(path))[0] + ".h5md"
+
+
 def companion_paths(path: str, fmt: str = "xdmf") -> list:
-    """The files written beside a run file: the working file, the XDMF and, for VTU, the .pvd series."""
+    """The files written beside a run file: the working file, the XDMF and, for VTU, the .pvd series, for H5MD
+    the .h5md file."""
     out = [partial_path(path), xdmf_path(path)]
     if fmt == "vtu":
         out.append(pvd_path(path))
+    if fmt == "h5md":
+        out.append(h5md_path(path))
     return out
 
 

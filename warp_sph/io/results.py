@@ -31,6 +31,9 @@ class RunResult:
     errors: dict = field(default_factory=dict)  # errors against the case's reference (lower is better)
     measures: dict = field(default_factory=dict)  # reported quantities that are not errors
     summary: dict = field(default_factory=dict)  # terms compiled in, options recorded
+    #: the unit system ("SI", "nondimensional", "unstated"), the case's reference scales in words and the
+    #: dimension of each field and diagnostic (warp_sph/io/units.py)
+    units: dict = field(default_factory=dict)
 
     def to_dict(self, with_fields: bool = False) -> dict:
         def clean(v):
@@ -50,7 +53,7 @@ class RunResult:
 
         d = {k: getattr(self, k) for k in ("case", "scheme", "operators", "params", "status", "failure", "steps",
                                            "time", "particles", "wall_time_s", "compile_time_s", "run_time_s",
-                                           "particle_steps_per_s", "errors", "measures", "summary")}
+                                           "particle_steps_per_s", "errors", "measures", "summary", "units")}
         if with_fields:
             d["fields"] = self.fields
             d["diagnostics"] = self.diagnostics

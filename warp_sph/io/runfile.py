@@ -5,9 +5,11 @@ Layout "warp-sph run v2" (HDF5; "v1" files are still read):
     /                      attrs: layout, run_id, status ("running" while snapshots are being appended), case,
                                   scheme, steps, time, particles, wall_time_s, compile_time_s,
                                   particle_steps_per_s, manifest (JSON: configuration, operators, library and
-                                  Warp versions, device, dtype, seed, git revision)
+                                  Warp versions, device, dtype, seed, git revision), unit_system ("SI",
+                                  "nondimensional", "unstated"), reference_scales (the case's words)
     /final/<field>         the final fields (the last good state if the run failed); position3 (N, 3) and
-                           <vector>_xyz (padded to 3) for viewers
+                           <vector>_xyz (padded to 3) for viewers; every dataset has attrs dimension ("L T-1")
+                           and, where the case is in SI, unit ("m s-1", H5MD syntax): io/units.py
     /snapshots/<k>/<field> fields at the output times k * output_interval (and t_end); attrs time, step
     /walls/<field>         wall particles (schemes with walls), their own block: x, position3 and the wall fields
                            of the final state
@@ -37,7 +39,9 @@ import numpy as np
 from ..base.errors import InputError
 from .atomic import (CHECKPOINT_LAYOUTS, RUN_LAYOUT, RUN_LAYOUTS, VIEWER_ONLY, h5_attr, jsonable, manifest, open_h5,
                      partial_path, remove_orphans, tmp_name)
+from .h5md import write_h5md
 from .results import RunResult
+from .units import attrs_for
 from .viewers import write_vtu, write_xdmf
 
 
@@ -56,16 +60,25 @@ def _position3(fields) -> np.ndarray:
     return out
 
 
-def _write_fields(g, fields: dict, dtype: str | None) -> None:
-    """A field group: each field, vectors padded to 3 for viewers (<name>_xyz), the positions as (N, 3)."""
+def _dataset(g, name: str, data, units: dict | None, field: str | None = None):
+    """One dataset with its dimension and (SI cases) unit attributes (those of `field` when it is a viewer copy)."""
+    d = g.create_dataset(name, data=data)
+    for k, v in attrs_for(units, field or name).items():
+        d.attrs[k] = v
+    return d
+
+
+def _write_fields(g, fields: dict, dtype: str | None, units: dict | None = None) -> None:
+    """A field group: each field with its dimension and unit (io/units.py), vectors padded to 3 for viewers
+    (<name>_xyz), the positions as (N, 3)."""
     for name, arr in fields.items():
         a = _store_dtype(np.asarray(arr), dtype)
-        g.create_dataset(name, data=a)
+        _dataset(g, name, a, units)
         if name != "x" and a.ndim == 2 and 1 <= a.shape[1] <= 3:
-            g.create_dataset(f"{name}_xyz", data=np.pad(a, ((0, 0), (0, 3 - a.shape[1]))))
+            _dataset(g, f"{name}_xyz", np.pad(a, ((0, 0), (0, 3 - a.shape[1]))), units, name)
     if "x" in fields:
         p3 = _position3(fields)
-        g.create_dataset("position3", data=p3.astype(dtype) if dtype else p3)
+        _dataset(g, "position3", p3.astype(dtype) if dtype else p3, units, "x")
         g.create_dataset("vertices", data=np.arange(len(p3), dtype=np.int32)[:, None])
 
 
@@ -139,6 +152,9 @@ class RunWriter:
         f.attrs["operators"] = json.dumps(m["operators"])
         f.attrs["params"] = json.dumps(jsonable(m["params"]))
         f.attrs["manifest"] = json.dumps(jsonable(manifest(m["params"], m["operators"], m["case"], m["scheme"])))
+        u = m.get("units") or {}
+        f.attrs["unit_system"] = u.get("system", "unstated")
+        f.attrs["reference_scales"] = u.get("scales", "")
 
     def snapshot(self, t: float, step: int, fields: dict) -> None:
         if not self.started:
@@ -147,7 +163,7 @@ class RunWriter:
             g = f["snapshots"].create_group(f"{self.count:06d}")
             g.attrs["time"] = float(t)
             g.attrs["step"] = int(step)
-            _write_fields(g, fields, self.dtype)
+            _write_fields(g, fields, self.dtype, self.meta.get("units"))
             f.flush()
         self.count += 1
         self.last_time = float(t)
@@ -166,12 +182,13 @@ class RunWriter:
             for name in ("final", "walls", "diagnostics", "errors", "failure", "summary"):
                 if name in f:
                     del f[name]
-            _write_fields(f.create_group("final"), res.fields, self.dtype)
+            units = self.meta.get("units")
+            _write_fields(f.create_group("final"), res.fields, self.dtype, units)
             if walls:
-                _write_fields(f.create_group("walls"), walls, self.dtype)
+                _write_fields(f.create_group("walls"), walls, self.dtype, units)
             g = f.create_group("diagnostics")
             for k, v in res.diagnostics.items():
-                g.create_dataset(k, data=np.asarray(v, dtype=np.float64))
+                _dataset(g, k, np.asarray(v, dtype=np.float64), units)
             g = f.create_group("errors")
             for k, v in res.errors.items():
                 g.attrs[k] = float(v)
@@ -184,6 +201,8 @@ class RunWriter:
             write_xdmf(self.path, source=self.work)
         if self.fmt == "vtu":
             write_vtu(self.path, source=self.work)
+        if self.fmt == "h5md":
+            write_h5md(self.path, source=self.work)
         os.replace(self.work, self.path)
         return self.path
 
@@ -195,10 +214,12 @@ class RunWriter:
 def write_result(res, path: str, snapshots=None, xdmf: bool = True, fmt: str = "xdmf", dtype: str | None = None,
                  walls: dict | None = None) -> str:
     """Write a RunResult (and optional snapshots [(time, step, {field: array})]) to HDF5 in one atomic step, with
-    the XDMF (and, fmt="vtu", the VTU series) beside it. Returns the path."""
+    the XDMF (and, fmt="vtu", the VTU series) beside it; the fields carry the units of ``res.units``. Returns
+    the path."""
     path = os.fspath(path)
     dtype = dtype if dtype is not None else output_dtype(res.params)
-    w = RunWriter(path, {"case": res.case, "scheme": res.scheme, "operators": res.operators, "params": res.params},
+    w = RunWriter(path, {"case": res.case, "scheme": res.scheme, "operators": res.operators, "params": res.params,
+                         "units": res.units},
                   dtype, fmt if xdmf else "none", work=tmp_name(path))
     try:
         for t, step, fields, *_ in snapshots or []:
@@ -235,7 +256,20 @@ def read_result(path: str):
                          for _, g in sorted(f["snapshots"].items())] if "snapshots" in f else []
         res.manifest = json.loads(f.attrs["manifest"])
         res.run_id = str(h5_attr(f.attrs.get("run_id", "")))
+        res.units = _read_units(f)
     return res
+
+
+def _read_units(f) -> dict:
+    """The units record of a run file (the inverse of what RunWriter stores; empty dimensions for files written
+    before units were recorded)."""
+    dims = {}
+    for gname in ("diagnostics", "walls", "final"):
+        for k, d in (f[gname].items() if gname in f else ()):
+            if isinstance(d, h5py.Dataset) and "dimension" in d.attrs and k not in VIEWER_ONLY:
+                dims[k] = str(h5_attr(d.attrs["dimension"]))
+    return {"system": str(h5_attr(f.attrs.get("unit_system", "unstated"))),
+            "scales": str(h5_attr(f.attrs.get("reference_scales", ""))), "dimensions": dims}
 
 
 def run_file_id(path: str) -> str | None:
@@ -259,6 +293,7 @@ def info(path: str) -> dict:
             out["operators"] = json.loads(f.attrs["operators"])
             out["errors"] = {k: float(v) for k, v in f["errors"].attrs.items()} if "errors" in f else {}
             out["fields"] = sorted(_read_fields(f["final"])) if "final" in f else []
+            out["unit_system"] = str(h5_attr(f.attrs.get("unit_system", "unstated")))
             out["snapshots"] = len(f["snapshots"]) if "snapshots" in f else 0
             if "snapshots" in f and len(f["snapshots"]):
                 times = [float(g.attrs["time"]) for _, g in sorted(f["snapshots"].items())]

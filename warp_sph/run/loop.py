@@ -32,6 +32,7 @@ from ..io.atomic import partial_path
 from ..io.checkpoint import read_checkpoint, write_checkpoint
 from ..io.results import RunResult
 from ..io.runfile import RunWriter, output_dtype, run_file_id
+from ..io.units import record as units_record
 from .outputs import OutputGrid, warn_output_volume
 from .progress import LoopResult, Progress, Stepping, log, sigint_requests_stop, wall_fields
 
@@ -64,10 +65,12 @@ class RunLoop:
         self.steps_run = 0
         self.stop_requested = False
         self.writer = None
+        self.units = units_record(getattr(solver.case, "units", ""), solver.dimensions())
         fields = [f.strip() for f in str(params.get("output_fields") or "").split(",") if f.strip()]
         self._fields = set(fields) | {"x"} if fields else None
         if params.get("output"):
-            meta = {"case": self.case, "scheme": self.scheme, "operators": dict(self.ops), "params": dict(params)}
+            meta = {"case": self.case, "scheme": self.scheme, "operators": dict(self.ops), "params": dict(params),
+                    "units": self.units}
             self.writer = RunWriter(params["output"], meta, output_dtype(params),
                                            params.get("output_format") or "xdmf", run_id=self.run_id)
         self.outputs = OutputGrid(params, self._dev)
@@ -117,7 +120,9 @@ class RunLoop:
         wp.copy(self.clock.counter, self._good_counter)
 
     def _record(self) -> None:
-        for k, v in self.solver.record().items():
+        """One diagnostics row: the solver's record and the step it was taken at."""
+        row = {**self.solver.record(), "step": int(self.clock.counter.numpy()[0])}
+        for k, v in row.items():
             self.diag.setdefault(k, []).append(v)
 
     def _nrows(self) -> int:
@@ -164,6 +169,8 @@ class RunLoop:
         self.clock.clock.assign(np.asarray(ck["clock"]).astype(self.clock.clock.numpy().dtype))
         self.clock.counter.assign(np.array([ck["counter"]], dtype=np.int32))
         self.diag = {k: list(v) for k, v in ck["diagnostics"].items()}
+        if self.diag and "step" not in self.diag:  # a checkpoint written before rows recorded their step
+            self.diag["step"] = [-1] * self._nrows()
         t = float(ck["clock"][0])
         self.loop.update(rows=self._nrows(), chunk_t0=t)
         if ck["loop"]:
@@ -362,7 +369,8 @@ class RunLoop:
                         run_time_s=out.loop_time_s,
                         particle_steps_per_s=s.particles * out.steps_run / out.loop_time_s if out.loop_time_s > 0
                         else 0.0,
-                        fields=out.fields, diagnostics={k: np.asarray(v) for k, v in self.diag.items()})
+                        fields=out.fields, diagnostics={k: np.asarray(v) for k, v in self.diag.items()},
+                        units=self.units)
         res.params["device"] = self.device
         return res
 

@@ -196,9 +196,10 @@ COMMON_PARAMS = {
     "output_interval": Param(0.0, "time between field snapshots: the output times are k * interval (0: final "
                                   "fields only)", float, low=0.0),
     "output_fields": Param("", "comma-separated fields to snapshot (empty: all)", str),
-    "output_format": Param("xdmf", "viewer files beside the HDF5 run file: xdmf (an .xdmf index into it) or vtu "
-                                   "(also one .vtu file per output time and a .pvd series, through meshio)", str,
-                           choices=("xdmf", "vtu")),
+    "output_format": Param("xdmf", "files beside the HDF5 run file: xdmf (an .xdmf index into it), vtu (also "
+                                   "one .vtu file per output time and a .pvd series, through meshio) or h5md (also "
+                                   "the trajectory in the H5MD layout, <run>.h5md)", str,
+                           choices=("xdmf", "vtu", "h5md")),
     "output_dtype": Param("auto", "floating type of the stored fields: auto (the run's dtype), float32 or "
                                   "float64", str, choices=("auto", "float32", "float64")),
     "checkpoint": Param("", "checkpoint file, rewritten atomically every checkpoint_every steps and at the end",

@@ -61,6 +61,13 @@ class Solver:
         """The fields now, numpy, in the set-up's particle order."""
         raise NotImplementedError
 
+    def dimensions(self) -> dict:
+        """The physical dimension of each field and diagnostic, in base dimensions L, M, T written as H5MD unit
+        strings ("L T-1", "M L-1 T-2", "1"); a key ending in ``*`` covers the names it starts (probes). Stored on
+        every dataset of a run file, with the SI unit where the case is in SI (:mod:`warp_sph.io.units`).
+        Default: none declared."""
+        return {}
+
     def snapshot_fields(self) -> dict:
         """What an output snapshot keeps (default: every field)."""
         return self.fields()

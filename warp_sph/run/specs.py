@@ -34,7 +34,8 @@ class CaseSpec:
     ``errors(result, params)`` returns every name of ``error_names`` (errors against the case's reference: lower is
     better; NaN where the run does not reach what the error measures) and of ``measure_names`` (quantities that are
     not errors: positions, fitted rates, reference values, end times). ``primary`` is the error studies rank and
-    fit orders on unless another is asked for (default: the first error)."""
+    fit orders on unless another is asked for (default: the first error). ``units`` states the unit system
+    of its parameters ("SI" or the reference scales of a nondimensional case)."""
 
     name: str
     scheme: str
@@ -47,6 +48,10 @@ class CaseSpec:
     measure_names: tuple = ()
     primary: str = ""
     check: Callable[[dict], None] | None = None  # params -> raises InputError for inconsistent combinations
+    #: the unit system the case's parameters are in: "SI", or the reference scales of a nondimensional case in
+    #: words ("lengths in the period L, velocities in U, densities in rho0"); stored with every run file
+    #: (warp_sph/io/units.py). Empty: unstated (the fields still carry their dimensions).
+    units: str = ""
 
     def __post_init__(self):
         if self.primary and self.primary not in self.error_names:
