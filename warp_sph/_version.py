@@ -1,5 +1,6 @@
 """The one version string of warp-sph (pyproject.toml reads it too), and the source revision it was built from."""
 
+#: the version of warp-sph (PEP 440)
 __version__ = "0.1.0"
 
 

@@ -225,10 +225,16 @@ register_kernel(
 
 
 def kernel_names() -> list[str]:
+    """Names of every registered smoothing kernel, sorted."""
     return KERNELS.names()
 
 
 def get_kernel(name: str) -> SmoothingKernel:
+    """The registered smoothing kernel of that name.
+
+    Raises:
+        InputError: no kernel has that name (the message suggests the closest registered ones).
+    """
     return KERNELS.get(name)
 
 

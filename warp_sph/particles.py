@@ -26,13 +26,27 @@ def _as_float_array(name: str, value, shape_hint: str) -> np.ndarray:
 class Particles:
     """A particle set in d = 1, 2 or 3 dimensions.
 
-    positions : (N, d) array (a 1-D array of length N is taken as N points in 1-D)
-    volumes   : (N,) or scalar, the quadrature weights w_i (> 0)
-    h         : (N,) or scalar smoothing lengths (> 0)
-    grad_h    : (N, d) or None. Operators that need it compute it with the `renormalised` operator
-                applied to h when it is not given.
-    box       : per-axis (lo, hi), shape (d, 2); required where an axis is periodic
-    periodic  : per-axis booleans (or one boolean for all axes)
+    Parameters
+    ----------
+    positions : array_like
+        (N, d) positions (a 1-D array of length N is taken as N points in 1-D).
+    volumes : array_like or float
+        (N,) or scalar, the quadrature weights w_i (> 0).
+    h : array_like or float
+        (N,) or scalar smoothing lengths (> 0).
+    grad_h : array_like, optional
+        (N, d) or None. Operators that need it compute it with the `renormalised` operator applied to h when it
+        is not given.
+    box : array_like, optional
+        Per-axis (lo, hi), shape (d, 2); required where an axis is periodic.
+    periodic : bool or sequence of bool, optional
+        Per-axis booleans (or one boolean for all axes).
+
+    Raises
+    ------
+    InputError
+        Shapes that do not match, non-finite or non-positive volumes or smoothing lengths, a periodic axis without
+        a box.
     """
 
     def __init__(self, positions, volumes, h, grad_h=None, box=None, periodic=None):
@@ -103,10 +117,12 @@ class Particles:
 
     @property
     def n(self) -> int:
+        """The number of particles N."""
         return self.positions.shape[0]
 
     @property
     def dim(self) -> int:
+        """The dimension d of the set (1, 2 or 3)."""
         return self.positions.shape[1]
 
     def __len__(self) -> int:

@@ -91,6 +91,12 @@ def warp_dtype(dtype) -> type:
 
 
 def numpy_dtype(dtype) -> type:
+    """The numpy scalar type (``np.float32`` or ``np.float64``) of a dtype given as accepted by
+    :func:`resolve_dtype`.
+
+    Raises:
+        InputError: not float32 or float64.
+    """
     return _DTYPES[resolve_dtype(dtype)][1]
 
 

@@ -25,6 +25,7 @@ class RunInterrupted(KeyboardInterrupt):
         super().__init__(self.message())
 
     def message(self) -> str:
+        """What the command line prints: where the run stopped and how to resume it (or why it cannot be)."""
         msg = f"interrupted at t = {self.time:.6g} (step {self.step})"
         if self.checkpoint:
             msg += f", resume with --restart {self.checkpoint}"

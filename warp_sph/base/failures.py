@@ -14,10 +14,12 @@ import warp as wp
 
 from .config import warp_dtype
 
+#: threads per block of the block reductions (failure checks, the clock's dt); :func:`blocks` counts the blocks
 BLOCK = 256
 
 
 def blocks(n: int) -> int:
+    """The number of :data:`BLOCK`-sized blocks that cover `n` items (rounded up)."""
     return (n + BLOCK - 1) // BLOCK
 
 
@@ -69,7 +71,7 @@ def failure_reason(code: int, params: dict | None = None) -> tuple:
 
 def register_failure(field: str, reason: str) -> int:
     """The code of a failure (field, reason) for a scheme's health kernel: an existing one, or a new code added to
-    :data:`FAILURES` (third-party schemes report their own fields this way)."""
+    the one table of failures (third-party schemes report their own fields this way)."""
     for code, v in FAILURES.items():
         if v == (field, reason):
             return int(code)

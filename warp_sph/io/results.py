@@ -36,6 +36,9 @@ class RunResult:
     units: dict = field(default_factory=dict)
 
     def to_dict(self, with_fields: bool = False) -> dict:
+        """The result as plain JSON-ready data (what ``--json`` prints): numpy values as lists and numbers, NaN
+        and infinities as None; the final fields only with `with_fields`."""
+
         def clean(v):
             if isinstance(v, dict):
                 return {k: clean(x) for k, x in v.items()}

@@ -158,7 +158,8 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
 
     listed: the candidates are the rows of the grid's neighbour list (a NeighbourGrid built with a skin), a row
     that overflowed its capacity queries the grid; the same test, so the same pairs. A forward kernel builds its
-    listed twin on first use (:meth:`GatherKernel.variant`): a scene without a list never compiles it."""
+    listed twin on first use (:meth:`~warp_sph.neighbours.gather.GatherKernel.variant`): a scene without a list
+    never compiles it."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))

@@ -97,6 +97,7 @@ class CellOrder:
         self.sorts += 1
 
     def order_numpy(self) -> np.ndarray:
+        """The current permutation as int64 numpy: slot s holds the caller's particle ``order_numpy()[s]``."""
         return self.order.numpy().astype(np.int64)
 
     def to_user(self, a: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:

@@ -55,8 +55,9 @@ def pair_gradient_func(kernel: str, dim: int, dtype: str, form: str, with_grad_h
     """(x_ij, r, h_i, h_j, grad h_i, grad h_j) -> (g_ij, g_ji): the per-pair kernel gradients.
 
     form "mean_h": g_ij = dW/dr(r, h_ij) x_ij / r with h_ij = (h_i + h_j)/2, and g_ji = -g_ij.
-    form "own_h":  g_ij = xi^s_ij = dW/dr(r, h_i) e_ij [+ dW/dh(r, h_i) grad h_i]; g_ji = xi^s_ji
-                   (computed only if `reverse`)."""
+
+    form "own_h": g_ij = xi^s_ij = dW/dr(r, h_i) e_ij [+ dW/dh(r, h_i) grad h_i]; g_ji = xi^s_ji (computed only if
+    `reverse`)."""
     T, vec, _ = warp_types(dtype)
     kf = kernel_functions(kernel, dim, dtype)
     half = T(0.5)
@@ -107,7 +108,7 @@ def particle_inputs_struct(dtype: str):
 @wp.func
 def correction_columns(q: wp.array(dtype=Any), n: int, k: int):
     """Q_k of a first-moment correction array (n vectors q, then the columns of the Q: column c of Q_k at
-    q[(c + 1) n + k], warp_sph.rowsum.correction_slots)."""
+    q[(c + 1) n + k])."""
     return wp.matrix_from_cols(q[n + k], q[2 * n + k], q[3 * n + k])
 
 
@@ -139,7 +140,7 @@ def particle_inputs_func(dtype: str, with_grad_h: bool, needs_B: bool, needs_q: 
     """(grad_h, B, q, k) -> ParticleInputs of particle k (grad h, correction matrix, row-sum correction vector and
     first-moment matrix): the zero vector and the identity where the variant does not use them (nothing is read
     then). With the first-moment correction the q array holds n vectors q_k and then the columns of the Q_k,
-    column c of Q_k at q[(c + 1) n + k] (:func:`warp_sph.rowsum.correction_slots`)."""
+    column c of Q_k at q[(c + 1) n + k]."""
     T, vec, mat = warp_types(dtype)
     PI = particle_inputs_struct(dtype)
 

@@ -49,7 +49,7 @@ class GradientInfo:
 class Evaluator:
     """A particle set resident on one device, ready for repeated operator evaluation.
 
-    det_min and cond_max guard the correction matrix: B_i falls back to the identity where |det M1_i| <= det_min
+    det_min and cond_max guard the correction matrix: B_i falls back to the identity where ``|det M1_i| <= det_min``
     or its Frobenius condition number is >= cond_max (counted per form). surface_lambda > 0 also falls back where
     the particle's support is truncated, Marrone et al.'s indicator lambda_min(sym M1_i) < surface_lambda (about
     0.5 on a flat free surface, 0.97 inside at h = 1.3 dx): what the wcsph scheme does at a free surface
@@ -63,11 +63,11 @@ class Evaluator:
     through the grid's point ids.
 
     Row-sum corrected operators (``lacome_consistent``): the correction is solved to row_sum_tol (max_i of the
-    residual |sum_j w_j A_ij| h_i; default 1e-12 in float64, 1e-5 in float32) within row_sum_maxiter CG iterations,
+    residual ``|sum_j w_j A_ij| h_i``; default 1e-12 in float64, 1e-5 in float32) within row_sum_maxiter CG iterations,
     else ConvergenceError. Rows of particles whose Shepard sum is below surface_threshold (a truncated support) are
     left free; default 0 on sets periodic on every axis (every row solved for), else 0.8. Operators with the
     first-moment correction (``consistent_linear``) solve their moments first, in least squares regularised by
-    moment_mu (default 1e-2; the report's moment_residual says what is left, warp_sph.rowsum).
+    moment_mu (default 1e-2; the report's moment_residual says what is left, :class:`~warp_sph.plugin.RowSumSolver`).
 
     neighbour_list (default False): the passes iterate a per-particle list of the neighbours, filled once from the
     grid (the set does not move), instead of walking the grid's cells: the same pairs in the same order (results
@@ -248,11 +248,15 @@ class Evaluator:
         return solver.q, report
 
     def grad_h_source(self) -> str:
+        """Where the smoothing-length gradient comes from: "given" (the particles carry it) or "estimated
+        (OPERATOR)" (computed with that operator applied to h)."""
         return "given" if self._grad_h_given else f"estimated ({self.grad_h_operator})"
 
     # -------------------------------------------------------------------------------------- launching
 
     def kernel_for(self, operator: str, components: int = 1, with_grad_h: bool = True):
+        """The compiled gradient kernel of `operator` for this set's kernel, dimension, periodicity, dtype and
+        order, for fields of `components` components (see :func:`~warp_sph.plugin.gradient_kernel`)."""
         return gradient_kernel(operator, self.kernel, self.dim, self.periodic, self.dtype, components,
                                        with_grad_h, ordered=self.reorder)
 
@@ -294,9 +298,10 @@ class Evaluator:
     def vjp(self, values, cotangent, operator: str = "classic", with_grad_h: bool = True,
             switch_tol: float = 1e-9) -> Adjoints:
         """The adjoint of one evaluation D(values): for a loss L whose derivative with respect to the output is
-        ``cotangent`` (shaped like ``gradient(values, operator)``: (N, d), or (N, k, d)), an :class:`Adjoints` with
-        dL/d(values), dL/d(positions), dL/dh, dL/d(volumes) (and dL/d(grad h) where the particles carry it), numpy
-        in the caller's order, and the output itself (``.value``). Needs ``differentiable=True``.
+        ``cotangent`` (shaped like ``gradient(values, operator)``: (N, d), or (N, k, d)), an
+        :class:`~warp_sph.ops.adjoint.Adjoints` with dL/d(values), dL/d(positions), dL/dh, dL/d(volumes) (and
+        dL/d(grad h) where the particles carry it), numpy in the caller's order, and the output itself
+        (``.value``). Needs ``differentiable=True``.
 
         The neighbour set is held fixed (the pairs of this set); the correction matrices, an estimated grad h and
         the row-sum correction (by its implicit adjoint, one more CG solve) are differentiated. A particle whose
@@ -334,6 +339,8 @@ class Evaluator:
         return i[order], j[order], A[order]
 
     def info(self, operator: str, with_grad_h: bool = True) -> GradientInfo:
+        """The :class:`GradientInfo` of the evaluations of `operator` so far: correction-matrix fallbacks, where
+        grad h came from, the row-sum solve's report."""
         spec = operator_info(operator)
         use_gh = spec.needs_grad_h and with_grad_h
         fb = self.fallbacks.get((spec.pair_gradient, use_gh), 0) if spec.needs_correction else 0
@@ -364,7 +371,7 @@ def gradient(particles: Particles, values, operator: str = "classic", kernel: st
     silent: a warning says how many particles used the identity.
 
     differentiable=True returns (result, vjp[, info]) instead: ``vjp(cotangent)`` (cotangent = dL/d(result),
-    shaped like result) gives the :class:`~warp_sph.adjoint.Adjoints` of this evaluation — dL/d(values),
+    shaped like result) gives the :class:`~warp_sph.ops.adjoint.Adjoints` of this evaluation — dL/d(values),
     dL/d(positions), dL/dh, dL/d(volumes) — see :meth:`Evaluator.vjp`."""
     operator_info(operator)  # unknown names fail before anything is allocated
     get_kernel(kernel)

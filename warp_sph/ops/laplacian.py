@@ -117,7 +117,7 @@ def laplacian(particles: Particles, values, operator: str = "morris_normalised",
     """L(f) of a scalar (N,) or vector (N, d) field on a particle set, numpy in / numpy out (float64 arrays).
 
     return_moment: also return the particle moments n_i (1 in the continuum limit; the quadrature factor by which
-    the unnormalised sum misses |x|^2); return_fallback: also return the mask of the particles where a tensor
+    the unnormalised sum misses ``|x|^2``); return_fallback: also return the mask of the particles where a tensor
     normalisation fell back to the trace one (all False for the others)."""
     if not isinstance(particles, Particles):
         raise InputError("particles must be a warp_sph.Particles (build one with warp_sph.Particles(...) or a "

@@ -46,6 +46,8 @@ def _identity_moment_kernel(dtype: str):
 
 @functools.cache
 def moment_args(dtype: str, tensor: bool = False):
+    """The Warp struct of :func:`moment_kernel`'s arguments in `dtype` (cached): volumes ``w`` and the output
+    ``n``, the particle moments (scalars, or with `tensor` the solved :func:`tensor_moment` records)."""
     T, vec, _ = warp_types(dtype)
     M = tensor_moment(dtype) if tensor else T
 
@@ -59,8 +61,8 @@ def moment_args(dtype: str, tensor: bool = False):
 
 def moment_kernel(name: str, kernel: str, dim: int, periodic: tuple, dtype: str, ordered: bool = False,
                   differentiable: bool = False):
-    """The particle-moment pass of a Laplacian: the scalar n_i (:func:`scalar_moment_kernel`) or, for a tensor
-    normalisation, the solved record (:func:`tensor_moment_kernel`). Its arguments are ``moment_args(dtype,
+    """The particle-moment pass of a Laplacian: the scalar n_i or, for a tensor normalisation, the
+    solved record (:func:`tensor_moment`). Its arguments are ``moment_args(dtype,
     laplacian_info(name).tensor)``. differentiable: the backward-enabled scalar pass (a plain sum); the tensor
     passes have none (their pivoted elimination stores into matrix components, which Warp's adjoint drops)."""
     spec = laplacian_info(name)

@@ -100,6 +100,10 @@ def gradient_kernel(operator: str, kernel: str, dim: int, periodic: tuple, dtype
 
 @functools.cache
 def correction_args(dtype: str):
+    """The Warp struct of :func:`correction_kernel`'s arguments in `dtype` (one class per dtype, cached):
+    volumes ``w``, ``grad_h``, the fallback thresholds ``det_min``, ``cond_max``, ``lam_min`` and the outputs
+    ``B`` (the correction matrices) and ``flag`` (0, or the fallback that applied: 1 singular or ill-conditioned,
+    2 truncated support)."""
     T, vec, mat = warp_types(dtype)
 
     @wp.struct
@@ -145,7 +149,7 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
                       with_grad_h: bool = False, ordered: bool = False, surface: bool = False,
                       differentiable: bool = False):
     """B_i = [sum_j w_j g_ij (x) (x_j - x_i)]^-1 (gradient as the first factor), with the identity as the
-    fallback where |det M| <= det_min or the Frobenius condition number exceeds cond_max (flag 1). With surface,
+    fallback where ``|det M| <= det_min`` or the Frobenius condition number exceeds cond_max (flag 1). With surface,
     also where the smallest eigenvalue of the symmetric part of M falls below lam_min (flag 2): Marrone et al.
     (2010)'s free-surface indicator, about 1 inside the fluid, 0.5 on a flat surface, lower at corners; a
     renormalised gradient over a truncated support is consistent but has no pressure condition behind it, and
@@ -153,7 +157,7 @@ def correction_kernel(kernel: str, dim: int, periodic: tuple, dtype: str, form: 
     M_aa = 1 by adding the identity there (the sums in M_aa are exact zeros for a set in fewer dimensions).
 
     differentiable: the backward-enabled build (args :func:`correction_ad_args`, same B and flags). B = M^-1 is
-    differentiated through; the fallback to the identity is a switch (|det M| against det_min, the condition
+    differentiated through; the fallback to the identity is a switch (``|det M|`` against det_min, the condition
     number against cond_max, lambda_min(sym M) against lam_min): piecewise, B = I has zero derivative, and at
     the switch itself there is none: ``margin`` says how close each particle is to one (callers refuse a margin
     below their tolerance)."""

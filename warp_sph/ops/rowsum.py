@@ -136,6 +136,7 @@ class RowSumSolver:
 
     @property
     def kernels(self) -> list:
+        """Every Warp kernel the solve launches (to compile them before a run)."""
         ks = [self.rowk, self.mvk, self.dot_partial, self.dot_finish, self.start_k, self.advance_k,
               self.direction_k, self.shift_k, self.stop_k, self.apply_k]
         return ks + ([self.mk, self.mmvk] if self.moments else [])
@@ -209,6 +210,8 @@ class RowSumSolver:
             self._m_reference = True
 
     def iterate_moments(self, iterations: int) -> None:
+        """Stage 1 of the first-moment correction: `iterations` CG iterations on the (q, Q) system (device work
+        only; :meth:`apply_moments` adds the change)."""
         self._cg(iterations, lambda: self.mmvk.launch(self.grid, self.x, self.h, self.m_mv_args), self.N,
                  self.m_partials, self.m_scalars, self.m_p, self.m_Mp, self.m_diag, self.m_dq, self.m_r, self.m_z)
 
@@ -217,7 +220,7 @@ class RowSumSolver:
         wp.launch(self.apply_k, dim=self.N, inputs=[self.m_dq, self.q], device=self.device)
 
     def moment_residual(self, grad_h, B) -> tuple:
-        """(max, RMS) over the solved rows of |sum_j w_j A_ij x_ji^T - I| (Frobenius) at the current (q, Q): reads
+        """(max, RMS) over the solved rows of ``|sum_j w_j A_ij x_ji^T - I|`` (Frobenius) at the current (q, Q): reads
         the plain residual of stage 1's system (one pass)."""
         a = self.m_args
         a.grad_h, a.B, a.mu = grad_h, B, self.T(0.0)
@@ -257,7 +260,7 @@ class RowSumSolver:
                   device=self.device)
 
     def residual(self) -> float:
-        """max_i |rho_i| h_i over the solved rows after the iterations so far (the CG's residual; dimensionless;
+        """``max_i |rho_i| h_i`` over the solved rows after the iterations so far (the CG's residual; dimensionless;
         the weak operator's zero-order residual is twice it)."""
         mask = self.mask.numpy() != 0
         if not mask.any():
@@ -267,7 +270,7 @@ class RowSumSolver:
         return float(np.max(rho * self.h.numpy()[mask].astype(np.float64)))
 
     def solve(self, grad_h, B, tol: float, maxiter: int, check_every: int = 10, after_apply=None) -> SolveReport:
-        """Iterate to max_i |rho_i| h_i <= tol: cycles of prepare (the true residual of the current q), CG
+        """Iterate to ``max_i |rho_i| h_i <= tol``: cycles of prepare (the true residual of the current q), CG
         iterations checked every check_every on the host, apply; after_apply() (e.g. mirroring ghosts) runs after
         each cycle. Converged when a fresh prepare finds the residual below tol. With the first-moment correction,
         stage 1 runs first (to its own stopping level, at most maxiter iterations)."""
@@ -349,7 +352,7 @@ class RowSumSolver:
         preconditioned CG with g as its right-hand side (g: dL/dq, a Warp vec3 array in slot order). On a set
         periodic on every axis M is singular (constants); g is orthogonal to them (the operator reads q only
         through q_i - q_j) and so is what the solution is used for, so CG's solution serves. Returns
-        (lambda, SolveReport) with the residual |r| / |g| (tol: relative, default 1e-12 in float64, 1e-5 in
+        (lambda, SolveReport) with the residual ``|r| / |g|`` (tol: relative, default 1e-12 in float64, 1e-5 in
         float32). Not for the first-moment correction (its two regularised stages have no such adjoint here)."""
         refuse_undifferentiable(self.operator)
         t0 = time.perf_counter()

@@ -9,12 +9,12 @@ from ..base.errors import ConvergenceError
 
 @dataclass
 class SolveReport:
-    """What a row-sum solve did: iterations, the final residual max_i |sum_j w_j A_ij| h_i over the solved rows,
+    """What a row-sum solve did: iterations, the final residual ``max_i |sum_j w_j A_ij| h_i`` over the solved rows,
     the rows solved for and left free (truncated supports), the seconds it took; with the first-moment correction
     also stage 1's iterations and the first-moment error after both stages, max and RMS over the solved rows of
-    |sum_j w_j A_ij x_ji^T - I| (Frobenius norm; dimensionless). stalled: the residual stopped falling above the
+    ``|sum_j w_j A_ij x_ji^T - I|`` (Frobenius norm; dimensionless). stalled: the residual stopped falling above the
     tolerance (two restart cycles in a row that did not halve the true residual): the attainable accuracy of this
-    set in this precision, the round-off of a large correction (``q_max``, the largest |q_i|) — more iterations
+    set in this precision, the round-off of a large correction (``q_max``, the largest ``|q_i|``) — more iterations
     would not help, a looser tolerance would."""
 
     iterations: int

@@ -68,9 +68,10 @@ class OperatorSpec:
     needs_reverse / needs_correction / needs_row_sum are derived from the attributes the pair terms read (g_ji;
     B_i, B_j; q_i, q_j, psi_ij); give the first two only for a pair term whose source cannot be read, where they are
     required. An operator that reads q is corrected so that its flux pair gradient sums to zero over every
-    particle's neighbours (a row-sum solve, :mod:`warp_sph.rowsum`); it must declare that flux_pair. One that also
-    reads the per-particle matrices Q_i, Q_j (needs_moments) has them solved for first, so that its first moments
-    sum_j w_j A_ij (x_j - x_i)^T come to the identity in regularised least squares (the first-moment correction).
+    particle's neighbours (a row-sum solve, :class:`~warp_sph.plugin.RowSumSolver`); it must declare that
+    flux_pair. One that also reads the per-particle matrices Q_i, Q_j (needs_moments) has them solved for first,
+    so that its first moments sum_j w_j A_ij (x_j - x_i)^T come to the identity in regularised least squares (the
+    first-moment correction).
 
     closed_sets_only names declared properties that hold only where every particle's support is complete (periodic
     sets, or walls that complete it): at a free surface no operator can be both conservative and exact for
@@ -214,7 +215,7 @@ class LaplacianSpec:
 
     ``pair`` is a ``wp.func`` (q) -> scalar, the weight lambda_ij >= 0 of L(f)_i = sum_j w_j lambda_ij (f_j - f_i);
     it must be symmetric in i, j when ``symmetric`` is declared (verify checks it). ``normalised``: the factory
-    corrects lambda_ij by the particle moments, as ``normalisation`` says (:data:`NORMALISATIONS`; "trace": divides
+    corrects lambda_ij by the particle moments, as ``normalisation`` says (``NORMALISATIONS``; "trace": divides
     it by (n_i + n_j)/2). ``exact_quadratic_lattice``: L(x_a^2) = 2 on a lattice with a full support (the property
     that removes the fixed-h/dx bias); ``exact_quadratic``: L(q) = tr Hess q for every quadratic q on any set where
     the moment system is well-posed (only the row-wise "consistent" normalisation can: a symmetric scalar pair weight
@@ -252,10 +253,11 @@ class LaplacianSpec:
 
     @property
     def tensor(self) -> bool:
-        """Whether its particle moments are a :func:`tensor_moment` record (else one scalar n_i)."""
+        """Whether its particle moments are a :func:`~warp_sph.plugin.tensor_moment` record (else one scalar n_i)."""
         return self.normalised and self.normalisation != "trace"
 
     def properties(self) -> dict:
+        """The declared properties as a plain dict (for tables and JSON)."""
         return {"symmetric": self.symmetric, "conservative": self.symmetric,
                 "exact_quadratic_lattice": self.exact_quadratic_lattice, "exact_quadratic": self.exact_quadratic,
                 "normalised": self.normalised, "normalisation": self.normalisation if self.normalised else None}
@@ -265,6 +267,19 @@ LAPLACIANS = Registry("laplacian", "warp_sph.laplacians", LaplacianSpec)
 
 
 def register_laplacian(spec: LaplacianSpec, source: str = "runtime") -> LaplacianSpec:
+    """Register a Laplacian (what an entry point of ``warp_sph.laplacians`` does on load).
+
+    Args:
+        spec: the Laplacian's declaration.
+        source: where it comes from ("runtime", "built-in", an entry point), named when another
+            registration of the same name is refused.
+
+    Returns:
+        `spec`. Re-registering the same object is a no-op.
+
+    Raises:
+        InputError: `spec` is not a :class:`LaplacianSpec`, or another Laplacian has its name.
+    """
     return LAPLACIANS.add(spec, source)
 
 
@@ -274,6 +289,11 @@ def laplacian_names() -> list:
 
 
 def laplacian_info(name: str) -> LaplacianSpec:
+    """The declaration of one registered Laplacian (its pair weight, symmetry and normalisation).
+
+    Raises:
+        InputError: no Laplacian has that name (the message suggests the closest registered ones).
+    """
     return LAPLACIANS.get(name)
 
 

@@ -94,6 +94,7 @@ class DeviceClock:
 
     @property
     def kernels(self) -> tuple:
+        """The clock's Warp kernels, the partial reduction and the choice of dt (to compile them before a run)."""
         return self._partial, self._choose
 
     def choose(self, values) -> None:

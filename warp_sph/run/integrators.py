@@ -28,6 +28,9 @@ def _elem(dtype: str, kind: str):
 
 @functools.cache
 def wrap_func(dtype: str, periodic: tuple):
+    """A Warp function ``wrap(x, lo, L) -> x`` that maps a position back into the periodic box (lower corner
+    `lo`, lengths `L`) along the axes `periodic` marks, leaving the others as they are (cached per dtype and
+    periodicity)."""
     T, vec, _ = warp_types(dtype)
     per = tuple(periodic) + (False,) * (3 - len(periodic))
 
@@ -114,6 +117,7 @@ class StateVector:
             v.lo, v.L = lo, L
 
     def kernels(self) -> list:
+        """Every Warp kernel the state arithmetic launches (to compile them before a run)."""
         return [k for v in self.vars for k in v.kernels]
 
     def _launch(self, k, v, inputs) -> None:

@@ -74,6 +74,7 @@ class Param:
             object.__setattr__(self, "type", type(self.default))
 
     def options(self) -> tuple | None:
+        """The allowed values (``choices`` called where it is a callable), or None where any value in range is."""
         if self.choices is None:
             return None
         return tuple(self.choices() if callable(self.choices) else self.choices)

@@ -78,10 +78,12 @@ class Pipeline:
     # --------------------------------------------------------------------------------------- reading
 
     def run(self) -> None:
+        """Launch every step in declaration order (what a solver's ``rates()`` calls)."""
         for s in self._steps:
             s.run()
 
     def steps(self) -> list[Step]:
+        """The declared steps in launch order (a copy: the summary and the profiler read it)."""
         return list(self._steps)
 
     def kernels(self) -> list:

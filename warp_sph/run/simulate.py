@@ -255,7 +255,7 @@ def simulate(case: str, scheme: str | None = None, operators=None, **params) -> 
     final fields, diagnostics time series, named errors, wall time and compile time, steps, particle-steps per
     second and a status (``ok`` or the failure with step, time, particle and field). A numerical failure is
     recorded, not raised; bad input raises InputError before anything is built; Ctrl-C raises
-    :class:`~warp_sph.errors.RunInterrupted` (a KeyboardInterrupt) after writing a final checkpoint."""
+    :class:`~warp_sph.RunInterrupted` (a KeyboardInterrupt) after writing a final checkpoint."""
     cspec, sspec, p, ops, restart = resolve_run(case, scheme, operators, params)
     cap = smoke_steps()
     if cap and sspec.time_stepped:  # WARP_SPH_SMOKE: a short run, as the docs' snippets run in the tests
@@ -266,7 +266,7 @@ def simulate(case: str, scheme: str | None = None, operators=None, **params) -> 
 
 
 def build_solver(case: str, scheme: str | None = None, operators=None, **params):
-    """The :class:`~warp_sph.solver.Solver` of a case, set up and compiled but not run: its ``rates()`` is one
+    """The :class:`~warp_sph.Solver` of a case, set up and compiled but not run: its ``rates()`` is one
     right-hand-side evaluation of the initial state (for tests of a single evaluation, and for benchmarks)."""
     cspec, sspec, p, ops, _ = resolve_run(case, scheme, operators, params)
     if not sspec.time_stepped:

@@ -16,8 +16,8 @@ from .integrators import INTEGRATORS
 class Solver:
     """Base class of a scheme's run state. A subclass sets, in its constructor:
 
-    ``clock`` (:class:`~warp_sph.timestep.DeviceClock`), ``failures`` (:class:`~warp_sph.timestep.FailureRecord`),
-    ``state_vector`` (:class:`~warp_sph.integrators.StateVector`), ``state`` (name -> device array: what a
+    ``clock`` (:class:`~warp_sph.plugin.DeviceClock`), ``failures`` (:class:`~warp_sph.plugin.FailureRecord`),
+    ``state_vector`` (:class:`~warp_sph.plugin.StateVector`), ``state`` (name -> device array: what a
     checkpoint holds), ``particles`` (the count reported in particle-steps), and implements ``rates()``,
     ``choose_dt()``, ``record()`` and ``fields()``. ``integrator`` is chosen by name from ``integrators``.
     Every method that runs during a step launches device work only (the loop may record and replay it)."""
@@ -64,7 +64,7 @@ class Solver:
     def dimensions(self) -> dict:
         """The physical dimension of each field and diagnostic, in base dimensions L, M, T written as H5MD unit
         strings ("L T-1", "M L-1 T-2", "1"); a key ending in ``*`` covers the names it starts (probes). Stored on
-        every dataset of a run file, with the SI unit where the case is in SI (:mod:`warp_sph.io.units`).
+        every dataset of a run file, with the SI unit where the case is in SI (``warp_sph.io.units``).
         Default: none declared."""
         return {}
 
@@ -79,6 +79,7 @@ class Solver:
     # ------------------------------------------------------------------------- the run loop's hooks
 
     def step(self) -> None:
+        """One time step: the integrator advances the state (calling ``rates()``), then ``end_of_step()``."""
         self.integrator.step(self)
         self.end_of_step()
 

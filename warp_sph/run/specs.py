@@ -62,6 +62,7 @@ class CaseSpec:
 
     @property
     def primary_error(self) -> str | None:
+        """The error studies rank and fit orders on: ``primary``, else the first declared error (None if none)."""
         return self.primary or (self.error_names[0] if self.error_names else None)
 
     def all_params(self) -> dict:
@@ -108,6 +109,7 @@ class SchemeSpec:
     bytes_per_particle: dict = field(default_factory=dict)
 
     def runs_cases_of(self, scheme: str) -> bool:
+        """Whether this scheme runs the cases registered for `scheme` (its own, or one of ``case_schemes``)."""
         return scheme == self.name or scheme in self.case_schemes
 
     def __post_init__(self):
@@ -145,6 +147,7 @@ class SchemeSpec:
             raise
 
     def primary(self) -> str:
+        """The primary slot: the one a bare operator name sets (``primary_slot``, else the first slot)."""
         return self.primary_slot or next(iter(self.slots))
 
     def all_params(self) -> dict:
@@ -159,34 +162,64 @@ CASES = Registry("case", "warp_sph.cases", CaseSpec, named=False)
 
 
 def register_scheme(spec: SchemeSpec) -> SchemeSpec:
+    """Register a scheme at run time (what an entry point of ``warp_sph.schemes`` does on load).
+
+    Returns:
+        `spec`. Re-registering the same object is a no-op.
+
+    Raises:
+        InputError: `spec` is not a :class:`SchemeSpec`, or another scheme has its name.
+    """
     return SCHEMES.add(spec)
 
 
 def register_case(spec: CaseSpec) -> CaseSpec:
+    """Register a case at run time (what an entry point of ``warp_sph.cases`` does on load).
+
+    Returns:
+        `spec`. Re-registering the same object is a no-op.
+
+    Raises:
+        InputError: `spec` is not a :class:`CaseSpec`, or another case has its name.
+    """
     return CASES.add(spec)
 
 
 def unregister_case(name: str) -> None:
+    """Remove a case; an unknown name is ignored (entry-point cases come back in a new process)."""
     CASES.remove(name)
 
 
 def unregister_scheme(name: str) -> None:
+    """Remove a scheme; an unknown name is ignored (entry-point schemes come back in a new process)."""
     SCHEMES.remove(name)
 
 
 def scheme_names() -> list[str]:
+    """Names of every registered scheme, sorted."""
     return SCHEMES.names()
 
 
 def case_names() -> list[str]:
+    """Names of every registered case, sorted."""
     return CASES.names()
 
 
 def get_scheme(name: str) -> SchemeSpec:
+    """The registered scheme of that name (its slots, options and parameters).
+
+    Raises:
+        InputError: no scheme has that name (the message suggests the closest registered ones).
+    """
     return SCHEMES.get(name)
 
 
 def get_case(name: str) -> CaseSpec:
+    """The registered case of that name (its scheme, parameters, errors and measures).
+
+    Raises:
+        InputError: no case has that name (the message suggests the closest registered ones).
+    """
     return CASES.get(name)
 
 

@@ -38,7 +38,7 @@ def stability(case, operators=None, sweep="cfl", values=None, params=None, out=N
               progress=True, resume=True, pairings=None, scheduler=None, gpus=None) -> dict:
     """Sweep one parameter per operator (set) until failure: the stability map (operator x value -> ok / failed).
 
-    operators / pairings as in :func:`warp_sph.study.study`. Returns {"case", "sweep", "values", "rows": [...],
+    operators / pairings as in :func:`~warp_sph.study`. Returns {"case", "sweep", "values", "rows": [...],
     "map": {operators: {"stable_up_to": v, "failed_at": v or None, ...}}}. A failure is detected (non-finite values,
     negative depth, dt collapse), never crashed into; the map keeps the time to failure and the failure record
     (step, time, first failing particle and field). out: a folder for rows.jsonl (resume), the study table and
@@ -196,7 +196,8 @@ def _map_from_table(table: list[dict]) -> dict:
 
 
 def read_stability_map(path: str) -> dict:
-    """Read a map written by :func:`save_stability_map` (STEM.h5 or STEM.csv): {"case", "sweep", "values",
+    """Read a map written by :func:`stability` (``out``: STEM = OUT/stability) or ``warp-sph stability --plot
+    PNG`` (STEM = PNG without its suffix), STEM.h5 or STEM.csv: {"case", "sweep", "values",
     "table": [MAP_COLUMNS lines], "map": {operators: {...}}}. From HDF5 the map is the one saved, failure records
     whole; from CSV it is rebuilt from the table (failure records: step, time, particle, field, reason)."""
     if path.endswith(".csv"):

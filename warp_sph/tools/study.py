@@ -46,6 +46,19 @@ from .rows import COLUMNS, has_dim, refuse_if_all_refused, row_key, run_row
 
 @dataclass
 class StudyResult:
+    """What :func:`study` returns: the table of runs and what is read off it.
+
+    Attributes:
+        rows: one dict per run (case, operators, resolution, kernel, dtype, repeat: errors, measures, wall time,
+            particles, status, device).
+        manifest: versions, device, the study's arguments (also written as manifest.json with `out`).
+        out: the folder the table was written to, or None.
+        skipped: rows found finished on resume (not run again).
+        columns: the table's columns in order.
+        target_error: the error at which cost at equal accuracy is read: a number, {case: number}, or None
+            (the finest error every operator reaches, per case).
+    """
+
     rows: list
     manifest: dict
     out: str | None = None
@@ -54,9 +67,11 @@ class StudyResult:
     target_error: object = None  # cost at accuracy: a number, {case: number}, or None (the default per case)
 
     def error_columns(self) -> list[str]:
+        """The names of the error columns of the table (``error_*``), sorted."""
         return sorted({k for r in self.rows for k in r if k.startswith("error_")})
 
     def table(self) -> list[dict]:
+        """The rows: one dict per case, operator (set), resolution, kernel, dtype and repeat."""
         return self.rows
 
     def orders(self, error: str | None = None) -> list[dict]:
@@ -64,14 +79,18 @@ class StudyResult:
         return convergence_orders(self.rows, error)
 
     def pareto(self, error: str | None = None) -> list[dict]:
+        """The rows on the Pareto front of `error` (default: each case's primary error) against wall time."""
         return pareto_front(self.rows, error)
 
     def cost_at_accuracy(self, error: str | None = None, target=None) -> list[dict]:
         """Wall time and particles to reach error `target` (default: the study's target_error, else the finest
-        error every operator reaches), per case and operator (set); see :func:`cost_at_accuracy`."""
+        error every operator reaches), per case and operator (set), interpolated in log-log between the two runs that
+        bracket it, never extrapolated."""
         return cost_at_accuracy(self.rows, error, self.target_error if target is None else target)
 
     def plot(self, path: str, error: str | None = None, target=None) -> str:
+        """Draw the study's figure into `path` (needs matplotlib): error against resolution and against wall
+        time per case, one curve per operator (set), the cost to reach `target` marked; returns the path."""
         return plot_study(self.rows, path, error, self.target_error if target is None else target)
 
 
@@ -163,12 +182,13 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
     divergence/pressure_gradient), 'slot=name,slot=name' or dicts; one that does not fit a case's scheme, or that
     the scheme refuses, is a refused row with the reason. resolutions: dx values. out: a folder for rows.jsonl,
     table.csv, study.h5, manifest.json (resumable). target_error: the error at which cost at equal accuracy is
-    read (a number, {case: number}, default the finest error every operator reaches; see :func:`cost_at_accuracy`).
-    executor: "serial" (this process: the cleanest timings), "processes" (a local pool of `workers` processes),
-    "dask" (dask.distributed: the scheduler at `scheduler`, else a LocalCluster of `workers` processes, or one
-    worker per GPU of `gpus`: 'all' or ordinals), a dask Client, or any concurrent.futures Executor; None (the
-    default): serial, or processes where workers > 1. A process pool re-imports the calling script in each worker
-    (spawn), so a script that calls study() with one needs the `if __name__ == "__main__":` guard."""
+    read (a number, {case: number}, default the finest error every operator reaches; see
+    :meth:`StudyResult.cost_at_accuracy`). executor: "serial" (this process: the cleanest timings), "processes" (a
+    local pool of `workers` processes), "dask" (dask.distributed: the scheduler at `scheduler`, else a LocalCluster
+    of `workers` processes, or one worker per GPU of `gpus`: 'all' or ordinals), a dask Client, or any
+    concurrent.futures Executor; None (the default): serial, or processes where workers > 1. A process pool
+    re-imports the calling script in each worker (spawn), so a script that calls study() with one needs the
+    `if __name__ == "__main__":` guard."""
     cases = [cases] if isinstance(cases, str) else list(cases)
     operators = [] if operators is None else [operators] if isinstance(operators, (str, dict)) else list(operators)
     pairings = [] if pairings is None else [pairings] if isinstance(pairings, (str, dict)) else list(pairings)

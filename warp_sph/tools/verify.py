@@ -89,6 +89,15 @@ conservative); a property declared for closed sets only is judged on the periodi
 
 @dataclass
 class VerifyReport:
+    """What :func:`~warp_sph.verify` returns: one row per operator, set kind and dimension.
+
+    Attributes:
+        rows: the measured defects of each (operator, set, dimension) and the verdict per property (``checks``:
+            property -> "ok", "FAIL", "holds" or "violated", see ``LEGEND``).
+        kernel: the smoothing kernel, dtype and device the checks ran with (``dtype``, ``device``).
+        tolerances: the tolerance each check was judged against.
+    """
+
     rows: list
     kernel: str
     dtype: str
@@ -97,21 +106,27 @@ class VerifyReport:
 
     @property
     def failures(self) -> list[str]:
+        """One line per declared property that does not hold (empty when everything declared holds)."""
         return [f"{r.operator} [{r.set} {r.dim}-D]: declared {p} does not hold"
                 for r in self.rows for p, v in r.checks.items() if v == "FAIL"]
 
     @property
     def ok(self) -> bool:
+        """Whether every declared property holds (``warp-sph verify`` exits 1 otherwise)."""
         return not self.failures
 
     def to_dict(self) -> dict:
+        """The report as plain data (what ``warp-sph verify --json`` prints)."""
         return {"kernel": self.kernel, "dtype": self.dtype, "device": self.device, "tolerances": self.tolerances,
                 "ok": self.ok, "failures": self.failures, "rows": [asdict(r) for r in self.rows]}
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as indented JSON."""
         return json.dumps(self.to_dict(), indent=1)
 
     def table(self) -> str:
+        """The report as the text table ``warp-sph verify`` prints, with its legend."""
+
         def fmt(v):
             return "   n/a   " if v is None else f"{v:9.2e}"
 
@@ -290,7 +305,7 @@ def verify(operators=None, sets=SETS, dims=(1, 2, 3), kernel: str = "wendland_c2
     """Verify the declared properties of the named operators (all registered ones by default); full: also the
     observed orders in 3-D (a second, larger 3-D set per operator and set kind).
 
-    Returns a :class:`VerifyReport` (``.table()`` to print, ``.rows`` as data, ``.ok``)."""
+    Returns a :class:`~warp_sph.tools.verify.VerifyReport` (``.table()`` to print, ``.rows`` as data, ``.ok``)."""
     if operators is None:
         operators = operator_names()
     elif isinstance(operators, str):
