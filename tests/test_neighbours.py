@@ -100,7 +100,7 @@ def test_a_dam_break_is_the_same_run_with_finer_cells():
         assert scale > 0 and np.abs(a.fields[k] - b.fields[k]).max() <= 1e-6 * scale, k
 
 
-def _grid(p, skin=0.0):
+def _grid(p, skin=0.0, search="cells"):
     import warp_sph.base.config
     from warp_sph.neighbours.nlist import NeighbourGrid
 
@@ -111,7 +111,8 @@ def _grid(p, skin=0.0):
     x3[:, : p.dim] = p.positions
     x = wp.array(x3, dtype=wp.vec3d, device=DEVICE)
     R = warp_sph.get_kernel("wendland_c2").support
-    g = NeighbourGrid(x, p.dim, R * float(np.max(p.h)), R, p.box, p.periodic, "float64", DEVICE, skin=skin)
+    g = NeighbourGrid(x, p.dim, R * float(np.max(p.h)), R, p.box, p.periodic, "float64", DEVICE, skin=skin,
+                      search=search)
     return g, x
 
 
@@ -182,3 +183,74 @@ def test_cell_grid_build_is_gated_and_repeatable():
     g.build(x)
     start2, ids2 = _cells(g)
     assert start2[-1] == p.n and np.array_equal(np.sort(ids2), np.arange(p.n))
+
+
+@pytest.mark.parametrize("dim,periodic", [(1, True), (2, False), (2, True), (3, (True, False, True))])
+def test_the_two_searches_give_the_same_sums(dim, periodic):
+    """Warp's HashGrid (the default) and the library's own cells number and sort the cells alike: every operator
+    gives the same result bit for bit, through a grid walk and through a neighbour list."""
+    p = _cloud(60 + dim, dim, periodic, True, n=[60, 300, 500][dim - 1])
+    f = np.sin(3.0 * p.positions[:, 0]) + p.positions[:, -1] ** 2
+    for listed in (False, True):
+        a = warp_sph.Evaluator(p, neighbour_list=listed)
+        b = warp_sph.Evaluator(p, neighbour_list=listed, neighbour_search="cells")
+        assert a.grid.search == "hashgrid" and b.grid.search == "cells"
+        for op in ("classic", "renormalised", "lacome_strong"):
+            ga, gb = a.gradient(f, op), b.gradient(f, op)
+            assert np.abs(ga).max() > 0 and np.array_equal(ga, gb), (op, listed)
+        assert all(np.array_equal(u, v) for u, v in zip(a.pairs(), b.pairs()))
+
+
+def test_runs_are_bit_identical_under_both_searches():
+    """A dam break (walls, a neighbour list refilled as the fluid moves, cell sorts) and a shallow-water run give
+    the same steps and fields to the last bit with either search."""
+    for case, kw in (("dam_break", dict(dx=0.1, t_end=10.0, max_steps=80)), ("stoker", dict(dx=0.1, t_end=0.3))):
+        a = warp_sph.simulate(case, **kw)
+        b = warp_sph.simulate(case, neighbour_search="cells", **kw)
+        assert a.status == b.status == "ok" and a.steps == b.steps
+        for k, v in a.fields.items():
+            assert np.array_equal(v, b.fields[k]), (case, k)
+
+
+def test_point_queries_find_the_same_particles_under_both_searches():
+    import warp as wp
+
+    from warp_sph.plugin import pair_geometry, point_gather_kernel
+
+    @wp.struct
+    class Args:
+        out: wp.array(dtype=wp.float64)
+
+    @wp.func
+    def init(a: Args, k: int):
+        return wp.float64(0.0)
+
+    @wp.func
+    def pair(a: Args, q: pair_geometry("float64"), acc: wp.float64):
+        return acc * wp.float64(1.0000001) + wp.float64(q.j + 1) * q.r  # order-sensitive on purpose
+
+    @wp.func
+    def finish(a: Args, k: int, acc: wp.float64):
+        a.out[k] = acc
+
+    p = _cloud(5, 2, True, True, n=300)
+    k = point_gather_kernel("test_probe", "float64", (True, True), Args, init, pair, finish)
+    pts = np.zeros((40, 3))
+    pts[:, :2] = np.random.default_rng(1).uniform(-3, -1, (40, 2))
+    out = {}
+    for search in ("hashgrid", "cells"):
+        g, x = _grid(p, search=search)
+        g.build(x)
+        h = wp.array(p.h, dtype=wp.float64, device=DEVICE)
+        a = Args()
+        a.out = wp.zeros(40, dtype=wp.float64, device=DEVICE)
+        k.launch(g, wp.array(pts, dtype=wp.vec3d, device=DEVICE), x, h, a)
+        out[search] = a.out.numpy().copy()
+    assert np.count_nonzero(out["cells"]) > 30 and np.array_equal(out["hashgrid"], out["cells"])
+
+
+def test_an_unknown_search_is_refused():
+    with pytest.raises(warp_sph.InputError, match="unknown neighbour search 'kdtree': choose one of hashgrid, cells"):
+        warp_sph.Evaluator(warp_sph.lattice(8, 2), neighbour_search="kdtree")
+    with pytest.raises(warp_sph.InputError, match="neighbour_search"):
+        warp_sph.check_run("dam_break", neighbour_search="kdtree")

@@ -14,10 +14,11 @@ from .base.failures import BLOCK, Failure, FailureRecord, blocks, failure_record
 from .base.types import warp_types
 from .io.results import RunResult
 from .kernels import get_kernel, kernel_functions
-from .neighbours.gather import gather_kernel, pair_counts, pair_geometry, point_gather_kernel
+from .neighbours.gather import gather_kernel, pair_counts, pair_geometry
 from .neighbours.grid import cell_funcs, neighbour_context
 from .neighbours.nlist import NeighbourGrid
 from .neighbours.order import CellOrder
+from .neighbours.points import point_gather_kernel
 from .ops.context import (context_func, correction_columns, inputs_for, mirror_matrix, odd_image, pair_gradient_func,
                           particle_inputs_func, particle_inputs_struct, set_correction_columns)
 from .ops.evaluate import Evaluator
@@ -29,7 +30,7 @@ from .ops.weights import moment_type, tensor_moment, weight_func
 from .particles import SETS, graded_lattice, make_set, smooth_field
 from .run.clock import DeviceClock
 from .run.integrators import StateVar, StateVector, wrap_func
-from .run.params import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param
+from .run.params import CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Param
 from .run.pipeline import Pipeline
 from .run.simulate import build_solver, simulate
 from .run.solver import Solver
@@ -38,7 +39,7 @@ from .run.specs import CaseSpec, SchemeSpec, scaled_count
 __all__ = [
     # contracts: operators, Laplacians, schemes, cases, parameters
     "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "scaled_count", "Param", "NEIGHBOUR_SKIN",
-    "CELL_DIVISIONS",
+    "NEIGHBOUR_SEARCH", "CELL_DIVISIONS",
     "operator_info", "operator_names", "laplacian_info", "require_flux_pair",
     # errors and choices
     "InputError", "check_choice", "check_support",

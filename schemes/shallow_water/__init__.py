@@ -26,7 +26,7 @@ Modules: :mod:`.fluxes` (numerical fluxes and forms), :mod:`.passes` (the kernel
 hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.plugin import Param, SchemeSpec, operator_names, scaled_count
+from warp_sph.plugin import NEIGHBOUR_SEARCH, Param, SchemeSpec, operator_names, scaled_count
 
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
 from .setup import ShallowWaterSetup, as_bathymetry, particle_line
@@ -68,6 +68,7 @@ SCHEME = SchemeSpec(
         "dt_min": Param(1e-10, "a smaller time step before t_end is a failure", float, gt=0.0),
         "h_dry": Param(1e-6, "dry threshold: u = 0 where h <= h_dry", float, low=0.0),
         "g": Param(9.81, "gravity", float, gt=0.0),
+        "neighbour_search": NEIGHBOUR_SEARCH,
         "grad_h_operator": Param("renormalised", "operator giving grad h where the flux operator needs it", str,
                                  choices=operator_names),
         "fail_depth_below": Param(0.0, "a depth below this fails the run (0: a negative depth)", float),

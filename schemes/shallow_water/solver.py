@@ -141,7 +141,7 @@ class ShallowWaterSolver(Solver):
         box = [setup.domain] if setup.periodic else None
         extent = np.array([[x3[:, 0].min() - reach, x3[:, 0].max() + reach]])
         self.grid = NeighbourGrid(self.x, 1, support * float(sl.max()), support, box, (setup.periodic,), self.dtype,
-                                  device, extent=extent)
+                                  device, extent=extent, search=str(self.params["neighbour_search"]))
 
     def _passes(self) -> None:
         params, kname, dtype, order, spec = self.params, self.kname, self.dtype, self.order, self.spec

@@ -52,8 +52,8 @@ Modules: :mod:`.riemann` (the 1-D solvers, numpy edge :func:`~.riemann.star_stat
 flux loop), :mod:`.solver` (the run state and right-hand side).
 """
 
-from warp_sph.plugin import (CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec, build_solver as _build_solver,
-                             simulate as _simulate)
+from warp_sph.plugin import (CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Param, SchemeSpec,
+                             build_solver as _build_solver, simulate as _simulate)
 
 from ..tank.setup import SPH_ALE_BYTES, tank_particles
 from .passes import DISSIPATIONS, LIMITERS, WALL_MIRRORS
@@ -96,6 +96,7 @@ SCHEME = SchemeSpec(
                                int, low=0),
         "neighbour_skin": NEIGHBOUR_SKIN,
         "cell_divisions": CELL_DIVISIONS,
+        "neighbour_search": NEIGHBOUR_SEARCH,
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,
                                     lt=1.0),
         "fail_density_above": Param(2.0, "a fluid density above this multiple of rho0 fails the run", float,

@@ -112,7 +112,8 @@ class TankSolver(Solver):
         extent = np.stack([xs.min(axis=0) - 4 * hval, xs.max(axis=0) + 4 * hval], axis=1)
         self.grid = NeighbourGrid(self.x, dim, K.support * h_max, K.support, box, periodic, self.dtype, self.device,
                                   extent=extent, skin=float(self.params["neighbour_skin"]),
-                                  cell_divisions=int(self.params["cell_divisions"]))
+                                  cell_divisions=int(self.params["cell_divisions"]),
+                                  search=str(self.params["neighbour_search"]))
 
     def _set_physics(self, alpha: float, delta: float) -> None:
         """The constants struct every kernel reads (artificial viscosity alpha and diffusion delta as the scheme

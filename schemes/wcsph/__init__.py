@@ -23,7 +23,7 @@ Modules: :mod:`.physics` (constants, EOS, pair terms, the term table), :mod:`.pa
 :mod:`.cases` (the verification cases).
 """
 
-from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SKIN, Param, SchemeSpec
+from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Param, SchemeSpec
 
 from ..tank.setup import WCSPH_BYTES, WCSPHSetup, block, tank_particles, walls_around
 from ..tank.walls import NO_SLIP_EXTRAPOLATIONS
@@ -54,6 +54,7 @@ SCHEME = SchemeSpec(
                                     "whole diag_every chunks; 0: never)", int, low=0),
         "neighbour_skin": NEIGHBOUR_SKIN,
         "cell_divisions": CELL_DIVISIONS,
+        "neighbour_search": NEIGHBOUR_SEARCH,
         "allow_pairing": Param(False, "run an operator pairing the scheme would refuse (recorded in the result)",
                                bool),
         "fail_density_below": Param(0.5, "a fluid density below this fraction of rho0 fails the run", float, gt=0.0,

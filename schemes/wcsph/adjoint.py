@@ -226,7 +226,7 @@ class WCSPHAdjoint:
         s = self.s
         support = float(s.grid.context.support)
         make = lambda: NeighbourGrid(s.x, s.dim, support * self.hf * s.dx, support, s.setup.box,  # noqa: E731
-                                     s.periodic, s.dtype, s.device)
+                                     s.periodic, s.dtype, s.device, search=s.grid.search)
         if first:
             self._grid0 = self._grid0 or make()
             return self._grid0

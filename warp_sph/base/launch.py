@@ -273,15 +273,15 @@ class StepPlan:
                 item[1].replay()
 
 
-def load_kernels(kernels, device: str, listed: bool = False) -> float:
+def load_kernels(kernels, device: str, grid=None) -> float:
     """Compile (or load from the cache) the modules of the given kernels on a device; returns the seconds it took.
-    None entries are skipped; listed: gather kernels as their neighbour-list twins (what a grid with a list runs)."""
+    None entries are skipped; gather kernels as the variant a pass over `grid` runs (its neighbour search, its
+    list: GatherKernel.for_grid), the default variant without a grid."""
     t0 = time.perf_counter()
     for k in kernels:
         if k is not None:
-            if listed and hasattr(k, "variant"):
-                k = k.variant(True)
-            wp.load_module(k.module, device=device)
+            module = k.for_grid(grid).module if grid is not None and hasattr(k, "for_grid") else k.module
+            wp.load_module(module, device=device)
     return time.perf_counter() - t0
 
 

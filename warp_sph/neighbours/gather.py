@@ -26,8 +26,7 @@ import warp as wp
 
 from ..base.launch import launch_gather
 from ..base.types import warp_types
-from .grid import (cell_funcs, neighbour_context, neighbour_test_func, particle_index_func, separation_func,
-                   shifted_context)
+from .grid import cell_funcs, neighbour_context, neighbour_test_func, particle_index_func, shifted_context
 
 
 @functools.cache
@@ -69,28 +68,42 @@ def pair_maker(dtype: str):
     return make_pair
 
 
-class GatherKernel:
-    """A built gather kernel and how to launch it."""
+def _uses_hashgrid(grid) -> bool:
+    return getattr(grid, "search", "cells") == "hashgrid"
 
-    def __init__(self, kernel, ordered: bool, name: str, differentiable: bool = False):
-        self.kernel, self.ordered, self.name, self.differentiable = kernel, ordered, name, differentiable
-        self._listed_build = None  # builds the twin that reads a neighbour list (forward kernels)
-        self._listed = None
+
+class GatherKernel:
+    """A gather kernel and how to launch it: one Warp kernel per way of finding the candidates — the neighbour
+    search of the grid (its HashGrid or its own cells) and, for forward kernels, whether it iterates the grid's
+    neighbour list — each built and memoised on first use, so a scene compiles only the variant it launches."""
+
+    def __init__(self, make, ordered: bool, name: str, differentiable: bool = False):
+        self._make = make  # (listed, hashgrid) -> wp.Kernel
+        self._built: dict = {}
+        self.ordered, self.name, self.differentiable = ordered, name, differentiable
         #: its candidate filter drops every j at or above the grid's row split (the wall pass's fluid-only filter):
         #: it may run over rows whose list keeps only those neighbours (NeighbourGrid.restrict_rows)
         self.below_split_only = False
 
-    def variant(self, listed: bool) -> "GatherKernel":
-        """This kernel, or its twin that iterates the grid's neighbour list (built and memoised on first use).
-        Differentiable kernels have no twin: they query the grid."""
-        if not listed or self._listed_build is None:
-            return self
-        if self._listed is None:
-            self._listed = self._listed_build()
-        return self._listed
+    def kernel_for(self, listed: bool = False, hashgrid: bool = True):
+        """The Warp kernel of one variant (differentiable kernels have no listed one: they query the grid)."""
+        key = (bool(listed) and not self.differentiable, bool(hashgrid))
+        if key not in self._built:
+            self._built[key] = self._make(*key)
+        return self._built[key]
+
+    def for_grid(self, grid):
+        """The Warp kernel a pass over this grid runs (its search, through its list where it has one)."""
+        return self.kernel_for(bool(getattr(grid, "listed", False)), _uses_hashgrid(grid))
+
+    @property
+    def kernel(self):
+        """The variant of the default search without a list."""
+        return self.kernel_for()
 
     @property
     def module(self):
+        """The module of :attr:`kernel`."""
         return self.kernel.module
 
     def launch(self, grid, x, h, args, rows=None, device=None) -> None:
@@ -106,7 +119,7 @@ class GatherKernel:
             raise RuntimeError(f"pass {self.name!r} runs over rows {first}..{last} of a neighbour list whose rows "
                                f"from {split} keep only the particles below {split} (restrict_rows); only a pass "
                                f"whose candidates are those (below_split_only) may read them")
-        kernel = self.variant(getattr(grid, "listed", False)).kernel
+        kernel = self.for_grid(grid)
         dim = last - first if self.ordered else grid.n
         inputs = [grid.context, first, last, x, h, args]
         if self.differentiable:
@@ -146,7 +159,7 @@ def neighbour_test_ad_func(dtype: str, periodic: tuple):
 
 
 def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t, init, pair, finish,
-                  candidate=None, differentiable: bool = False, listed: bool = False) -> GatherKernel:
+                  candidate=None, differentiable: bool = False) -> GatherKernel:
     """Build the neighbour loop of one pass (see the module docstring). Callers memoise their pass factories;
     each kernel gets its own content-addressed module (``module="unique"``), so a scene compiles what it runs.
 
@@ -156,14 +169,20 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     differentiated: the backward pass replays the pairs of the forward one (the smoothing kernels vanish with
     their first derivatives at the support radius, so the result is differentiable across a change of pairs).
 
-    listed: the candidates are the rows of the grid's neighbour list (a NeighbourGrid built with a skin), a row
-    that overflowed its capacity queries the grid; the same test, so the same pairs. A forward kernel builds its
-    listed twin on first use (:meth:`~warp_sph.neighbours.gather.GatherKernel.variant`): a scene without a list
-    never compiles it."""
+    The kernel's variants (:class:`~warp_sph.neighbours.gather.GatherKernel`) are built on first use: the candidates
+    from the grid's HashGrid query or from its own cells, and, for a grid with a neighbour list, the rows of that list
+    (a row that overflowed its capacity queries the grid); the same test in each, so the same pairs."""
+    make = functools.partial(_build_gather, name, dtype, tuple(periodic), ordered, args_t, init, pair, finish,
+                             candidate, differentiable)
+    return GatherKernel(make, ordered, name, differentiable)
+
+
+def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, candidate, differentiable, listed,
+                  hashgrid):
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
-    test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, tuple(periodic))
-    index = particle_index_func(dtype, ordered)
+    test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, periodic)
+    index = particle_index_func(dtype, ordered, hashgrid)
     _, cell_range, row_span = cell_funcs(dtype)
     make_pair = pair_maker(dtype)
     filtered = candidate is not None
@@ -195,23 +214,34 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
                         continue
                     acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
                 return acc
-        dims = ctx.dims
-        cell_start = ctx.cell_start
-        cell_ids = ctx.cell_ids
-        lo, hi_c = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius)
-        for cz in range(lo[2], hi_c[2] + 1):
-            for cy in range(lo[1], hi_c[1] + 1):
-                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi_c[0], cy, cz)
-                for s in range(b0, e0 + e1 - b1):
-                    j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
-                    if wp.static(filtered):
-                        if not accept(args, i, j):
-                            continue
-                    hj = h[j]
-                    inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
-                    if not inside:
-                        continue  # (not an if-block around the pair: the accumulator is then rebound always)
-                    acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
+        if wp.static(hashgrid):
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+                if wp.static(filtered):
+                    if not accept(args, i, j):
+                        continue
+                hj = h[j]
+                inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
+                if not inside:
+                    continue
+                acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
+        if wp.static(not hashgrid):
+            dims = ctx.dims
+            cell_start = ctx.cell_start
+            cell_ids = ctx.cell_ids
+            lo, hi_c = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius)
+            for cz in range(lo[2], hi_c[2] + 1):
+                for cy in range(lo[1], hi_c[1] + 1):
+                    b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi_c[0], cy, cz)
+                    for s in range(b0, e0 + e1 - b1):
+                        j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
+                        if wp.static(filtered):
+                            if not accept(args, i, j):
+                                continue
+                        hj = h[j]
+                        inside, xij, r2 = test(box_len, support, i, j, xi, hi, x[j], hj)
+                        if not inside:
+                            continue  # (not an if-block around the pair: the accumulator is then rebound always)
+                        acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
         return acc
 
     def gather(ctx: ctx_t, first: int, last: int, x: wp.array(dtype=vec), h: wp.array(dtype=T), args: args_t):
@@ -225,83 +255,9 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
         finish(args, i, acc)
 
     prefix = "gather_ad_" if differentiable else ("gather_listed_" if listed else "gather_")
-    gather.__name__ = gather.__qualname__ = prefix + name
-    out = GatherKernel(wp.kernel(gather, enable_backward=differentiable, module="unique"), ordered, name,
-                       differentiable)
-    if not differentiable and not listed:
-        out._listed_build = functools.partial(gather_kernel, name, dtype, periodic, ordered, args_t, init, pair,
-                                              finish, candidate, False, True)
-    return out
+    gather.__name__ = gather.__qualname__ = prefix + ("hash_" if hashgrid else "") + name
+    return wp.kernel(gather, enable_backward=differentiable, module="unique")
 
-
-
-class PointGatherKernel:
-    """A built point-query kernel and how to launch it (one plain launch: a query has few points)."""
-
-    def __init__(self, kernel, name: str):
-        self.kernel, self.name = kernel, name
-
-    @property
-    def module(self):
-        return self.kernel.module
-
-    def launch(self, grid, points, x, h, args, device=None) -> None:
-        """Query the grid's particles (positions x, smoothing lengths h) at every point of ``points``."""
-        if points.shape[0]:
-            wp.launch(self.kernel, dim=points.shape[0], inputs=[grid.context, points, x, h, args],
-                      device=device or grid.device)
-
-
-def point_gather_kernel(name: str, dtype: str, periodic: tuple, args_t, init, pair, finish,
-                        candidate=None) -> PointGatherKernel:
-    """The neighbour loop of a query at points that are not particles: thread k gathers over the particles j whose
-    support reaches the point x_k (r_kj < R h_j; minimum image on the periodic axes), walking the grid's cells
-    as :func:`gather_kernel` does:
-
-        acc = init(args, k)                 per point k
-        acc = pair(args, p, acc)            per particle in reach, p = Pair(k, j, x_kj, r2, r, 0, h_j)
-        finish(args, k, acc)                per point
-
-    and optionally ``candidate(args, k, j) -> bool`` before the distance test. The kernel's arguments are
-    ``(ctx, points, x, h, args)``; it reads the grid's cells, not a neighbour list (which holds particles' rows)."""
-    T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
-    separation = separation_func(dtype, tuple(periodic))
-    _, cell_range, row_span = cell_funcs(dtype)
-    make_pair = pair_maker(dtype)
-    filtered = candidate is not None
-    accept = candidate if filtered else _accept_all
-
-    def point_gather(ctx: ctx_t, points: wp.array(dtype=vec), x: wp.array(dtype=vec), h: wp.array(dtype=T),
-                     args: args_t):
-        k = wp.tid()
-        xp = points[k]
-        acc = init(args, k)
-        box_len = ctx.box_len
-        support = ctx.support
-        dims = ctx.dims
-        cell_start = ctx.cell_start
-        cell_ids = ctx.cell_ids
-        lo, hi_c = cell_range(dims, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius)
-        for cz in range(lo[2], hi_c[2] + 1):
-            for cy in range(lo[1], hi_c[1] + 1):
-                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi_c[0], cy, cz)
-                for s in range(b0, e0 + e1 - b1):
-                    j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
-                    if wp.static(filtered):
-                        if not accept(args, k, j):
-                            continue
-                    hj = h[j]
-                    xkj = separation(xp, x[j], box_len)
-                    r2 = wp.dot(xkj, xkj)
-                    rc = support * hj
-                    if r2 >= rc * rc:
-                        continue
-                    acc = pair(args, make_pair(k, j, xkj, r2, T(0.0), hj), acc)
-        finish(args, k, acc)
-
-    point_gather.__name__ = point_gather.__qualname__ = "point_gather_" + name
-    return PointGatherKernel(wp.kernel(point_gather, enable_backward=False, module="unique"), name)
 
 @functools.cache
 def _pair_list_pass(dtype: str, periodic: tuple, fill: bool):

@@ -1,5 +1,5 @@
 # NOTE: no `from __future__ import annotations` here: Warp must evaluate kernel annotations.
-"""Neighbour search on a uniform cell grid: the loop context, the candidate test, the grid and the cell order.
+"""Neighbour search on a uniform cell grid: the loop context, the candidate test, the grids and the cell walk.
 
 The grid works in scaled coordinates with unit cells: axis a is divided by its own cell width w_a, so every axis
 can tile its box exactly. A periodic axis of length L gets n_a = floor(L / r) cells of width L / n_a >= r; cell
@@ -9,13 +9,24 @@ get cells of width >= r and one empty cell of padding each side, so the wrap of 
 2-D the grid has one z layer (1-D: one y and z layer). Pairs interact when r_ij < R max(h_i, h_j) (two-sided
 search for variable h).
 
-The grid is this module's own (not ``wp.HashGrid``), laid out and walked as Warp's is — cells numbered x fastest,
-then y, then z, a query visiting them in that order and a cell's points in increasing index — so that the
-candidates come in the same order (the same sums, bit for bit). It is built by a counting sort in Warp kernels
-(count per cell, a prefix sum, a scatter, each cell's points put in index order), every kernel gated by a device
-flag: a neighbour list's grid is rebuilt only with the list, and while the flag is down the build costs a few
-empty launches, with no host synchronisation and no conditional graph node (a ``wp.HashGrid`` build sorts every
-step inside a captured graph: Warp's build cannot sit in a conditional node's body, bench/studies/conditional_probe.py).
+Two searches share that layout (``NeighbourGrid(search=...)``, the schemes' ``neighbour_search``):
+
+* ``"hashgrid"`` (the default; :mod:`.hashgrid`): Warp's ``wp.HashGrid``, built over the positions in grid
+  coordinates (a scaled copy, cell width 1) and queried with ``wp.hash_grid_query`` in every loop; thread ->
+  particle through ``wp.hash_grid_point_id``. Its build is a radix sort on the host's or the device's side: it
+  cannot be gated by a device flag, so on CUDA a neighbour list's grid is rebuilt every step (on the CPU a recorded
+  step skips it between refills, launch.when), and it cannot sit in a conditional graph node's body
+  (bench/studies/conditional_probe.py).
+* ``"cells"``: the library's own grid (``CellGrid``, :mod:`.cells`), laid out and walked as Warp's is — cells numbered x
+  fastest, then y, then z, a query visiting them in that order and a cell's points in increasing index — built by
+  a counting sort in Warp kernels (count per cell, a prefix sum, a scatter, each cell's points put in index
+  order), every kernel gated by a device flag: a neighbour list's grid is rebuilt only with the list, and while
+  the flag is down the build costs a few empty launches, with no host synchronisation and no conditional node.
+  The walk takes a row of cells as one range of the sorted ids (3 ranges per query in 2-D, 9 in 3-D, instead of
+  9 and 27 cells).
+
+Both number the cells the same way and both sorts are stable, so a query meets the same candidates in the same
+order: the two searches give the same sums, bit for bit (tests/test_neighbours.py).
 
 Every neighbour loop is built by :func:`warp_sph.gather.gather_kernel` from the pieces defined here: the
 :func:`neighbour_context` struct it receives, the thread -> particle map :func:`particle_index_func`, the cell
@@ -25,12 +36,15 @@ walk :func:`cell_funcs` and the one candidate filter :func:`neighbour_test_func`
 import functools
 import os
 
-import numpy as np
 import warp as wp
 
 from ..base.types import warp_types
 
 MAX_CELLS = 1 << 24  # caps grid memory (about 8 bytes per cell); coarser cells only add candidates
+
+
+#: the neighbour searches (NeighbourGrid's ``search``; see the module docstring), the default first
+SEARCHES = ("hashgrid", "cells")
 
 
 #: the grid's prefix sum over cells: each thread sums (then scans) this many consecutive entries, one level per
@@ -56,6 +70,7 @@ def neighbour_context(dtype: str):
         # cell_start[c + 1] - 1] in increasing index; dims cells along x, y, z
         cell_start: wp.array(dtype=wp.int32)
         cell_ids: wp.array(dtype=wp.int32)
+        grid: wp.uint64  # the wp.HashGrid of search "hashgrid" (its id; 0 with the own cells)
         dims: wp.vec3i
         inv_cell: vec  # grid coordinates = cw_mul(x, inv_cell), unit cells
         query_radius: T  # search radius in grid coordinates
@@ -73,8 +88,8 @@ def neighbour_context(dtype: str):
     return NeighbourContext
 
 
-_CONTEXT_FIELDS = ("cell_start", "cell_ids", "dims", "inv_cell", "query_radius", "box_len", "support", "count", "nbr",
-                   "cap")
+_CONTEXT_FIELDS = ("cell_start", "cell_ids", "grid", "dims", "inv_cell", "query_radius", "box_len", "support", "count",
+                   "nbr", "cap")
 
 
 def with_offset(ctx, offset: int):
@@ -93,17 +108,20 @@ def shifted_context(ctx, lo: int):
 
 
 @functools.cache
-def particle_index_func(dtype: str, ordered: bool):
+def particle_index_func(dtype: str, ordered: bool, hashgrid: bool = False):
     """(ctx, thread, first) -> particle: the thread's particle in cell order. ordered: the arrays are sorted by
     cell (CellOrder) and thread t owns slot first + t + offset; else the grid's cell-sorted point ids give the
-    order (first is then the caller's to test)."""
+    order (first is then the caller's to test): ``wp.hash_grid_point_id`` of the HashGrid, or the own cells'."""
     ctx_t = neighbour_context(dtype)
 
     @wp.func
     def particle_index(ctx: ctx_t, t: int, first: int):
         if wp.static(ordered):
             return first + t + ctx.offset
-        return ctx.cell_ids[t + ctx.offset]
+        k = t + ctx.offset
+        if wp.static(hashgrid):
+            return wp.hash_grid_point_id(ctx.grid, k)
+        return ctx.cell_ids[k]
 
     return particle_index
 
@@ -220,123 +238,6 @@ def cell_funcs(dtype: str):
         return cell_index(dims, cell_coord(s[0]), cell_coord(s[1]), cell_coord(s[2]))
 
     return point_cell, cell_range, row_span
-
-
-@functools.cache
-def cell_build_kernels(dtype: str):
-    """(count, block_sum, block_scan, scatter, order_cells): the grid's counting sort, every kernel returning at
-    once where flag[0] == 0. count: each point's cell, and the points per cell (integer atomics: the counts do not
-    depend on the order); block_sum / block_scan: the prefix sum of the counts, one level per SCAN_BLOCK
-    (block_sum: each thread sums its block of src into dst; block_scan: each thread writes the exclusive prefix of
-    its block of src, starting from offset[its block], into dst, and the last one the total into dst[n]);
-    scatter: each point into its cell's range, taking the counts back to 0 (the next build's start); order_cells:
-    each cell's points in increasing index (the scatter's order depends on thread timing, this one does not)."""
-    T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
-    point_cell, _, _ = cell_funcs(dtype)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def count(flag: wp.array(dtype=wp.int32), ctx: ctx_t, x: wp.array(dtype=vec), cell_of: wp.array(dtype=wp.int32),
-              counts: wp.array(dtype=wp.int32)):
-        i = wp.tid()
-        if flag[0] == 0:
-            return
-        c = point_cell(ctx.dims, ctx.inv_cell, x[i])
-        cell_of[i] = c
-        wp.atomic_add(counts, c, 1)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def block_sum(flag: wp.array(dtype=wp.int32), src: wp.array(dtype=wp.int32), n: int, block: int,
-                  dst: wp.array(dtype=wp.int32)):
-        b = wp.tid()
-        if flag[0] == 0:
-            return
-        total = int(0)
-        for k in range(b * block, wp.min(n, (b + 1) * block)):
-            total += src[k]
-        dst[b] = total
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def block_scan(flag: wp.array(dtype=wp.int32), src: wp.array(dtype=wp.int32), n: int, block: int,
-                   offset: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
-        b = wp.tid()
-        if flag[0] == 0:
-            return
-        run = offset[b]
-        end = wp.min(n, (b + 1) * block)
-        for k in range(b * block, end):
-            dst[k] = run
-            run += src[k]
-        if end == n:
-            dst[n] = run
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def scatter(flag: wp.array(dtype=wp.int32), cell_of: wp.array(dtype=wp.int32),
-                cell_start: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
-                cell_ids: wp.array(dtype=wp.int32)):
-        i = wp.tid()
-        if flag[0] == 0:
-            return
-        c = cell_of[i]
-        k = wp.atomic_sub(counts, c, 1)
-        cell_ids[cell_start[c] + k - 1] = i
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def order_cells(flag: wp.array(dtype=wp.int32), cell_start: wp.array(dtype=wp.int32),
-                    cell_ids: wp.array(dtype=wp.int32)):
-        c = wp.tid()
-        if flag[0] == 0:
-            return
-        a = cell_start[c]
-        for k in range(a + 1, cell_start[c + 1]):  # insertion sort: a cell holds a few dozen points
-            v = cell_ids[k]
-            m = k - 1
-            while m >= a:  # (the read only where m >= a: Warp's `and` evaluates both sides)
-                u = cell_ids[m]
-                if u <= v:
-                    break
-                cell_ids[m + 1] = u
-                m -= 1
-            cell_ids[m + 1] = v
-
-    return count, block_sum, block_scan, scatter, order_cells
-
-
-class CellGrid:
-    """The grid's arrays for n points over ncell cells and its build (cell_build_kernels), gated by a flag."""
-
-    def __init__(self, n: int, ncell: int, dtype: str, device: str):
-        self.n, self.ncell, self.dtype, self.device = n, ncell, dtype, device
-        self.cell_of = wp.zeros(max(1, n), dtype=wp.int32, device=device)
-        self.counts = wp.zeros(ncell, dtype=wp.int32, device=device)  # 0 between builds
-        self.cell_start = wp.zeros(ncell + 1, dtype=wp.int32, device=device)
-        self.cell_ids = wp.array(np.arange(max(1, n), dtype=np.int32), dtype=wp.int32, device=device)
-        # the prefix sum's levels: sizes[0] = ncell, then one entry per SCAN_BLOCK of the level below
-        self.sizes = [ncell]
-        while self.sizes[-1] > SCAN_BLOCK:
-            self.sizes.append(-(-self.sizes[-1] // SCAN_BLOCK))
-        self.sums = [self.counts] + [wp.zeros(m, dtype=wp.int32, device=device) for m in self.sizes[1:]]
-        self.offsets = [self.cell_start] + [wp.zeros(m + 1, dtype=wp.int32, device=device) for m in self.sizes[1:]]
-        self._top = wp.zeros(1, dtype=wp.int32, device=device)
-
-    def build(self, flag, ctx, x) -> None:
-        count, block_sum, block_scan, scatter, order_cells = cell_build_kernels(self.dtype)
-        dev, B = self.device, SCAN_BLOCK
-        if self.n == 0:
-            return
-        wp.launch(count, dim=self.n, inputs=[flag, ctx, x, self.cell_of, self.counts], device=dev)
-        for k in range(1, len(self.sizes)):
-            wp.launch(block_sum, dim=self.sizes[k], inputs=[flag, self.sums[k - 1], self.sizes[k - 1], B,
-                                                            self.sums[k]], device=dev)
-        top = len(self.sizes) - 1  # one block: scanned by one thread from offset 0
-        wp.launch(block_scan, dim=1, inputs=[flag, self.sums[top], self.sizes[top], self.sizes[top] + 1,
-                                             self._top, self.offsets[top]], device=dev)
-        for k in range(top, 0, -1):
-            wp.launch(block_scan, dim=self.sizes[k], inputs=[flag, self.sums[k - 1], self.sizes[k - 1], B,
-                                                             self.offsets[k], self.offsets[k - 1]], device=dev)
-        wp.launch(scatter, dim=self.n, inputs=[flag, self.cell_of, self.cell_start, self.counts, self.cell_ids],
-                  device=dev)
-        wp.launch(order_cells, dim=self.ncell, inputs=[flag, self.cell_start, self.cell_ids], device=dev)
 
 
 def free_memory(device: str):

@@ -16,8 +16,10 @@ import warp as wp
 from ..base.errors import InputError
 from ..base.launch import launch_gather, when
 from ..base.types import warp_types
-from .grid import (CELL_DIVISIONS, MAX_CELLS, CellGrid, cell_funcs, free_memory, neighbour_context, separation_func,
-                   shifted_context)
+from .cells import CellGrid
+from .grid import (CELL_DIVISIONS, MAX_CELLS, SEARCHES, cell_funcs, free_memory, neighbour_context, particle_index_func,
+                   separation_func, shifted_context)
+from .hashgrid import HashGridCells
 
 #: the list's fill split over CPU threads in this many pieces per thread, dealt round-robin (its work is where
 #: the fluid is in the grid's point order: two contiguous halves took 0.98 and 0.52 ms in the dam break)
@@ -39,14 +41,19 @@ class ListDoesNotFit(InputError):
 
 
 class NeighbourGrid:
-    """A cell grid sized for one particle set and one search radius, with its loop context. With a skin > 0 the
-    passes iterate a neighbour list; where that list would not fit (2^29 particles or more, or more than half of the
-    device's free memory) the grid is built without one and queried instead (the same pairs), ``list_fallback``
-    says why and a warning is issued."""
+    """A cell grid sized for one particle set and one search radius, with its loop context. ``search`` is how the
+    candidates are found: "hashgrid" (the default: Warp's ``wp.HashGrid``) or "cells" (the library's own counting sort,
+    gated on the device between list refills); both give the same pairs in the same order (warp_sph.neighbours.grid).
+    With a skin > 0 the passes iterate a neighbour list; where that list would not fit (2^29 particles or more, or more
+    than half of the device's free memory) the grid is built without one and queried instead (the same pairs),
+    ``list_fallback`` says why and a warning is issued."""
 
     def __init__(self, positions_wp, dim: int, radius: float, support: float, box, periodic, dtype: str,
                  device: str, extent=None, skin: float = 0.0, capacity_factor: float = LIST_CAPACITY_FACTOR,
-                 cell_divisions: int = CELL_DIVISIONS):
+                 cell_divisions: int = CELL_DIVISIONS, search: str = SEARCHES[0]):
+        if search not in SEARCHES:
+            raise InputError(f"unknown neighbour search {search!r}: choose one of {', '.join(SEARCHES)}")
+        self.search = search
         self.divisions = max(1, int(cell_divisions))
         try:
             self._setup(positions_wp, dim, radius, support, box, periodic, dtype, device, extent, skin,
@@ -55,7 +62,7 @@ class NeighbourGrid:
         except ListDoesNotFit as e:
             divisions = self.divisions
             self.__dict__.clear()  # nothing of the list stays allocated
-            self.divisions = divisions
+            self.divisions, self.search = divisions, search
             self._setup(positions_wp, dim, radius, support, box, periodic, dtype, device, extent, 0.0,
                         capacity_factor)
             self.list_fallback = f"{e}; the grid is queried instead (the same pairs, without the list's speed-up)"
@@ -115,11 +122,8 @@ class NeighbourGrid:
                 cell[a] *= 2.0
         self.dims = tuple(int(d) for d in dims)
         self.cell = cell
-        self.cells = CellGrid(n, int(np.prod(self.dims)), dtype, device)
         self._always = wp.ones(1, dtype=wp.int32, device=device)  # the build's gate where it runs every time
-        ctx = neighbour_context(dtype)()
-        ctx.cell_start = self.cells.cell_start
-        ctx.cell_ids = self.cells.cell_ids
+        ctx = self._make_cells(n)
         ctx.dims = wp.vec3i(*self.dims)
         ctx.inv_cell = vec(*(1.0 / cell))
         # with a list the grid is rebuilt only with the list (below): its points may then have moved by up to
@@ -137,6 +141,22 @@ class NeighbourGrid:
         self.row_split = n  # rows at or above it list only the particles below it (restrict_rows; n: none)
         if self.listed:
             self._make_list(positions_wp, T(max(radius / cell[a] for a in range(dim))), radius, capacity_factor)
+
+    def _make_cells(self, n: int):
+        """The grid of the chosen search (its arrays in a new loop context, the rest of which _setup fills)."""
+        device = self.device
+        ctx = neighbour_context(self.dtype)()
+        if self.search == "hashgrid":
+            self.cells = HashGridCells(n, self.dims, self.dtype, device)
+            ctx.grid = self.cells.id
+            ctx.cell_start = wp.zeros(1, dtype=wp.int32, device=device)  # (unused: one-element placeholders)
+            ctx.cell_ids = wp.zeros(1, dtype=wp.int32, device=device)
+        else:
+            self.cells = CellGrid(n, int(np.prod(self.dims)), self.dtype, device)
+            ctx.grid = wp.uint64(0)
+            ctx.cell_start = self.cells.cell_start
+            ctx.cell_ids = self.cells.cell_ids
+        return ctx
 
     # ------------------------------------------------------------------ the neighbour list (skin > 0)
     #
@@ -158,7 +178,7 @@ class NeighbourGrid:
     def _make_list(self, positions_wp, fill_query_radius, list_radius: float, capacity_factor: float) -> None:
         T, vec, _ = warp_types(self.dtype)
         n, device = self.n, self.device
-        self._list_k = list_kernels(self.dtype, self.periodic)
+        self._list_k = list_kernels(self.dtype, self.periodic, self.search == "hashgrid")
         self._fill_query = fill_query_radius
         self._list_r2 = T(list_radius * list_radius)
         self._half_skin2 = T((0.5 * self.skin * self.radius) ** 2)
@@ -251,7 +271,12 @@ class NeighbourGrid:
         check, _, reset, _ = self._list_k
         wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
                                              self._stale], device=self.device)
-        when(self._stale, lambda: self._refill(positions_wp))  # only when stale (the fill gates itself too)
+        if self.search == "hashgrid" and not wp.get_device(self.device).is_cpu:
+            # on CUDA Warp's build can be neither gated by the flag nor put in a conditional node: every step
+            self._build_grid(positions_wp)
+            when(self._stale, lambda: self._fill(positions_wp))
+        else:
+            when(self._stale, lambda: self._refill(positions_wp))  # only when stale (the fill gates itself too)
         wp.launch(reset, dim=1, inputs=[self._stale, self.rebuilds], device=self.device)
 
     def _refill(self, positions_wp) -> None:
@@ -260,7 +285,7 @@ class NeighbourGrid:
 
 
 @functools.cache
-def list_kernels(dtype: str, periodic: tuple):
+def list_kernels(dtype: str, periodic: tuple, hashgrid: bool = False):
     """(check, fill, reset, invalidate): the neighbour list's device side (see NeighbourGrid). check raises the
     stale flag where a particle has moved by more than half the skin since the list was filled (minimum image);
     fill rewrites every row when the flag is up (and returns at once when it is not): the j != i within the
@@ -270,6 +295,7 @@ def list_kernels(dtype: str, periodic: tuple):
     ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
     _, cell_range, row_span = cell_funcs(dtype)
+    index = particle_index_func(dtype, False, hashgrid)
 
     @wp.kernel(enable_backward=False, module="unique")
     def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
@@ -282,28 +308,36 @@ def list_kernels(dtype: str, periodic: tuple):
     @wp.kernel(enable_backward=False, module="unique")
     def list_fill(ctx: ctx_t, x: wp.array(dtype=vec), query_radius: T, list_r2: T, x_ref: wp.array(dtype=vec),
                   stale: wp.array(dtype=wp.int32), split: int):
-        t = wp.tid() + ctx.offset  # (a piece of a launch split over CPU threads starts at ctx.offset)
         if stale[0] == 0:
             return
-        i = ctx.cell_ids[t]
+        i = index(ctx, wp.tid(), 0)  # (a piece of a launch split over CPU threads starts at ctx.offset)
         xi = x[i]
         k = int(0)
         own = i >= split  # such a row keeps only the j below the split
-        dims = ctx.dims
-        cell_start = ctx.cell_start
-        cell_ids = ctx.cell_ids
-        lo, hi = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), query_radius)
-        for cz in range(lo[2], hi[2] + 1):
-            for cy in range(lo[1], hi[1] + 1):
-                b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
-                for s in range(b0, e0 + e1 - b1):
-                    j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
-                    if j != i and not (own and j >= split):
-                        d = separation(xi, x[j], ctx.box_len)
-                        if wp.dot(d, d) < list_r2:
-                            if k < ctx.cap:
-                                ctx.nbr[k, i] = j
-                            k += 1
+        if wp.static(hashgrid):
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), query_radius):
+                if j != i and not (own and j >= split):
+                    d = separation(xi, x[j], ctx.box_len)
+                    if wp.dot(d, d) < list_r2:
+                        if k < ctx.cap:
+                            ctx.nbr[k, i] = j
+                        k += 1
+        if wp.static(not hashgrid):
+            dims = ctx.dims
+            cell_start = ctx.cell_start
+            cell_ids = ctx.cell_ids
+            lo, hi = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), query_radius)
+            for cz in range(lo[2], hi[2] + 1):
+                for cy in range(lo[1], hi[1] + 1):
+                    b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
+                    for s in range(b0, e0 + e1 - b1):
+                        j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
+                        if j != i and not (own and j >= split):
+                            d = separation(xi, x[j], ctx.box_len)
+                            if wp.dot(d, d) < list_r2:
+                                if k < ctx.cap:
+                                    ctx.nbr[k, i] = j
+                                k += 1
         ctx.count[i] = k
         x_ref[i] = xi
 

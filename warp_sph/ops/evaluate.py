@@ -79,6 +79,9 @@ class Evaluator:
     cell_divisions (default 1): grid cells per search radius along each axis (2: cells of half the radius, fewer
     candidates tested; the pairs never depend on it).
 
+    neighbour_search (default "hashgrid"): Warp's ``wp.HashGrid``, or "cells", the library's own grid (the same
+    pairs in the same order: bit-identical results; bench/README.md compares their speed).
+
     differentiable (default False): also offer :meth:`vjp`, the adjoint of an evaluation (d loss / d values,
     positions, h, volumes) through backward-enabled variants of the passes, compiled on first use and memoised
     apart from the forward kernels (``gradient`` and ``launch`` run the same forward kernels either way). See
@@ -88,7 +91,8 @@ class Evaluator:
                  det_min: float = 1e-6, cond_max: float = 1e3, grad_h_operator: str = "renormalised",
                  reorder: bool = True, row_sum_tol: float | None = None, row_sum_maxiter: int = 5000,
                  surface_threshold: float | None = None, surface_lambda: float = 0.0, differentiable: bool = False,
-                 neighbour_list: bool = False, moment_mu: float = 1e-2, cell_divisions: int = 1):
+                 neighbour_list: bool = False, moment_mu: float = 1e-2, cell_divisions: int = 1,
+                 neighbour_search: str = "hashgrid"):
         if not isinstance(differentiable, (bool, np.bool_)):
             raise InputError(f"differentiable must be True or False, got {differentiable!r}")
         self.differentiable = bool(differentiable)
@@ -130,7 +134,7 @@ class Evaluator:
             raise InputError(f"neighbour_list must be True or False, got {neighbour_list!r}")
         self.grid = NeighbourGrid(self.x, self.dim, self.radius, support, particles.box, self.periodic, self.dtype,
                                   self.device, skin=STATIC_LIST_SKIN if neighbour_list else 0.0,
-                                  cell_divisions=cell_divisions)
+                                  cell_divisions=cell_divisions, search=neighbour_search)
         self.reorder = bool(reorder)
         self._order = None
         self._cells = None

@@ -234,6 +234,14 @@ NEIGHBOUR_SKIN = Param(0.15, "neighbour list: every pass iterates a list of the 
                              "falls back to it with a warning)",
                        float, low=0.0, high=2.0)
 
+#: How the particle schemes (wcsph, sph_ale, shallow_water) find neighbours: Warp's HashGrid or the own cells
+NEIGHBOUR_SEARCH = Param("hashgrid", "how neighbours are found: hashgrid (Warp's wp.HashGrid, the default) or "
+                                     "cells (the library's own counting-sort grid, gated on the device between "
+                                     "neighbour-list refills); the same pairs in the same order, bit-identical "
+                                     "results (bench/README.md compares their speed)", str,
+                         choices=("hashgrid", "cells"))
+
+
 #: The neighbour grid's cells per search radius of the particle schemes (wcsph, sph_ale)
 CELL_DIVISIONS = Param(1, "neighbour grid cells per search radius along each axis: 1 (3 x 3 (x 3) cells walked per "
                           "query) or 2 (cells of half the radius, 5 x 5 (x 5) cells: fewer candidates); the pairs "

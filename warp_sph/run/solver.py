@@ -109,4 +109,4 @@ class Solver:
     def load(self, kernels) -> None:
         """Compile (or load) kernels before the run, adding the time to ``compile_time``."""
         grid = getattr(self, "grid", None)
-        self.compile_time += load_kernels(list(kernels), self.device, bool(getattr(grid, "listed", False)))
+        self.compile_time += load_kernels(list(kernels), self.device, grid)
