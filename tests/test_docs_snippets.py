@@ -14,6 +14,8 @@ import textwrap
 
 import pytest
 
+from conftest import CPU_COMPILER, NO_CPU_COMPILER
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 FILES = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
 FENCE = re.compile(r"```(python|bash)\n(.*?)```", re.S)
@@ -40,7 +42,13 @@ def workdir(tmp_path_factory):
     shutil.copytree(ROOT / "docs", w / "docs")
     shutil.copytree(ROOT / "bench", w / "bench", ignore=shutil.ignore_patterns("results"))
     shutil.copy(ROOT / "README.md", w / "README.md")
-    return w
+    # the command as the snippets call it, also where the package was installed without its console script
+    # (pip install --target): `python -m warp_sph` under the name `warp-sph`
+    bin_dir = tmp_path_factory.mktemp("bin")
+    shim = bin_dir / "warp-sph"
+    shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m warp_sph "$@"\n')
+    shim.chmod(0o755)
+    return w, bin_dir
 
 
 @pytest.mark.parametrize("path, line, lang, code, reason", _blocks())
@@ -48,10 +56,13 @@ def test_every_code_block_runs(path, line, lang, code, reason, workdir, tmp_path
     if reason:
         assert len(reason) > 10, f"{path.name}:{line}: say why the block is not run"
         pytest.skip(f"not run: {reason}")
+    if not CPU_COMPILER:
+        pytest.skip(f"{NO_CPU_COMPILER} (the snippets run on the default device, the CPU)")
+    work, bin_dir = workdir
     env = dict(os.environ, WARP_SPH_SMOKE="2", MPLBACKEND="Agg",
-               PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
+               PATH=os.pathsep.join([os.path.dirname(sys.executable), str(bin_dir), os.environ.get("PATH", "")]))
     cwd = tmp_path / "run"
-    shutil.copytree(workdir, cwd)
+    shutil.copytree(work, cwd)
     code = textwrap.dedent(code)  # a block indented inside a list item
     if lang == "python":
         script = cwd / "snippet.py"

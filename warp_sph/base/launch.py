@@ -280,8 +280,9 @@ def load_kernels(kernels, device: str, grid=None) -> float:
     t0 = time.perf_counter()
     for k in kernels:
         if k is not None:
-            module = k.for_grid(grid).module if grid is not None and hasattr(k, "for_grid") else k.module
-            wp.load_module(module, device=device)
+            variants = k.for_grid(grid) if grid is not None and hasattr(k, "for_grid") else k
+            for v in variants if isinstance(variants, list) else [variants]:
+                wp.load_module(v.module, device=device)
     return time.perf_counter() - t0
 
 

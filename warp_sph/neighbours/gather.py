@@ -73,33 +73,43 @@ def _uses_hashgrid(grid) -> bool:
 
 
 class GatherKernel:
-    """A gather kernel and how to launch it: one Warp kernel per way of finding the candidates — the neighbour
-    search of the grid (its HashGrid or its own cells) and, for forward kernels, whether it iterates the grid's
-    neighbour list — each built and memoised on first use, so a scene compiles only the variant it launches."""
+    """A gather kernel and how to launch it: Warp kernels per way of finding the candidates — the neighbour search
+    of the grid (its HashGrid or its own cells) and, for forward kernels, whether it iterates the grid's neighbour
+    list — each built and memoised on first use, so a scene compiles only the variants it launches.
+
+    A pass through a list is one kernel with the own cells (a row over the list's capacity walks them inline) and
+    two with the HashGrid: the list's rows, then the rows over capacity by a grid query (a HashGrid query inlined
+    in the listed kernel cost a 4 M listed pass 13 % on an H100, bench/README.md, though it never ran)."""
 
     def __init__(self, make, ordered: bool, name: str, differentiable: bool = False):
-        self._make = make  # (listed, hashgrid) -> wp.Kernel
+        self._make = make  # (mode, hashgrid) -> wp.Kernel, mode "walk", "listed" or "overflow"
         self._built: dict = {}
         self.ordered, self.name, self.differentiable = ordered, name, differentiable
         #: its candidate filter drops every j at or above the grid's row split (the wall pass's fluid-only filter):
         #: it may run over rows whose list keeps only those neighbours (NeighbourGrid.restrict_rows)
         self.below_split_only = False
 
-    def kernel_for(self, listed: bool = False, hashgrid: bool = True):
-        """The Warp kernel of one variant (differentiable kernels have no listed one: they query the grid)."""
-        key = (bool(listed) and not self.differentiable, bool(hashgrid))
+    def _kernel(self, mode: str, hashgrid: bool):
+        key = (mode, bool(hashgrid))
         if key not in self._built:
             self._built[key] = self._make(*key)
         return self._built[key]
 
-    def for_grid(self, grid):
-        """The Warp kernel a pass over this grid runs (its search, through its list where it has one)."""
-        return self.kernel_for(bool(getattr(grid, "listed", False)), _uses_hashgrid(grid))
+    def kernels_for(self, listed: bool = False, hashgrid: bool = True) -> list:
+        """The Warp kernels of one variant, launched in this order (differentiable kernels have no listed one:
+        they query the grid)."""
+        if not listed or self.differentiable:
+            return [self._kernel("walk", hashgrid)]
+        return [self._kernel("listed", hashgrid)] + ([self._kernel("overflow", True)] if hashgrid else [])
+
+    def for_grid(self, grid) -> list:
+        """The Warp kernels a pass over this grid runs (its search, through its list where it has one)."""
+        return self.kernels_for(bool(getattr(grid, "listed", False)), _uses_hashgrid(grid))
 
     @property
     def kernel(self):
         """The variant of the default search without a list."""
-        return self.kernel_for()
+        return self.kernels_for()[0]
 
     @property
     def module(self):
@@ -119,13 +129,13 @@ class GatherKernel:
             raise RuntimeError(f"pass {self.name!r} runs over rows {first}..{last} of a neighbour list whose rows "
                                f"from {split} keep only the particles below {split} (restrict_rows); only a pass "
                                f"whose candidates are those (below_split_only) may read them")
-        kernel = self.for_grid(grid)
         dim = last - first if self.ordered else grid.n
         inputs = [grid.context, first, last, x, h, args]
-        if self.differentiable:
-            wp.launch(kernel, dim=dim, inputs=inputs, device=device or grid.device)
-        else:
-            launch_gather(kernel, dim, inputs, device or grid.device, shifted_context)
+        for kernel in self.for_grid(grid):
+            if self.differentiable:
+                wp.launch(kernel, dim=dim, inputs=inputs, device=device or grid.device)
+            else:
+                launch_gather(kernel, dim, inputs, device or grid.device, shifted_context)
 
 
 @wp.func
@@ -177,8 +187,14 @@ def gather_kernel(name: str, dtype: str, periodic: tuple, ordered: bool, args_t,
     return GatherKernel(make, ordered, name, differentiable)
 
 
-def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, candidate, differentiable, listed,
+def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, candidate, differentiable, mode,
                   hashgrid):
+    # mode "walk": every row by a grid query; "listed": the list's rows (with the own cells, a row over capacity
+    # walks them inline; with the HashGrid such a row is skipped); "overflow": only the rows over capacity, by a
+    # HashGrid query (the second kernel of a listed pass with the HashGrid)
+    listed = mode == "listed"
+    skip_overflow = listed and hashgrid
+    overflow_only = mode == "overflow"
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     test = (neighbour_test_ad_func if differentiable else neighbour_test_func)(dtype, periodic)
@@ -214,7 +230,7 @@ def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, ca
                         continue
                     acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
                 return acc
-        if wp.static(hashgrid):
+        if wp.static(hashgrid and not skip_overflow):
             for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
                 if wp.static(filtered):
                     if not accept(args, i, j):
@@ -249,12 +265,19 @@ def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, ca
         if wp.static(not ordered):
             if i < first or i >= last:
                 return
+        if wp.static(skip_overflow):
+            if ctx.count[i] > ctx.cap:
+                return  # (the overflow kernel's row)
+        if wp.static(overflow_only):
+            if ctx.count[i] <= ctx.cap:
+                return
         xi = x[i]
         hi = h[i]
         acc = accumulate(ctx, i, xi, hi, x, h, args)
         finish(args, i, acc)
 
-    prefix = "gather_ad_" if differentiable else ("gather_listed_" if listed else "gather_")
+    prefix = "gather_ad_" if differentiable else {"walk": "gather_", "listed": "gather_listed_",
+                                                  "overflow": "gather_overflow_"}[mode]
     gather.__name__ = gather.__qualname__ = prefix + ("hash_" if hashgrid else "") + name
     return wp.kernel(gather, enable_backward=differentiable, module="unique")
 
