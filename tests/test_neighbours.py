@@ -203,13 +203,19 @@ def test_the_two_searches_give_the_same_sums(dim, periodic):
 
 def test_runs_are_bit_identical_under_both_searches():
     """A dam break (walls, a neighbour list refilled as the fluid moves, cell sorts) and a shallow-water run give
-    the same steps and fields to the last bit with either search."""
+    the same steps and fields to the last bit with either search on the CPU. On CUDA the lists are the same but
+    the two searches' listed kernels are different code, which the compiler may contract into FMAs differently:
+    an H100 gave a first difference of 1.1e-16 after 22 steps (bench/studies/cuda_divergence.py), so there the
+    fields agree to round-off."""
     for case, kw in (("dam_break", dict(dx=0.1, t_end=10.0, max_steps=80)), ("stoker", dict(dx=0.1, t_end=0.3))):
-        a = warp_sph.simulate(case, **kw)
-        b = warp_sph.simulate(case, neighbour_search="cells", **kw)
+        a = warp_sph.simulate(case, device=DEVICE, **kw)
+        b = warp_sph.simulate(case, device=DEVICE, neighbour_search="cells", **kw)
         assert a.status == b.status == "ok" and a.steps == b.steps
         for k, v in a.fields.items():
-            assert np.array_equal(v, b.fields[k]), (case, k)
+            if DEVICE == "cpu":
+                assert np.array_equal(v, b.fields[k]), (case, k)
+            else:
+                np.testing.assert_allclose(v, b.fields[k], rtol=0, atol=1e-9 * max(1.0, np.abs(v).max()))
 
 
 def test_point_queries_find_the_same_particles_under_both_searches():
@@ -254,3 +260,52 @@ def test_an_unknown_search_is_refused():
         warp_sph.Evaluator(warp_sph.lattice(8, 2), neighbour_search="kdtree")
     with pytest.raises(warp_sph.InputError, match="neighbour_search"):
         warp_sph.check_run("dam_break", neighbour_search="kdtree")
+
+
+def test_a_chunked_hashgrid_finds_every_pair_as_the_points_move():
+    """On CUDA a listed HashGrid is built once per chunk of steps (NeighbourGrid.chunk_start) and its queries reach
+    the displacement since then farther (a bound kept on the device): as the points drift over several refills
+    of the list, the pairs are those of brute force at every step (forced here on the CPU)."""
+    import warp as wp
+
+    from warp_sph.neighbours.gather import pair_list
+
+    p = _cloud(11, 2, (True, False), True, n=400)
+    g, x = _grid(p, skin=0.15, search="hashgrid")
+    h = wp.array(p.h, dtype=wp.float64, device=DEVICE)
+    rng = np.random.default_rng(2)
+    pos = p.positions.copy()
+    R = warp_sph.get_kernel("wendland_c2").support
+    refills = 0
+    for step in range(24):
+        if step % 12 == 0:
+            g.chunk_start(x, force=True)
+            assert g.chunked and int(g.context.drift.numpy()[0]) == 0
+        pos += rng.normal(0.0, 0.015, pos.shape)  # ~a quarter of a cell over a chunk
+        pos[:, 0] = p.box[0][0] + np.mod(pos[:, 0] - p.box[0][0], p.box[0][1] - p.box[0][0])
+        x3 = np.zeros((p.n, 3))
+        x3[:, :2] = pos
+        x.assign(x3)
+        g.build(x)
+        i, j = pair_list(g, x, h)
+        ri, rj = ref.pairs(pos, p.h, R, p.box, p.periodic)
+        assert np.array_equal(i, ri) and np.array_equal(j, rj), step
+        refills = int(g.rebuilds.numpy()[0])
+    assert refills >= 3 and int(g.context.drift.numpy()[0]) > 0  # the list was refilled from a stale grid
+
+
+def test_a_run_with_a_chunked_hashgrid_is_the_same_run(monkeypatch):
+    """The dam break with the grid built once per chunk (the CUDA path, forced on the CPU), cell sorts and list
+    refills included: the same steps and the fields of the every-step grid to round-off (the rows list the same
+    neighbours, possibly in another order)."""
+    from warp_sph.neighbours.nlist import NeighbourGrid
+
+    kw = dict(dx=0.1, t_end=10.0, max_steps=150, reorder_every=40)
+    a = warp_sph.simulate("dam_break", **kw)
+    orig = NeighbourGrid.chunk_start
+    monkeypatch.setattr(NeighbourGrid, "chunk_start", lambda self, x, force=False: orig(self, x, force=True))
+    b = warp_sph.simulate("dam_break", **kw)
+    assert b.summary["neighbour_list"]["rebuilds"] >= 3
+    assert a.status == b.status == "ok" and a.steps == b.steps
+    for k, v in a.fields.items():
+        np.testing.assert_allclose(b.fields[k], v, rtol=0, atol=1e-9 * max(1.0, np.abs(v).max()), err_msg=k)

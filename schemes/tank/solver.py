@@ -199,6 +199,7 @@ class TankSolver(Solver):
         # on absolute chunk numbers, so that a restart sorts where the uninterrupted run did
         if self.reorder_chunks and (counter // self.chunk) % self.reorder_chunks == 0:
             self.cells.apply(self.x)
+        self.grid.chunk_start(self.x)  # (CUDA, HashGrid, a list: the grid of this chunk)
 
     def _diagnostic_arrays(self) -> None:
         """The per-block partial sums of the diagnostics and the dam break's gauges: the floor rows and the wall

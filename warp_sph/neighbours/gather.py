@@ -231,7 +231,8 @@ def _build_gather(name, dtype, periodic, ordered, args_t, init, pair, finish, ca
                     acc = pair(args, make_pair(i, j, xij, r2, hi, hj), acc)
                 return acc
         if wp.static(hashgrid and not skip_overflow):
-            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), ctx.query_radius):
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell),
+                                        ctx.query_radius + T(ctx.drift[0]) * ctx.drift_quantum):
                 if wp.static(filtered):
                     if not accept(args, i, j):
                         continue

@@ -84,12 +84,16 @@ def neighbour_context(dtype: str):
         count: wp.array(dtype=wp.int32)
         nbr: wp.array2d(dtype=wp.int32)
         cap: int
+        # a HashGrid built before the points last moved (NeighbourGrid.chunk_start): the largest displacement since
+        # its build, drift[0] quanta of drift_quantum grid units, which every HashGrid query adds to its radius
+        drift: wp.array(dtype=wp.int32)
+        drift_quantum: T
 
     return NeighbourContext
 
 
 _CONTEXT_FIELDS = ("cell_start", "cell_ids", "grid", "dims", "inv_cell", "query_radius", "box_len", "support", "count",
-                   "nbr", "cap")
+                   "nbr", "cap", "drift", "drift_quantum")
 
 
 def with_offset(ctx, offset: int):

@@ -6,7 +6,6 @@ a list refilled (with the grid) only when a particle has moved by half the skin 
 list is fresh, a grid build costs a few empty launches. A list that would not fit falls back to the grid walk
 (:class:`ListDoesNotFit` names the sizes)."""
 
-import functools
 import math
 import warnings
 
@@ -17,9 +16,9 @@ from ..base.errors import InputError
 from ..base.launch import launch_gather, when
 from ..base.types import warp_types
 from .cells import CellGrid
-from .grid import (CELL_DIVISIONS, MAX_CELLS, SEARCHES, cell_funcs, free_memory, neighbour_context, particle_index_func,
-                   separation_func, shifted_context)
+from .grid import CELL_DIVISIONS, MAX_CELLS, SEARCHES, free_memory, neighbour_context, shifted_context
 from .hashgrid import HashGridCells
+from .list_kernels import list_kernels
 
 #: the list's fill split over CPU threads in this many pieces per thread, dealt round-robin (its work is where
 #: the fluid is in the grid's point order: two contiguous halves took 0.98 and 0.52 ms in the dam break)
@@ -34,6 +33,10 @@ LIST_MAX_AXIS = 2**29
 
 #: neighbour list rows: capacity = this times the densest row at set-up, + 4 (a longer row queries the grid)
 LIST_CAPACITY_FACTOR = 1.5
+
+
+#: a chunked HashGrid's drift bound is counted in quanta of 1 / DRIFT_QUANTA of the smallest cell width
+DRIFT_QUANTA = 4096
 
 
 class ListDoesNotFit(InputError):
@@ -136,6 +139,10 @@ class NeighbourGrid:
         ctx.count = wp.zeros(1, dtype=wp.int32, device=device)
         ctx.nbr = wp.zeros((1, 1), dtype=wp.int32, device=device)
         ctx.cap = 0
+        ctx.drift = wp.zeros(1, dtype=wp.int32, device=device)
+        ctx.drift_quantum = T(1.0 / DRIFT_QUANTA)
+        self._inv_cmin = T(DRIFT_QUANTA / float(min(cell[a] for a in range(dim))))
+        self.chunked = False
         self.context = ctx
         self.n = n
         self.row_split = n  # rows at or above it list only the particles below it (restrict_rows; n: none)
@@ -216,7 +223,7 @@ class NeighbourGrid:
     def _fill_at(self, positions_wp) -> None:
         """The grid of these positions and every row filled from them, the flag left down (set-up, restore)."""
         self._build_grid(positions_wp)
-        self.invalidate()
+        self._mark_stale()
         self._fill(positions_wp)
         self._stale.zero_()
 
@@ -228,7 +235,7 @@ class NeighbourGrid:
         build. Without a list: nothing (grid queries find every neighbour)."""
         if self.listed and int(split) != self.row_split:
             self.row_split = int(split)
-            self.invalidate()
+            self._mark_stale()
 
     def list_state(self) -> dict:
         """The list's part of a run's state (checkpointed and kept with the last good state): the positions it was
@@ -243,8 +250,17 @@ class NeighbourGrid:
         if self.listed:
             self._fill_at(self._x_ref)
 
-    def invalidate(self) -> None:
-        """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build."""
+    def invalidate(self, positions_wp=None) -> None:
+        """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build. A
+        chunked HashGrid (chunk_start) names slots too: it is rebuilt now from `positions_wp`, the permuted
+        positions (CellOrder.apply passes them)."""
+        self._mark_stale()
+        if self.chunked:
+            if positions_wp is None:
+                raise RuntimeError("a chunked HashGrid's slots changed: pass the positions to invalidate()")
+            self._build_grid(positions_wp)
+
+    def _mark_stale(self) -> None:
         if self.listed:
             wp.launch(self._list_k[3], dim=1, inputs=[self._stale], device=self.device)
 
@@ -259,8 +275,27 @@ class NeighbourGrid:
                 "rows_over_capacity": int((count > self.context.cap).sum())}
 
     def _build_grid(self, positions_wp, flag=None) -> None:
-        """The cells of these positions; with a flag, only where flag[0] != 0 (on the device: no host read)."""
+        """The cells of these positions; with a flag, only where flag[0] != 0 (on the device: no host read). A
+        HashGrid's build (ungated) also keeps the positions it was built at and zeroes the drift bound."""
         self.cells.build(self._always if flag is None else flag, self.context, positions_wp)
+        if self.chunked:
+            wp.copy(self._x_grid, positions_wp)
+            self.context.drift.zero_()
+
+    def chunk_start(self, positions_wp, force: bool = False) -> None:
+        """Called by a run loop's solver before each chunk of steps (eagerly, outside its recorded graph). With the
+        HashGrid and a list on CUDA, where Warp's build can be neither gated by a device flag nor put in a
+        conditional graph node, the grid is then built here, once per chunk, instead of every step: within the
+        chunk every step bounds, on the device, how far a particle has moved since (``drift``, rounded up), and the
+        list's refills and the rows over its capacity query that much farther (the same pairs: the test
+        r < R max(h_i, h_j) is on the current positions). Elsewhere nothing: the CPU skips the build between
+        refills (launch.when) and the own cells gate it (force: chunked on the CPU too, for tests)."""
+        if not (self.listed and self.search == "hashgrid") or (wp.get_device(self.device).is_cpu and not force):
+            return
+        if not self.chunked:
+            self._x_grid = wp.zeros_like(positions_wp)
+            self.chunked = True
+        self._build_grid(positions_wp)
 
     def build(self, positions_wp) -> None:
         """(Re)build the cell lists for the current positions; with a skin, refill the neighbour list and rebuild
@@ -268,10 +303,14 @@ class NeighbourGrid:
         if not self.listed:
             self._build_grid(positions_wp)
             return
-        check, _, reset, _ = self._list_k
+        check, _, reset, _, _ = self._list_k
         wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
                                              self._stale], device=self.device)
-        if self.search == "hashgrid" and not wp.get_device(self.device).is_cpu:
+        if self.chunked:  # (CUDA, HashGrid: built at the chunk's start; its queries reach the drift farther)
+            wp.launch(self._list_k[4], dim=self.n, inputs=[positions_wp, self._x_grid, self.context.box_len,
+                                                           self._inv_cmin, self.context.drift], device=self.device)
+            when(self._stale, lambda: self._fill(positions_wp))
+        elif self.search == "hashgrid" and not wp.get_device(self.device).is_cpu:
             # on CUDA Warp's build can be neither gated by the flag nor put in a conditional node: every step
             self._build_grid(positions_wp)
             when(self._stale, lambda: self._fill(positions_wp))
@@ -282,73 +321,3 @@ class NeighbourGrid:
     def _refill(self, positions_wp) -> None:
         self._build_grid(positions_wp, self._stale)
         self._fill(positions_wp)
-
-
-@functools.cache
-def list_kernels(dtype: str, periodic: tuple, hashgrid: bool = False):
-    """(check, fill, reset, invalidate): the neighbour list's device side (see NeighbourGrid). check raises the
-    stale flag where a particle has moved by more than half the skin since the list was filled (minimum image);
-    fill rewrites every row when the flag is up (and returns at once when it is not): the j != i within the
-    list radius, in query order, count[i] the row's length whether or not it fitted; reset lowers the flag and
-    counts the refill."""
-    T, vec, _ = warp_types(dtype)
-    ctx_t = neighbour_context(dtype)
-    separation = separation_func(dtype, periodic)
-    _, cell_range, row_span = cell_funcs(dtype)
-    index = particle_index_func(dtype, False, hashgrid)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def list_check(x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), box_len: vec, half_skin2: T,
-                   stale: wp.array(dtype=wp.int32)):
-        i = wp.tid()
-        d = separation(x[i], x_ref[i], box_len)
-        if wp.dot(d, d) > half_skin2:
-            stale[0] = 1
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def list_fill(ctx: ctx_t, x: wp.array(dtype=vec), query_radius: T, list_r2: T, x_ref: wp.array(dtype=vec),
-                  stale: wp.array(dtype=wp.int32), split: int):
-        if stale[0] == 0:
-            return
-        i = index(ctx, wp.tid(), 0)  # (a piece of a launch split over CPU threads starts at ctx.offset)
-        xi = x[i]
-        k = int(0)
-        own = i >= split  # such a row keeps only the j below the split
-        if wp.static(hashgrid):
-            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xi, ctx.inv_cell), query_radius):
-                if j != i and not (own and j >= split):
-                    d = separation(xi, x[j], ctx.box_len)
-                    if wp.dot(d, d) < list_r2:
-                        if k < ctx.cap:
-                            ctx.nbr[k, i] = j
-                        k += 1
-        if wp.static(not hashgrid):
-            dims = ctx.dims
-            cell_start = ctx.cell_start
-            cell_ids = ctx.cell_ids
-            lo, hi = cell_range(dims, wp.cw_mul(xi, ctx.inv_cell), query_radius)
-            for cz in range(lo[2], hi[2] + 1):
-                for cy in range(lo[1], hi[1] + 1):
-                    b0, e0, b1, e1 = row_span(dims, cell_start, lo[0], hi[0], cy, cz)
-                    for s in range(b0, e0 + e1 - b1):
-                        j = cell_ids[wp.where(s < e0, s, s - e0 + b1)]
-                        if j != i and not (own and j >= split):
-                            d = separation(xi, x[j], ctx.box_len)
-                            if wp.dot(d, d) < list_r2:
-                                if k < ctx.cap:
-                                    ctx.nbr[k, i] = j
-                                k += 1
-        ctx.count[i] = k
-        x_ref[i] = xi
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def list_reset(stale: wp.array(dtype=wp.int32), rebuilds: wp.array(dtype=wp.int32)):
-        if stale[0] != 0:
-            rebuilds[0] = rebuilds[0] + 1
-        stale[0] = 0
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def list_invalidate(stale: wp.array(dtype=wp.int32)):
-        stale[0] = 1
-
-    return list_check, list_fill, list_reset, list_invalidate

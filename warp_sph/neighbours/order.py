@@ -93,7 +93,7 @@ class CellOrder:
             s = self._scratch[kind]
             wp.launch(permute_kernel(self.grid.dtype, kind), dim=self.n, inputs=[a, perm, s], device=self.device)
             wp.copy(a, s)
-        self.grid.invalidate()  # a neighbour list names slots: refill it at the next build
+        self.grid.invalidate(x)  # a neighbour list (and a chunked HashGrid) names slots: refill it
         self.sorts += 1
 
     def order_numpy(self) -> np.ndarray:

@@ -80,7 +80,8 @@ def _build_point_gather(name, dtype, periodic, args_t, init, pair, finish, candi
         box_len = ctx.box_len
         support = ctx.support
         if wp.static(hashgrid):
-            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xp, ctx.inv_cell), ctx.query_radius):
+            for j in wp.hash_grid_query(ctx.grid, wp.cw_mul(xp, ctx.inv_cell),
+                                        ctx.query_radius + T(ctx.drift[0]) * ctx.drift_quantum):
                 if wp.static(filtered):
                     if not accept(args, k, j):
                         continue
