@@ -12,11 +12,12 @@ from .grid import cell_funcs, neighbour_context, particle_index_func, separation
 
 @functools.cache
 def list_kernels(dtype: str, periodic: tuple, hashgrid: bool = False):
-    """(check, fill, reset, invalidate, drift): the neighbour list's device side (see NeighbourGrid). check raises the
-    stale flag where a particle has moved by more than half the skin since the list was filled (minimum image);
-    fill rewrites every row when the flag is up (and returns at once when it is not): the j != i within the
-    list radius, in query order, count[i] the row's length whether or not it fitted; reset lowers the flag and
-    counts the refill."""
+    """(check, fill, reset, invalidate, drift, remember): the neighbour list's device side (see NeighbourGrid).
+    check raises the stale flag where a particle has moved by more than half the skin since the list was filled
+    (minimum image); fill rewrites every row when the flag is up (and returns at once when it is not): the j != i
+    within the list radius, in query order, count[i] the row's length whether or not it fitted; reset lowers the
+    flag and counts the refill; drift bounds the displacement since a chunked HashGrid's build; remember keeps, at
+    a fill, the grid positions and drift it read (for bit-identical restores)."""
     T, vec, _ = warp_types(dtype)
     ctx_t = neighbour_context(dtype)
     separation = separation_func(dtype, periodic)
@@ -90,4 +91,15 @@ def list_kernels(dtype: str, periodic: tuple, hashgrid: bool = False):
             q = T(1.0e9)
         wp.atomic_max(drift, 0, int(q) + 1)
 
-    return list_check, list_fill, list_reset, list_invalidate, grid_drift
+    @wp.kernel(enable_backward=False, module="unique")
+    def remember_fill(stale: wp.array(dtype=wp.int32), x_grid: wp.array(dtype=vec), drift: wp.array(dtype=wp.int32),
+                      x_fill_grid: wp.array(dtype=vec), drift_fill: wp.array(dtype=wp.int32)):
+        # at a fill (stale): the grid it reads, so that a restore refills the same rows in the same order
+        i = wp.tid()
+        if stale[0] == 0:
+            return
+        x_fill_grid[i] = x_grid[i]
+        if i == 0:
+            drift_fill[0] = drift[0]
+
+    return list_check, list_fill, list_reset, list_invalidate, grid_drift, remember_fill

@@ -190,6 +190,10 @@ class NeighbourGrid:
         self._list_r2 = T(list_radius * list_radius)
         self._half_skin2 = T((0.5 * self.skin * self.radius) ** 2)
         self._x_ref = wp.zeros(n, dtype=vec, device=device)
+        if self.search == "hashgrid":  # where the HashGrid was built, and where (and its drift) at the last fill
+            self._x_grid = wp.zeros(n, dtype=vec, device=device)
+            self._x_fill_grid = wp.zeros(n, dtype=vec, device=device)
+            self._drift_fill = wp.zeros(1, dtype=wp.int32, device=device)
         self._stale = wp.ones(1, dtype=wp.int32, device=device)
         self.rebuilds = wp.zeros(1, dtype=wp.int32, device=device)  # list refills since set-up (device counter)
         ctx = self.context
@@ -215,6 +219,9 @@ class NeighbourGrid:
         self._fill_at(positions_wp)
 
     def _fill(self, positions_wp) -> None:
+        if self.listed and self.search == "hashgrid":  # (gated: the grid the rows are filled from, for restores)
+            wp.launch(self._list_k[5], dim=self.n, inputs=[self._stale, self._x_grid, self.context.drift,
+                                                           self._x_fill_grid, self._drift_fill], device=self.device)
         # interleaved pieces: the fill's work (the fluid's rows) sits in part of the grid's point order
         launch_gather(self._list_k[1], self.n, [self.context, positions_wp, self._fill_query, self._list_r2,
                                                 self._x_ref, self._stale, self.row_split], self.device, shifted_context,
@@ -239,16 +246,30 @@ class NeighbourGrid:
 
     def list_state(self) -> dict:
         """The list's part of a run's state (checkpointed and kept with the last good state): the positions it was
-        filled at. Empty without a list."""
-        return {"neighbour_list_x_ref": self._x_ref} if self.listed else {}
+        filled at; with a HashGrid on CUDA (built once per chunk: chunk_start) also where the grid it was filled
+        from had been built and its drift bound then. Empty without a list."""
+        if not self.listed:
+            return {}
+        out = {"neighbour_list_x_ref": self._x_ref}
+        if self._keeps_fill_grid:
+            out.update(neighbour_list_x_grid=self._x_fill_grid, neighbour_list_drift=self._drift_fill)
+        return out
 
     def refill_at_reference(self) -> None:
-        """After a restore: the list as it was filled, rebuilt from its reference positions (the grid of those
-        positions, then a fill from them: the same rows in the same order as the run that wrote the state), so
-        that a restart continues bit for bit (the grid, too, is the one the run had: built where the list was
-        filled)."""
-        if self.listed:
+        """After a restore: the list as it was filled, rebuilt from its reference positions (a fill from them,
+        from the grid it was filled from: the grid of those positions, or for a chunked HashGrid the grid and the
+        drift bound of that fill), so that a restart continues bit for bit. A drift of -1 (a checkpoint written
+        without them) falls back to the grid of the reference positions."""
+        if not self.listed:
+            return
+        if not self._keeps_fill_grid or int(self._drift_fill.numpy()[0]) < 0:
             self._fill_at(self._x_ref)
+            return
+        self._build_grid(self._x_fill_grid)
+        wp.copy(self.context.drift, self._drift_fill)
+        self._mark_stale()
+        self._fill(self._x_ref)
+        self._stale.zero_()
 
     def invalidate(self, positions_wp=None) -> None:
         """The slots were permuted (or the positions moved arbitrarily): refill the list at the next build. A
@@ -259,6 +280,11 @@ class NeighbourGrid:
             if positions_wp is None:
                 raise RuntimeError("a chunked HashGrid's slots changed: pass the positions to invalidate()")
             self._build_grid(positions_wp)
+
+    @property
+    def _keeps_fill_grid(self) -> bool:
+        # the grid a fill read is part of the state where the HashGrid may be older than the fill (CUDA: chunked)
+        return self.listed and self.search == "hashgrid" and not wp.get_device(self.device).is_cpu
 
     def _mark_stale(self) -> None:
         if self.listed:
@@ -278,7 +304,7 @@ class NeighbourGrid:
         """The cells of these positions; with a flag, only where flag[0] != 0 (on the device: no host read). A
         HashGrid's build (ungated) also keeps the positions it was built at and zeroes the drift bound."""
         self.cells.build(self._always if flag is None else flag, self.context, positions_wp)
-        if self.chunked:
+        if self.listed and self.search == "hashgrid":
             wp.copy(self._x_grid, positions_wp)
             self.context.drift.zero_()
 
@@ -292,9 +318,7 @@ class NeighbourGrid:
         refills (launch.when) and the own cells gate it (force: chunked on the CPU too, for tests)."""
         if not (self.listed and self.search == "hashgrid") or (wp.get_device(self.device).is_cpu and not force):
             return
-        if not self.chunked:
-            self._x_grid = wp.zeros_like(positions_wp)
-            self.chunked = True
+        self.chunked = True
         self._build_grid(positions_wp)
 
     def build(self, positions_wp) -> None:
@@ -303,7 +327,7 @@ class NeighbourGrid:
         if not self.listed:
             self._build_grid(positions_wp)
             return
-        check, _, reset, _, _ = self._list_k
+        check, _, reset = self._list_k[:3]
         wp.launch(check, dim=self.n, inputs=[positions_wp, self._x_ref, self.context.box_len, self._half_skin2,
                                              self._stale], device=self.device)
         if self.chunked:  # (CUDA, HashGrid: built at the chunk's start; its queries reach the drift farther)

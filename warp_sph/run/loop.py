@@ -38,7 +38,12 @@ from .progress import LoopResult, Progress, Stepping, log, sigint_requests_stop,
 
 #: state arrays a checkpoint may lack, and why a restart can do without them
 OPTIONAL_STATE = {"order": "written before the slot order was kept: the set-up's order stands",
-                  "neighbour_list_x_ref": "written without a neighbour list: the list refills at the first build"}
+                  "neighbour_list_x_ref": "written without a neighbour list: the list refills at the first build",
+                  "neighbour_list_x_grid": "written where the list's grid is rebuilt with it (the CPU, the own cells)",
+                  "neighbour_list_drift": "idem: the list is refilled from the grid of its reference positions"}
+
+#: what a state array a checkpoint lacks is set to (OPTIONAL_STATE; default: left as the set-up made it)
+OPTIONAL_FILL = {"neighbour_list_drift": -1}
 
 
 class RunLoop:
@@ -159,6 +164,8 @@ class RunLoop:
         for k, a in self.solver.state.items():
             if k not in ck["state"]:
                 if k in OPTIONAL_STATE:
+                    if k in OPTIONAL_FILL:
+                        a.fill_(OPTIONAL_FILL[k])
                     continue
                 raise InputError(f"checkpoint {p['restart']!r} has no {k!r} array: it was written by another "
                                  f"version of this scheme; rerun from the start")
