@@ -58,7 +58,9 @@ def test_dam_break_front_and_long_run():
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
     assert r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
     leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
-    assert leak.status == "ok" and leak.measures["penetrated"] >= 1
+    # the leak is no longer `ok`: the wall_penetration monitor ends it suspect, naming the particle (issue #38)
+    assert leak.status == "suspect" and leak.measures["penetrated"] >= 1
+    assert [b["monitor"] for b in leak.suspect] == ["wall_penetration"] and leak.suspect[0]["particle"] >= 0
     # the deepest centre outside, in dx, from the returned positions (the measure is that, not a count)
     x = leak.fields["x"]
     deepest = max(0.0, -x.min(), (x - 4.0).max()) / 0.1

@@ -30,6 +30,7 @@ from .ops.weights import moment_type, tensor_moment, weight_func
 from .particles import SETS, graded_lattice, make_set, smooth_field
 from .run.clock import DeviceClock
 from .run.integrators import StateVar, StateVector, wrap_func
+from .run.monitors import Monitor
 from .run.params import CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Param
 from .run.pipeline import Pipeline
 from .run.simulate import build_solver, simulate
@@ -57,7 +58,8 @@ __all__ = [
     "RowSumSolver", "Evaluator",
     # Laplacian weights and moments
     "weight_func", "tensor_moment", "moment_type", "moment_kernel", "moment_args", "moment_array",
-    # the run: solver protocol, pipeline, state, clock, failures
+    # the run: solver protocol, pipeline, state, clock, failures, accuracy monitors
+    "Monitor",
     "Solver", "Pipeline", "StateVar", "StateVector", "wrap_func", "DeviceClock", "FailureRecord", "Failure",
     "register_failure", "failure_recorder", "BLOCK", "blocks",
     # results, particle sets, running

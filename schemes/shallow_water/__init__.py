@@ -29,8 +29,9 @@ hands the scheme), :mod:`.solver` (the run state and right-hand side), :mod:`.ca
 from warp_sph.plugin import NEIGHBOUR_SEARCH, Param, SchemeSpec, operator_names, scaled_count
 
 from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
+from .rules import check_operators
 from .setup import ShallowWaterSetup, as_bathymetry, particle_line
-from .solver import ShallowWaterSolver, build, check_operators
+from .solver import ShallowWaterSolver, build
 
 SCHEME = SchemeSpec(
     name="shallow_water",

@@ -78,4 +78,5 @@ def particle_line(lo: float, hi: float, dx: float, jitter: float = 0.0, h_factor
 #: the water volume sum_i w_i h_i (L2 per unit width) and its momentum sum_i w_i q_i
 DIMENSIONS = {"x": "L", "depth": "L", "surface": "L", "bed": "L", "velocity": "L T-1", "discharge": "L2 T-1",
               "weight": "L", "smoothing_length": "L", "t": "T", "dt": "T", "step": "1", "mass": "L2",
-              "momentum": "L3 T-1", "max_velocity": "L T-1", "max_surface_deviation": "L", "min_depth": "L"}
+              "momentum": "L3 T-1", "max_velocity": "L T-1", "max_surface_deviation": "L", "min_depth": "L",
+              "energy": "L4 T-2", "front_excess": "1"}

@@ -8,21 +8,24 @@ refreshes the geometry (neighbours, correction matrices, grad h).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import warp as wp
 
 from warp_sph.plugin import (DeviceClock, FailureRecord, InputError, NeighbourGrid, Pipeline, RowSumSolver, Solver,
-                             StateVar, StateVector, check_choice, check_support, correction_args, correction_kernel,
-                             get_kernel, gradient_args, gradient_kernel, init, numpy_dtype, operator_info, pair_counts,
-                             require_flux_pair, resolve_device, resolve_dtype, warp_types)
+                             StateVar, StateVector, correction_args, correction_kernel, get_kernel, gradient_args,
+                             gradient_kernel, init, numpy_dtype, operator_info, pair_counts, resolve_device,
+                             resolve_dtype, warp_types)
 
 from . import passes
 from .adjoint import ShallowWaterAdjoint
-from .fluxes import FLUX_FUNCTIONS, FORMS, LIMITERS, RECONSTRUCTED
+from .monitors import front_excess, initial_signal, sw_monitors
 from .setup import DIMENSIONS
 
 #: the default tolerance of the row-sum solve (max_i |rho_i| h_i), parameter row_sum_tol = 0
 ROW_SUM_TOL = {"float64": 1e-12, "float32": 1e-5}
+
 #: the default failure threshold of the row residual on moving (Lagrangian) particles
 ROW_SUM_MOVING_TOL = 1e-4
 #: what a run declares of its flux operator's first moment sum_j w_j x_ji A_ij (the wave speed's factor)
@@ -35,29 +38,6 @@ FIRST_MOMENT = {
            "that does not fall under refinement (docs/validation.md); use renormalised_conservative, "
            "lacome_consistent or consistent_linear for convergence",
 }
-
-
-def check_operators(ops: dict, params: dict) -> None:
-    check_support(float(params["h_factor"]), 1.0, get_kernel(params["kernel"]).support, "every particle")
-    require_flux_pair(ops["flux"], "shallow-water", "mass",
-                      "'conservative', 'renormalised_conservative' or 'lacome'")
-    rec = operator_info(ops["reconstruction"])
-    if rec.needs_grad_h:
-        raise InputError(f"reconstruction operator {rec.name!r} needs grad h; use 'renormalised' or 'classic'")
-    if params["form"] == "auto" and params["lagrangian"]:
-        params["form"] = "wb_x"
-    if params["flux_function"] == "hll" and params["form"] == "wb_x":
-        raise InputError("flux_function='hll' with form='wb_x': the HLL flux-difference term does not vanish at "
-                         "rest in the H/X form, which would break the exact lake at rest; use form='hydrostatic' "
-                         "for HLL, or the Rusanov flux with wb_x")
-    if params["form"] == "hydrostatic" and params["lagrangian"]:
-        raise InputError("form='hydrostatic' is written for fixed (Eulerian) particles; use form='wb_x' with "
-                         "lagrangian=True")
-    check_choice("form", params["form"], ("auto",) + tuple(FORMS))
-    check_choice("flux_function", params["flux_function"], tuple(FLUX_FUNCTIONS))
-    check_choice("order", params["order"], (1, 2))
-    check_choice("limiter", params["limiter"], ("auto",) + tuple(LIMITERS))
-    check_choice("reconstruct", params["reconstruct"], ("auto",) + tuple(RECONSTRUCTED))
 
 
 class ShallowWaterSolver(Solver):
@@ -349,10 +329,23 @@ class ShallowWaterSolver(Solver):
         H0 = self.setup.H0
         wet = hh > h_dry
         dev = float(np.abs((hh + ZZ - H0)[wet]).max()) if (H0 is not None and wet.any()) else float("nan")
-        return {"t": float(c[0]), "mass": float(np.sum(self.wh.numpy()[:nf].astype(np.float64))),
+        ww = self.w.numpy()[:nf].astype(np.float64)
+        xx = self.x.numpy()[:nf, 0].astype(np.float64)
+        t = float(c[0])
+        return {"t": t, "mass": float(np.sum(self.wh.numpy()[:nf].astype(np.float64))),
                 "momentum": float(np.sum(self.wq.numpy()[:nf].astype(np.float64))),
                 "max_velocity": float(np.abs(u).max()), "max_surface_deviation": dev, "dt": float(c[2]),
-                "min_depth": float(hh.min())}
+                "min_depth": float(hh.min()),
+                "energy": float(np.sum(ww * hh * (0.5 * u * u + self.g * (0.5 * hh + ZZ)))),
+                **front_excess(self._signal, xx, hh, t)}
+
+    def monitors(self) -> list:
+        """The shallow-water accuracy monitors (schemes/shallow_water/monitors.py, docs/monitors.md)."""
+        return sw_monitors(self.setup, self.dtype, self._signal)
+
+    @functools.cached_property
+    def _signal(self):
+        return initial_signal(self.setup, self.g, self.h_dry)
 
     def fields(self) -> dict:
         nf, h_dry = self.nf, self.h_dry

@@ -164,14 +164,17 @@ def diagnostics_kernel(dtype: str):
     max x (the front), max x of the particles below floor_y (the front on the floor: a splash ahead of it does not
     count), max y of the particles left of col_x (the column height at the left wall) and the fluid volume in
     the strip x < strip_x (the water depth at the left wall): each particle's volume m / (rho0 + rho') counted
-    with the fraction of its cell [x - dx/2, x + dx/2] inside the strip, so that a lattice gives the exact area."""
+    with the fraction of its cell [x - dx/2, x + dx/2] inside the strip, so that a lattice gives the exact area;
+    sum m x (3: the potential energy -g . sum m x) and the particles through a wall (a centre outside the container
+    [c_lo, c_hi] or inside one of the solid boxes [o_lo[b], o_hi[b]]): their count and the largest such slot."""
     T, vec, _ = warp_types(dtype)
     F = wp.float64
 
     @wp.kernel(enable_backward=False, module="unique")
     def diag_partial(nf: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), rho: wp.array(dtype=T),
                      m: wp.array(dtype=T), floor_y: wp.float64, col_x: wp.float64, rho0: wp.float64,
-                     strip_x: wp.float64, inv_dx: wp.float64, out: wp.array2d(dtype=wp.float64)):
+                     strip_x: wp.float64, inv_dx: wp.float64, c_lo: vec, c_hi: vec, o_lo: wp.array(dtype=vec),
+                     o_hi: wp.array(dtype=vec), out: wp.array2d(dtype=wp.float64)):
         b = wp.tid()
         start = b * BLOCK
         end = wp.min(start + BLOCK, nf)
@@ -187,6 +190,11 @@ def diagnostics_kernel(dtype: str):
         floor_front = F(-1.0e300)
         column = F(-1.0e300)
         strip = F(0.0)
+        mx = F(0.0)
+        my = F(0.0)
+        mz = F(0.0)
+        through = F(0.0)
+        last = F(-1.0)
         for k in range(start, end):
             mk = F(m[k])
             vk = v[k]
@@ -211,6 +219,21 @@ def diagnostics_kernel(dtype: str):
             if xk < col_x:
                 column = wp.max(column, yk)
             strip += mk / (rho0 + rk) * wp.clamp((strip_x - xk) * inv_dx + F(0.5), F(0.0), F(1.0))
+            xv = x[k]
+            mx += mk * xk
+            my += mk * yk
+            mz += mk * F(xv[2])
+            bad = xv[0] < c_lo[0] or xv[1] < c_lo[1] or xv[2] < c_lo[2] or xv[0] > c_hi[0] or xv[1] > c_hi[1] \
+                or xv[2] > c_hi[2]
+            for o in range(o_lo.shape[0]):
+                lo = o_lo[o]
+                hi = o_hi[o]
+                if xv[0] > lo[0] and xv[1] > lo[1] and xv[2] > lo[2] and xv[0] < hi[0] and xv[1] < hi[1] \
+                        and xv[2] < hi[2]:
+                    bad = True
+            if bad:
+                through += F(1.0)
+                last = F(k)
         out[b, 0] = mass
         out[b, 1] = ke
         out[b, 2] = vmax
@@ -223,6 +246,11 @@ def diagnostics_kernel(dtype: str):
         out[b, 9] = floor_front
         out[b, 10] = column
         out[b, 11] = strip
+        out[b, 12] = mx
+        out[b, 13] = my
+        out[b, 14] = mz
+        out[b, 15] = through
+        out[b, 16] = last
 
     return diag_partial
 

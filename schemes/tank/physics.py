@@ -222,8 +222,10 @@ AUX_GRADIENT = "renormalised"
 
 
 #: extensive quantities: a 2-D run is per unit depth (one length less than in 3-D)
-_EXTENSIVE = {2: {"mass": "M L-1", "volume": "L2", "kinetic_energy": "M L T-2", "momentum_*": "M T-1"},
-              3: {"mass": "M", "volume": "L3", "kinetic_energy": "M L2 T-2", "momentum_*": "M L T-1"}}
+_EXTENSIVE = {2: {"mass": "M L-1", "volume": "L2", "kinetic_energy": "M L T-2", "energy": "M L T-2",
+                  "momentum": "M T-1", "momentum_*": "M T-1"},
+              3: {"mass": "M", "volume": "L3", "kinetic_energy": "M L2 T-2", "energy": "M L2 T-2",
+                  "momentum": "M L T-1", "momentum_*": "M L T-1"}}
 
 
 def tank_dimensions(dim: int) -> dict:
@@ -231,4 +233,5 @@ def tank_dimensions(dim: int) -> dict:
     return {"x": "L", "velocity": "L T-1", "density": "M L-3", "pressure": "M L-1 T-2", "smoothing_length": "L",
             "t": "T", "dt": "T", "step": "1", "max_velocity": "L T-1", "density_min": "M L-3", "density_max": "M L-3",
             "front_x": "L", "front_floor_x": "L", "column_y": "L", "column_connected_y": "L", "wall_depth": "L",
-            "pressure_*": "M L-1 T-2", "row_sum_residual": "1", **_EXTENSIVE[dim]}
+            "pressure_*": "M L-1 T-2", "row_sum_residual": "1", "mach": "1", "density_variation": "1",
+            "through_walls": "1", "through_walls_slot": "1", **_EXTENSIVE[dim]}

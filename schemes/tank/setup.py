@@ -13,7 +13,7 @@ class WCSPHSetup:
                  gravity=None, nu=0.0, alpha=0.0, c0=10.0, gamma=7.0, p_bg=0.0, diffusion="none", delta=0.1,
                  no_slip=True, wall_clamp=False, fluid_rho=None, gravity_ramp=0.0, reference=None, shifting=False,
                  free_surface=False, U_ref=1.0, density="continuity", fluid_m=None, variable_h=False, wall_n=None,
-                 probes=None):
+                 probes=None, container=None, obstacles=()):
         self.dim = int(dim)
         self.fluid_x = np.asarray(fluid_x, dtype=np.float64).reshape(-1, self.dim)
         self.fluid_v = np.asarray(fluid_v, dtype=np.float64).reshape(-1, self.dim)
@@ -42,6 +42,11 @@ class WCSPHSetup:
         self.variable_h = bool(variable_h)
         # pressure gauges: name -> point; every diagnostics row gets pressure_<name> (the Shepard average of the
         # fluid pressures in reach, elementwise.probe_kernel)
+        # the fluid's container (per axis (lo, hi), the walls' inner faces; +-inf where open or periodic) and the
+        # solid boxes inside it: a fluid centre outside the one or inside the others went through a wall (the
+        # wall_penetration monitor). None: no such monitor (a case without walls, or that does not declare them)
+        self.container = None if container is None else np.asarray(container, dtype=np.float64).reshape(self.dim, 2)
+        self.obstacles = [np.asarray(b, dtype=np.float64).reshape(self.dim, 2) for b in obstacles]
         self.probes = {str(k): np.asarray(v, dtype=np.float64).reshape(self.dim) for k, v in (probes or {}).items()}
 
     def terms(self) -> tuple:

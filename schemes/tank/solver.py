@@ -10,7 +10,7 @@ import math
 import numpy as np
 import warp as wp
 
-from warp_sph.plugin import (NeighbourGrid, Solver, blocks, correction_args, get_kernel, gradient_args, init,
+from warp_sph.plugin import (Monitor, NeighbourGrid, Solver, blocks, correction_args, get_kernel, gradient_args, init,
                              numpy_dtype, pair_counts, resolve_device, resolve_dtype, warp_types)
 
 from .elementwise import column_histogram_kernel, probe_args, probe_kernel
@@ -27,6 +27,19 @@ ROW_SUM_START_TOL = 1e-10
 #: free-slip wall the surface leaves the wall level (dh/dx = 0 there by symmetry), so the strip's mean depth is
 #: the depth at the wall to O(strip^2), and it sees several columns of particles, not the one that touches the wall
 WALL_STRIP = 0.1
+
+
+#: the accuracy monitors' bounds (docs/monitors.md says where each comes from): mass and momentum drift (relative,
+#: per dtype: round-off), mechanical energy growth (relative to the energy scale), the Mach number and the density's
+#: relative deviation (weak compressibility: c0 >= 10 U keeps it near 1 %; an impact's water hammer reaches U / c0)
+MASS_DRIFT = {"float64": 1e-10, "float32": 1e-4}
+MOMENTUM_DRIFT = {"float64": 1e-8, "float32": 1e-3}
+ENERGY_GROWTH = 0.05
+MACH_BOUND = 0.5
+DENSITY_BOUND = 0.2
+#: how far beyond a wall's inner face (in dx) a fluid centre is through the wall (the first wall layer's centres
+#: sit dx / 2 beyond it; a centre sliding along the face dips a little past it)
+PENETRATION = 0.25
 
 
 class TankSolver(Solver):
@@ -208,8 +221,19 @@ class TankSolver(Solver):
         wall strip: the first WALL_STRIP of the initial fluid's width (x from its left edge), whose fluid volume
         over its area in the other directions (its width times the fluid's extent in z) is the water depth at the
         left wall."""
-        self.diag_parts = wp.zeros((blocks(self.nf), 12), dtype=wp.float64, device=self.device)
-        x0 = self.setup.fluid_x
+        self.diag_parts = wp.zeros((blocks(self.nf), 17), dtype=wp.float64, device=self.device)
+        x0, vec, big = self.setup.fluid_x, self.vec, 1e30
+        box = self.setup.container if self.setup.container is not None else np.array([[-big, big]] * self.dim)
+        box = np.where(np.isfinite(box), box + np.array([-1.0, 1.0]) * PENETRATION * self.dx, np.sign(box) * big)
+        self.c_lo = vec(*(list(box[:, 0]) + [-big] * (3 - self.dim)))
+        self.c_hi = vec(*(list(box[:, 1]) + [big] * (3 - self.dim)))
+        obs = self.setup.obstacles
+        pad = [[-big, big]] * (3 - self.dim)
+        inset = PENETRATION * self.dx  # (a solid box's faces moved inwards by as much)
+        self.o_lo = wp.array([vec(*(list(b[:, 0] + inset) + [p[0] for p in pad])) for b in obs], dtype=vec,
+                             device=self.device)
+        self.o_hi = wp.array([vec(*(list(b[:, 1] - inset) + [p[1] for p in pad])) for b in obs], dtype=vec,
+                             device=self.device)
         self.diag_floor = float(x0[:, 1].min()) + 2.5 * self.dx if self.dim > 1 else 0.0
         self.diag_col = float(x0[:, 0].min()) + 1.0 * self.dx
         edge = float(x0[:, 0].min()) - 0.5 * self.dx
@@ -253,6 +277,38 @@ class TankSolver(Solver):
 
     def particle_id(self, slot: int) -> int:
         return int(self.cells.order.numpy()[slot])
+
+    def monitors(self) -> list:
+        """The tank schemes' accuracy monitors (docs/monitors.md): mass; the mechanical energy where nothing feeds
+        it (no moving wall, no body force along a periodic axis: a viscous, dissipative scheme may only lose it);
+        momentum where nothing changes it (no walls, no body force, no Taylor-corrected shifting); the Mach number;
+        the density's range; particles through a wall where the case declares its container."""
+        setup, dt = self.setup, self.dtype
+        m = self.m.numpy()[: self.nf].astype(np.float64)
+        x0, g = setup.fluid_x, self.g_full[: self.dim]
+        out = [Monitor("mass", "mass", "drift", MASS_DRIFT[dt], f"the masses' sum is conserved (round-off in {dt})")]
+        moving = setup.wall_v is not None and np.any(setup.wall_v != 0)
+        driven = any(g[a] != 0 for a in range(self.dim) if setup.periodic[a])
+        if not moving and not driven:
+            span = float(np.abs(g) @ np.ptp(x0, axis=0)) * float(m.sum())
+            ke0 = 0.5 * float(m @ np.sum(self.v.numpy()[: self.nf].astype(np.float64) ** 2, axis=1))
+            out.append(Monitor("energy", "energy", "growth", ENERGY_GROWTH,
+                               "no energy input: kinetic + potential may only fall (relative to the initial kinetic "
+                               "energy plus m |g| times the fluid's extent)", scale=ke0 + span or 1.0))
+        taylor = setup.shifting and self.params.get("shifting_correction", "none") != "none"
+        if self.nw == 0 and not np.any(g) and not taylor:
+            out.append(Monitor("momentum", "momentum", "drift", MOMENTUM_DRIFT[dt],
+                               f"no walls, no body force, no Taylor-corrected shifting: momentum is conserved "
+                               f"(round-off in {dt})",
+                               scale=float(m.sum()) * setup.U_ref))
+        out.append(Monitor("mach", "mach", "above", MACH_BOUND, "weak compressibility needs |u| << c0"))
+        out.append(Monitor("density", "density_variation", "above", DENSITY_BOUND,
+                           "weak compressibility: |rho - rho0| / rho0 stays small (c0 >= 10 U gives ~1 %)"))
+        if setup.container is not None:
+            out.append(Monitor("wall_penetration", "through_walls", "above", 0.0,
+                               f"a fluid centre more than {PENETRATION:g} dx beyond a wall's inner face",
+                               particle="through_walls_slot"))
+        return out
 
     def extra_record(self, row: dict) -> None:
         """Add scheme-specific diagnostics to a row (default: nothing)."""
@@ -308,6 +364,7 @@ class TankSolver(Solver):
         wp.launch(self.diagnostics, dim=self.diag_parts.shape[0], inputs=[self.nf, self.x, self.v, self.rho, self.m,
                                                                      self.diag_floor, self.diag_col,
                                                                      self.setup.rho0, self.strip_x, 1.0 / self.dx,
+                                                                     self.c_lo, self.c_hi, self.o_lo, self.o_hi,
                                                                      self.diag_parts], device=self.device)
         P = self.diag_parts.numpy()
         c = self.clock.clock.numpy()
@@ -322,6 +379,15 @@ class TankSolver(Solver):
         row["column_y"] = float(P[:, 10].max())
         row["column_connected_y"] = self._connected_column()
         row["wall_depth"] = math.fsum(P[:, 11]) / self.strip_area
+        # for the accuracy monitors: the mechanical energy (kinetic + potential), the fastest particle against the
+        # speed of sound, the density's largest deviation, the particles through a wall (and one of them)
+        mx = [math.fsum(P[:, 12 + a]) for a in range(3)]
+        row["energy"] = row["kinetic_energy"] - sum(self.g_full[a] * mx[a] for a in range(3))
+        row["mach"] = row["max_velocity"] / self.setup.c0
+        row["density_variation"] = max(rho0 - row["density_min"], row["density_max"] - rho0) / rho0
+        row["through_walls"] = float(P[:, 15].sum())
+        row["through_walls_slot"] = float(P[:, 16].max())
+        row["momentum"] = math.sqrt(sum(row[k] ** 2 for k in ("momentum_x", "momentum_y", "momentum_z")))
         self._record_probes(row)
         self.extra_record(row)
         if self.rowsum is not None:  # the row residual max |rho_i| h_i the last step's iterations left

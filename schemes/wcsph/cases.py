@@ -147,7 +147,8 @@ def _pf_setup(p):
     box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
     fluid = jitter_positions(fluid, p, box, (True, False))
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, box=box, periodic=(True, False),
-                      gravity=[F, 0.0], nu=nu, c0=c0, diffusion="none", reference={"umax": umax})
+                      gravity=[F, 0.0], nu=nu, c0=c0, diffusion="none", reference={"umax": umax},
+                      container=[[-np.inf, np.inf], [0.0, L]])
 
 
 def _pf_errors(res, p):
@@ -197,7 +198,7 @@ def _cf_setup(p):
     box = np.array([[0.0, Lx], [-10 * L, 10 * L]])
     fluid = jitter_positions(fluid, p, box, (True, False))
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, wall_v=wall_v, box=box,
-                      periodic=(True, False), nu=nu, c0=c0)
+                      periodic=(True, False), nu=nu, c0=c0, container=[[-np.inf, np.inf], [0.0, L]])
 
 
 def _cf_errors(res, p):

@@ -232,7 +232,8 @@ def _hs3_setup(p):
     box = np.array([[-Lx, 2 * Lx], [-H, 3 * H], [0.0, W]])  # only the z extent (periodic) is used
     return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, box=box, periodic=(False, False, True),
                       gravity=[0.0, -g, 0.0], nu=nu, alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"],
-                      gravity_ramp=float(p["t_damp"]), reference={"H": H, "g": g, "w": W})
+                      gravity_ramp=float(p["t_damp"]), reference={"H": H, "g": g, "w": W},
+                      container=[[0.0, Lx], [0.0, np.inf], [-np.inf, np.inf]])
 
 
 HYDROSTATIC_3D = CaseSpec(
@@ -265,7 +266,8 @@ def _db3_setup(p):
                       alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False, wall_clamp=True,
                       reference={"a": a, "g": g, "w": W}, shifting=bool(p["shifting"]),
                       free_surface=bool(p["shifting"]),
-                      wall_n=wall_normals(walls, [0.0, 0.0, -np.inf], [tank, tank, np.inf]))
+                      wall_n=wall_normals(walls, [0.0, 0.0, -np.inf], [tank, tank, np.inf]),
+                      container=[[0.0, tank], [0.0, tank], [-np.inf, np.inf]])
 
 
 DAM_BREAK_3D = CaseSpec(

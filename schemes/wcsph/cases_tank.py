@@ -27,7 +27,8 @@ def _hs_setup(p):
     shifting = bool(p.get("shifting", False))  # hydrostatic_3d has no such parameter
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1.0, dx, wall_x=walls, gravity=[0.0, -g], nu=nu,
                       alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], gravity_ramp=float(p["t_damp"]),
-                      reference={"H": H, "g": g}, shifting=shifting, free_surface=shifting)
+                      reference={"H": H, "g": g}, shifting=shifting, free_surface=shifting,
+                      container=[[0.0, Lx], [0.0, np.inf]])
 
 
 def compressible_column(H: float, g: float, c0: float, gamma: float = 7.0, rho0: float = 1.0):
@@ -129,7 +130,7 @@ def _db_setup(p):
     return WCSPHSetup(2, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, gravity=[0.0, -g],
                       nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0, diffusion=p["diffusion"], no_slip=False,
                       wall_clamp=True, reference={"a": a, "g": g}, shifting=shifting, free_surface=shifting,
-                      wall_n=wall_normals(walls, [0.0, 0.0], [tank, tank]))
+                      wall_n=wall_normals(walls, [0.0, 0.0], [tank, tank]), container=[[0.0, tank], [0.0, tank]])
 
 
 def _front_misfit(T, Z, ref, t_max):

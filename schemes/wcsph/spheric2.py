@@ -97,7 +97,8 @@ def _sph2_setup(p):
     return WCSPHSetup(3, fluid, np.zeros_like(fluid), 1000.0, dx, wall_x=walls, periodic=(False, False, False),
                       gravity=[0.0, -g, 0.0], nu=float(p["nu"]), alpha=float(p["alpha"]), c0=c0,
                       diffusion=p["diffusion"], no_slip=False, wall_clamp=True, wall_n=normals,
-                      probes=spheric2_gauges(), reference={"H": H, "g": g})
+                      probes=spheric2_gauges(), reference={"H": H, "g": g},
+                      container=[[0.0, t] for t in G["tank"]], obstacles=[list(zip(G["box_lo"], G["box_hi"]))])
 
 
 #: the late window of the gauges' errors: t* >= 3 (t >= 0.71 s), after the impact's transient

@@ -67,9 +67,15 @@ def _print_run(res) -> None:
         f = res.failure
         print(f"  FAILED at step {f['step']}, t = {f['time']:.6g}: {f['reason']} in {f['field']} of particle "
               f"{f['particle']} (value {fmt(f['value'])}); last good state at t = {f['last_good_time']:.6g}")
+    for b in res.suspect:
+        where = f" (particle {b['particle']})" if b.get("particle", -1) >= 0 else ""
+        print(f"  SUSPECT from step {b['step']}, t = {b['time']:.6g}{where}: {b['reason']}")
+    if res.suspect:
+        print("  a suspect run finished but broke an accuracy monitor (docs/monitors.md): its numbers are not to be "
+              "trusted; --strict makes it a failure")
     if sm.get("output"):
         print(f"  output: {sm['output']} ({sm.get('snapshots', 0)} snapshots)")
-    if res.params.get("checkpoint") and res.status == "ok":
+    if res.params.get("checkpoint") and res.finished:
         print(f"  checkpoint: {res.params['checkpoint']}")
 
 
@@ -99,6 +105,8 @@ def cmd_run(args) -> int:
     params["progress"] = progress_default(args)
     if args.overwrite:
         params["overwrite"] = True
+    if args.strict:
+        params["strict"] = True
     if args.restart and not args.output:
         try:
             first = read_checkpoint(args.restart).get("output")
@@ -115,7 +123,7 @@ def cmd_run(args) -> int:
         print_json(res.to_dict())
     else:
         _print_run(res)
-    return 0 if res.status == "ok" else 1
+    return 0 if res.finished else 1
 
 
 def cmd_verify(args) -> int:
@@ -277,6 +285,8 @@ def add_run_parser(sub, progress_help: str) -> None:
                    "checkpoints (default: only at the end)")
     r.add_argument("--restart", default=None, metavar="FILE.h5", help="continue the run saved in this checkpoint "
                    "(it writes no file unless --output / --checkpoint are given)")
+    r.add_argument("--strict", action="store_true", help="a broken accuracy monitor (docs/monitors.md) fails the run "
+                   "(exit 1) instead of ending it 'suspect' (exit 0)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing --output / --checkpoint file of "
                    "another run (default: refused; a restart always writes into the files of the run it continues)")
     r.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help=progress_help)

@@ -110,6 +110,8 @@ def cmd_study(args) -> int:
         wall = f"{wall:10.3g}" if isinstance(wall, (int, float)) and math.isfinite(wall) else f"{'-':>10s}"
         if r["status"] in ("refused", "error"):
             e = f"{r['status']}: " + str(r["failure"])  # the whole reason: it says what to change
+        elif r["status"] == "suspect":
+            e = f"{e}  [{r['failure']}]"
         elif r["status"] == "failed":
             f = row_as_json(r)["failure"] or {}
             e = (f"failed at t = {fmt(f.get('time'))}: {f.get('reason')} in {f.get('field')}" if isinstance(f, dict)

@@ -17,6 +17,16 @@ from ..base.errors import InputError
 from .atomic import CHECKPOINT_LAYOUT, CHECKPOINT_LAYOUTS, atomic_h5, h5_attr, jsonable, manifest, open_h5
 
 
+#: state arrays a checkpoint may lack, and why a restart can do without them
+OPTIONAL_STATE = {"order": "written before the slot order was kept: the set-up's order stands",
+                  "neighbour_list_x_ref": "written without a neighbour list: the list refills at the first build",
+                  "neighbour_list_x_grid": "written where the list's grid is rebuilt with it (the CPU, the own cells)",
+                  "neighbour_list_drift": "idem: the list is refilled from the grid of its reference positions"}
+
+#: what a state array a checkpoint lacks is set to (OPTIONAL_STATE; default: left as the set-up made it)
+OPTIONAL_FILL = {"neighbour_list_drift": -1}
+
+
 def _digest(arrays: dict, attrs: dict) -> str:
     """SHA-256 of every array (name, dtype, shape, bytes) and attribute a restart reads."""
     h = hashlib.sha256()

@@ -17,7 +17,7 @@ class RunResult:
     scheme: str
     operators: dict
     params: dict
-    status: str = "ok"  # "ok" or "failed"
+    status: str = "ok"  # "ok", "suspect" (finished, but an accuracy monitor broke: see suspect) or "failed"
     failure: dict | None = None  # step, time, particle, field, value, reason
     steps: int = 0
     time: float = 0.0
@@ -34,6 +34,14 @@ class RunResult:
     #: the unit system ("SI", "nondimensional", "unstated"), the case's reference scales in words and the
     #: dimension of each field and diagnostic (warp_sph/io/units.py)
     units: dict = field(default_factory=dict)
+    #: the accuracy monitors' breaks (warp_sph/run/monitors.py): per monitor its first, with monitor, field,
+    #: value, bound, reason, step, time and particle; a finished run with any is ``suspect``
+    suspect: list = field(default_factory=list)
+
+    @property
+    def finished(self) -> bool:
+        """The run reached its end (``ok`` or ``suspect``): its last state is the end state, not a fallback."""
+        return self.status in ("ok", "suspect")
 
     def to_dict(self, with_fields: bool = False) -> dict:
         """The result as plain JSON-ready data (what ``--json`` prints): numpy values as lists and numbers, NaN
@@ -56,7 +64,8 @@ class RunResult:
 
         d = {k: getattr(self, k) for k in ("case", "scheme", "operators", "params", "status", "failure", "steps",
                                            "time", "particles", "wall_time_s", "compile_time_s", "run_time_s",
-                                           "particle_steps_per_s", "errors", "measures", "summary", "units")}
+                                           "particle_steps_per_s", "errors", "measures", "summary", "units",
+                                           "suspect")}
         if with_fields:
             d["fields"] = self.fields
             d["diagnostics"] = self.diagnostics

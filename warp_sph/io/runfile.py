@@ -177,6 +177,7 @@ class RunWriter:
             for k in ("steps", "time", "particles", "wall_time_s", "compile_time_s", "particle_steps_per_s"):
                 f.attrs[k] = getattr(res, k)
             f.attrs["operators"] = json.dumps(res.operators)
+            f.attrs["suspect"] = json.dumps(jsonable(res.suspect))  # the accuracy monitors' breaks ([] if none)
             f.attrs["params"] = json.dumps(jsonable(res.params))
             f.attrs["manifest"] = json.dumps(jsonable(manifest(res.params, res.operators, res.case, res.scheme)))
             for name in ("final", "walls", "diagnostics", "errors", "failure", "summary"):
@@ -252,6 +253,7 @@ def read_result(path: str):
         res.errors = {k: float(v) for k, v in f["errors"].attrs.items()} if "errors" in f else {}
         res.failure = ({k: h5_attr(v) for k, v in f["failure"].attrs.items()} if "failure" in f else None)
         res.summary = json.loads(f["summary"].attrs["json"]) if "summary" in f else {}
+        res.suspect = json.loads(f.attrs.get("suspect", "[]"))
         res.snapshots = [(float(g.attrs["time"]), int(g.attrs["step"]), _read_fields(g))
                          for _, g in sorted(f["snapshots"].items())] if "snapshots" in f else []
         res.manifest = json.loads(f.attrs["manifest"])
@@ -302,6 +304,8 @@ def info(path: str) -> dict:
                 out["wall_particles"] = int(f["walls/x"].shape[0])
             if "failure" in f:
                 out["failure"] = {k: h5_attr(v) for k, v in f["failure"].attrs.items()}
+            if json.loads(f.attrs.get("suspect", "[]")):
+                out["suspect"] = [b["reason"] for b in json.loads(f.attrs["suspect"])]
             m = json.loads(f.attrs["manifest"])
             out.update({k: m.get(k) for k in ("warp_sph", "warp", "device", "dtype", "git_revision")})
         elif layout in CHECKPOINT_LAYOUTS:

@@ -28,22 +28,13 @@ from ..base.config import numpy_dtype
 from ..base.errors import InputError, RunInterrupted
 from ..base.failures import first_failure_kernel
 from ..base.launch import StepPlan
-from ..io.atomic import partial_path
-from ..io.checkpoint import read_checkpoint, write_checkpoint
+from ..io.checkpoint import OPTIONAL_FILL, OPTIONAL_STATE, read_checkpoint, write_checkpoint
 from ..io.results import RunResult
-from ..io.runfile import RunWriter, output_dtype, run_file_id
+from ..io.runfile import RunWriter, output_dtype
 from ..io.units import record as units_record
-from .outputs import OutputGrid, warn_output_volume
+from .monitors import record_breaks
+from .outputs import OutputGrid, earlier_snapshots, warn_output_volume
 from .progress import LoopResult, Progress, Stepping, log, sigint_requests_stop, wall_fields
-
-#: state arrays a checkpoint may lack, and why a restart can do without them
-OPTIONAL_STATE = {"order": "written before the slot order was kept: the set-up's order stands",
-                  "neighbour_list_x_ref": "written without a neighbour list: the list refills at the first build",
-                  "neighbour_list_x_grid": "written where the list's grid is rebuilt with it (the CPU, the own cells)",
-                  "neighbour_list_drift": "idem: the list is refilled from the grid of its reference positions"}
-
-#: what a state array a checkpoint lacks is set to (OPTIONAL_STATE; default: left as the set-up made it)
-OPTIONAL_FILL = {"neighbour_list_drift": -1}
 
 
 class RunLoop:
@@ -65,7 +56,8 @@ class RunLoop:
         self._dev = numpy_dtype(self.clock.dtype)  # the device's float type: times compared as it stores them
         # where the loop stands (checkpointed): steps left in the planned chunk, its size, its start time, the
         # next output index, the time of the last host action, and the diagnostics rows at chunk ends
-        self.loop = {"plan_left": 0, "plan_total": 0, "chunk_t0": 0.0, "k_out": 1, "host_time": None, "rows": 0}
+        self.loop = {"plan_left": 0, "plan_total": 0, "chunk_t0": 0.0, "k_out": 1, "host_time": None, "rows": 0,
+                     "suspect": []}
         self.run_id = uuid.uuid4().hex
         self.steps_run = 0
         self.stop_requested = False
@@ -79,6 +71,8 @@ class RunLoop:
             self.writer = RunWriter(params["output"], meta, output_dtype(params),
                                            params.get("output_format") or "xdmf", run_id=self.run_id)
         self.outputs = OutputGrid(params, self._dev)
+        # the scheme's accuracy monitors (run/monitors.py), checked on every diagnostics row
+        self.monitors = list(solver.monitors()) if params.get("monitors", "on") == "on" else []
         warn_output_volume(params, self.clock, self.solver, bool(self.restart))
 
     # ------------------------------------------------------------------------------------------ chunks
@@ -124,11 +118,19 @@ class RunLoop:
         wp.copy(self.clock.clock, self._good_clock)
         wp.copy(self.clock.counter, self._good_counter)
 
-    def _record(self) -> None:
-        """One diagnostics row: the solver's record and the step it was taken at."""
+    def _record(self) -> list:
+        """One diagnostics row: the solver's record and the step it was taken at; returns the accuracy monitors'
+        new breaks on it (each monitor's first is kept in loop["suspect"] with step, time and particle)."""
         row = {**self.solver.record(), "step": int(self.clock.counter.numpy()[0])}
         for k, v in row.items():
             self.diag.setdefault(k, []).append(v)
+        if not self.monitors:
+            return []
+        new = record_breaks(self.monitors, self.diag, self.loop.setdefault("suspect", []), self.solver.particle_id,
+                            float(self.clock.clock.numpy()[0]))
+        for b in new:
+            log.warning("%s: suspect at step %d, t = %.6g: %s", self.case, b["step"], b["time"], b["reason"])
+        return new
 
     def _nrows(self) -> int:
         return len(next(iter(self.diag.values()))) if self.diag else 0
@@ -198,19 +200,6 @@ class RunLoop:
                                 output=os.path.abspath(self.params["output"]) if self.params["output"] else "",
                                 device=self.device)
 
-    def _earlier_snapshots(self):
-        """(file, last step) holding the snapshots that the run this restart continues wrote before the
-        checkpoint, or None: its run file or, if it was killed, its working file (matched by run id)."""
-        ck = getattr(self, "_ck_source", None)
-        if not ck or not ck.get("output") or not ck.get("run_id"):
-            return None
-        for path in (partial_path(ck["output"]), ck["output"]):
-            if os.path.exists(path) and run_file_id(path) == ck["run_id"]:
-                return path, int(ck["counter"])
-        log.warning("the snapshots before the restart time (run file %s of the checkpointed run) were not found; "
-                    "the new run file starts at the restart time", ck["output"])
-        return None
-
     def _failure(self, last_t: float) -> dict | None:
         f = self.solver.failures.first(self.params)
         if f is None:
@@ -250,7 +239,7 @@ class RunLoop:
             L["k_out"] = self._first_output_after(t_start)
         self._set_stop()
         if self.writer is not None and interval > 0:
-            earlier = self._earlier_snapshots() if restarted else None
+            earlier = earlier_snapshots(getattr(self, "_ck_source", None)) if restarted else None
             self.writer.begin(*(earlier or (None, None)))
             if not restarted:
                 self.writer.snapshot(t_start, counter0, self._snapshot_fields())
@@ -311,7 +300,8 @@ class RunLoop:
         s, clock, failure = self.solver, self.clock, r.failure
         if r.progress.shown:
             r.progress.update(f"{self.case}: t = {r.tnow:.5g} / {r.t_end:.5g} ({100 * r.tnow / r.t_end:.1f} % of "
-                              f"t_end), step {r.counter}, {r.status}", 1.0 if r.status == "ok" else 0.0, force=True)
+                              f"t_end), step {r.counter}, {r.status}", 1.0 if r.status != "failed" else 0.0,
+                              force=True)
         r.progress.close()
         loop_time = time.perf_counter() - r.t_loop
         steps = int(clock.counter.numpy()[0]) if failure is None else failure["step"]
@@ -323,13 +313,19 @@ class RunLoop:
             s.after_restore(r.last_t if host_t is None else host_t)
         elif not r.chunk_done or self._nrows() == 0:  # stopped inside a chunk: a last row for this result
             self._record()
+        if r.status == "ok" and self.loop.get("suspect"):  # finished, but a monitor broke: not an ok run
+            r.status = "suspect"
         self.steps_run = max(0, steps - r.counter0)
         return LoopResult(r.status, failure, s.fields(), t_final, steps, loop_time, self.steps_run)
 
     def _end_of_chunk(self, tnow, counter, dtnow, t_end_dev, growth, last_t) -> dict | None:
         """At a whole-chunk boundary: diagnostics, the energy and stalled-clock checks, host actions, output."""
         L, s = self.loop, self.solver
-        self._record()
+        new = self._record()
+        if new and self.params.get("strict"):  # strict: the first break is a failure
+            b = new[0]
+            return {"step": counter, "time": tnow, "particle": b["particle"], "field": b["field"],
+                    "value": b["value"], "reason": f"suspect ({b['reason']}; strict)", "last_good_time": last_t}
         ke = self.diag.get("kinetic_energy")
         if growth > 0 and ke and len(ke) > 1 and ke[-1] > growth * max(max(ke[:-1]), 1e-300):
             return {"step": counter, "time": tnow, "particle": -1, "field": "kinetic_energy", "value": float(ke[-1]),
@@ -377,19 +373,19 @@ class RunLoop:
                         particle_steps_per_s=s.particles * out.steps_run / out.loop_time_s if out.loop_time_s > 0
                         else 0.0,
                         fields=out.fields, diagnostics={k: np.asarray(v) for k, v in self.diag.items()},
-                        units=self.units)
+                        units=self.units, suspect=[dict(b) for b in self.loop.get("suspect", [])])
         res.params["device"] = self.device
         return res
 
     def finish(self, res: RunResult) -> None:
         """Checkpoint and output files for a finished RunResult."""
         p = self.params
-        if p["checkpoint"] and res.status == "ok":
+        if p["checkpoint"] and res.finished:
             self.checkpoint()
         if self.writer is not None:
             interval = float(p["output_interval"])
             reached_end = res.time >= float(self._dev(float(p["t_end"])))
-            if interval > 0 and res.status == "ok" and reached_end and self.writer.last_time < res.time:
+            if interval > 0 and res.finished and reached_end and self.writer.last_time < res.time:
                 self.writer.snapshot(res.time, res.steps, self._snapshot_fields())
             res.summary["snapshots"] = self.writer.count
             res.summary["output"] = p["output"]

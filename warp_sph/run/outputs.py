@@ -7,11 +7,14 @@ keeps it; the clock lands on each output time exactly, which shortens the step b
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import numpy as np
 
-from ..io.runfile import output_dtype
+from ..io.atomic import partial_path
+from ..io.runfile import output_dtype, run_file_id
+from .progress import log
 
 #: more snapshots than this in one run is warned about (SNAPSHOT_VALUES: the numbers per particle a snapshot holds,
 #: roughly: positions, velocity, density, pressure, mass, h, for the size estimate)
@@ -72,3 +75,16 @@ def warn_output_volume(params: dict, clock, solver, restarted: bool) -> None:
     warnings.warn(f"output_interval {interval:g} asks for {n} snapshots (about {nbytes / 1e6:.3g} MB of fields "
                   f"for {int(solver.particles)} particles); each output time is hit exactly, which shortens the "
                   f"step before it: raise output_interval for fewer", stacklevel=3)
+
+
+def earlier_snapshots(ck: dict | None):
+    """(file, last step) holding the snapshots that the run a restart continues (its checkpoint `ck`) wrote before
+    the checkpoint, or None: its run file or, if it was killed, its working file (matched by run id)."""
+    if not ck or not ck.get("output") or not ck.get("run_id"):
+        return None
+    for path in (partial_path(ck["output"]), ck["output"]):
+        if os.path.exists(path) and run_file_id(path) == ck["run_id"]:
+            return path, int(ck["counter"])
+    log.warning("the snapshots before the restart time (run file %s of the checkpointed run) were not found; "
+                "the new run file starts at the restart time", ck["output"])
+    return None

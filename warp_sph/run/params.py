@@ -255,12 +255,18 @@ LOOP_PARAMS = {
     "diag_every": Param(20, "steps between diagnostics and health checks", int, low=1, high=100_000),
     "dt_min": Param(1e-12, "a smaller time step before t_end is a failure", float, gt=0.0),
     "dt_max": Param(1.0, "largest time step", float, gt=0.0),
+    "monitors": Param("on", "the scheme's accuracy monitors (mass, energy, walls, signal speed, ...: "
+                            "docs/monitors.md), checked on every diagnostics row: on, or off (a run that breaks one "
+                            "ends 'suspect')", str, choices=("on", "off")),
+    "strict": Param(False, "a broken accuracy monitor fails the run at that row (default: the run goes on and "
+                           "ends 'suspect')", bool),
 }
 
 
 #: Parameters that are about running, not about the numbers: a restart may change them without a warning
 RUN_CONTROL = ("t_end", "max_steps", "output", "output_fields", "output_format", "output_dtype", "checkpoint",
-               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min", "overwrite")
+               "checkpoint_every", "restart", "progress", "device", "max_energy_growth", "dt_min", "overwrite",
+               "monitors", "strict")
 
 
 #: Parameters a restart does not take from its checkpoint (the files of the first run are not replaced)

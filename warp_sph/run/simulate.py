@@ -242,7 +242,7 @@ def run_solver(case: CaseSpec, scheme: SchemeSpec, params: dict, ops: dict, rest
     res.summary = {"graph_capture": loop.capture, "integrator": solver.integrator.name, **solver.summary(res)}
     if restart is not None:
         res.summary["restart"] = dict(restart, steps_run=loop.steps_run)
-    if res.status == "ok":
+    if res.finished:  # a suspect run's errors too (a study shows them, and never ranks them: tools/analysis.py)
         res.errors, res.measures = case.evaluate(res, params)
     loop.finish(res)
     return res

@@ -57,6 +57,11 @@ class Solver:
         """One row of diagnostics (host values), read every ``diag_every`` steps."""
         raise NotImplementedError
 
+    def monitors(self) -> list:
+        """The accuracy monitors (:class:`warp_sph.run.monitors.Monitor`) on this run's diagnostics rows: what
+        must hold for the run to be right, beyond not failing (default: none)."""
+        return []
+
     def fields(self) -> dict:
         """The fields now, numpy, in the set-up's particle order."""
         raise NotImplementedError

@@ -12,6 +12,7 @@ import numpy as np
 import warp as wp
 
 from ..base.errors import InputError
+from ..run.monitors import suspect_summary
 from ..run.simulate import check_run, simulate
 from ..run.specs import get_case, get_scheme
 
@@ -66,7 +67,7 @@ def refuse_if_all_refused(configs: list, what: str = "study") -> None:
 
 def row_failure(row: dict):
     """A row's failure as an object: the failure record of a failed run (a dict), the reason of a refused row
-    (a string), or None."""
+    or the accuracy monitors' breaks of a suspect one (a string), or None."""
     f = row.get("failure")
     if not f:
         return None
@@ -126,9 +127,15 @@ def _scheme_row(cfg: dict) -> dict:
                 compile_time_s=float(r.compile_time_s), steps=r.steps,
                 particle_steps_per_s=float(np.median([x.particle_steps_per_s for x in runs])),
                 pairs=int(r.summary.get("pairs", -1)) * max(r.steps, 1) if r.summary.get("pairs", -1) >= 0 else -1,
-                status=r.status, failure=json.dumps(r.failure) if r.failure else "",
+                status=r.status, failure=json.dumps(r.failure) if r.failure else _suspect_text(runs),
                 time_to_failure=float(r.failure["time"]) if r.failure else float("nan"), errors=dict(r.errors),
                 measures=dict(r.measures), device=str(r.params.get("device") or ""))
+
+
+def _suspect_text(runs) -> str:
+    """The failure column of a suspect row: why (every repeat's breaks, once each), or ""."""
+    breaks = {b["monitor"]: b for r in runs for b in r.suspect}
+    return f"suspect: {suspect_summary(list(breaks.values()))}" if breaks else ""
 
 
 def run_row(cfg: dict) -> dict:
