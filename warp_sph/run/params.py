@@ -237,8 +237,9 @@ NEIGHBOUR_SKIN = Param(0.15, "neighbour list: every pass iterates a list of the 
 #: How the particle schemes (wcsph, sph_ale, shallow_water) find neighbours: Warp's HashGrid or the own cells
 NEIGHBOUR_SEARCH = Param("hashgrid", "how neighbours are found: hashgrid (Warp's wp.HashGrid, the default) or "
                                      "cells (the library's own counting-sort grid, gated on the device between "
-                                     "neighbour-list refills); the same pairs in the same order, bit-identical "
-                                     "results (bench/README.md compares their speed)", str,
+                                     "neighbour-list refills); the same pairs in the same order: bit-identical "
+                                     "results on the CPU, round-off differences on CUDA (the two kernels' code "
+                                     "contracts into FMAs differently; bench/README.md compares their speed)", str,
                          choices=("hashgrid", "cells"))
 
 
