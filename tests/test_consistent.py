@@ -107,3 +107,12 @@ def test_a_row_sum_that_falls_behind_fails_the_run():
                           row_sum_iterations=1, row_sum_tol=1e-12)
     assert r.status == "failed" and r.failure["field"] == "row-sum correction"
     assert "row_sum_iterations" in r.failure["reason"] and r.failure["value"] > 1e-12
+
+
+@pytest.mark.parametrize("pair", [CONSISTENT_PAIR, {"divergence": "consistent_linear_strong",
+                                                    "pressure_gradient": "consistent_linear"}])
+def test_a_float32_run_starts_its_row_sum_at_a_float32_tolerance(pair):
+    # the set-up solve asked 1e-10 of float32 whatever the dtype: on the Taylor-Green lattice (row sums zero to
+    # ~1e-7) the CG iterated on round-off, |q| grew to 3e7 and the run raised ConvergenceError before its first step
+    r = warp_sph.simulate("taylor_green", operators=pair, dx=0.02, dtype="float32", max_steps=2)
+    assert r.status == "ok" and r.diagnostics["row_sum_residual"][-1] < 1e-3

@@ -111,6 +111,26 @@ def test_failures_and_refusals_are_rows():
     assert refused["status"] == "refused" and "not conservative" in refused["failure"]
 
 
+def test_a_solve_that_cannot_converge_is_a_failed_row_not_a_crash(monkeypatch):
+    # a row-sum correction that stalls at set-up raises ConvergenceError inside simulate: the study recorded no
+    # row and stopped at it (found by bench/ensembles.py on an H200: float32 consistent_linear on Taylor-Green)
+    from warp_sph.tools import rows as R
+
+    real = R.simulate
+
+    def stalls(case, operators=None, **params):
+        if operators.get("gradient") == "conservative":
+            raise warp_sph.ConvergenceError("conservative: the row-sum correction stalled at residual 0.8")
+        return real(case, operators=operators, **params)
+
+    monkeypatch.setattr(R, "simulate", stalls)
+    res = warp_sph.study(["gradient_lattice"], ["conservative", "classic"], [0.1], repeats=1, executor="serial",
+                         progress=False)
+    failed, ok = res.rows
+    assert failed["status"] == "failed" and failed["time_to_failure"] == 0.0
+    assert "stalled at residual" in json.loads(failed["failure"])["reason"] and ok["status"] == "ok"
+
+
 def test_any_executor_works():
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as ex:
         res = warp_sph.study(["gradient_lattice"], ["classic"], [0.1, 0.05], repeats=1, executor=ex, progress=False)

@@ -247,7 +247,8 @@ class SPHALESolver(TankSolver):
                  (0, n))
         if self.rowsum is not None:
             rs, iterations = self.rowsum, int(self.params["row_sum_iterations"])
-            p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations, ROW_SUM_START_TOL),
+            p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations,
+                                                                            ROW_SUM_START_TOL[self.dtype]),
                    rs.kernels)
         if self.muscl_gradients is not None:
             p.launch("MUSCL gradients", self.pack_muscl, n, [nf, self.p, self.v, self.wall_v, self.muscl_fields])

@@ -19,8 +19,9 @@ from .physics import physics_struct, tank_dimensions
 #: the row-sum correction of operators that read it (lacome_consistent) is solved to ROW_SUM_START_TOL at set-up;
 #: then every right-hand side runs `row_sum_iterations` CG iterations warm-started from the last q, and a row
 #: residual max |rho_i| h_i above `row_sum_tol` fails the run. Rows whose Shepard sum is below `row_sum_surface`
-#: (a free surface) are left free, walls keep q = 0
-ROW_SUM_START_TOL = 1e-10
+#: (a free surface) are left free, walls keep q = 0. Per dtype: float32 cannot reach 1e-10 (a lattice's row sums
+#: are zero to ~1e-7 there, and iterating on them only amplified the round-off: |q| 3e7 on the Taylor-Green lattice)
+ROW_SUM_START_TOL = {"float64": 1e-10, "float32": 1e-5}
 
 
 #: the wall strip of the dam break's water depth at the left wall, as a fraction of the initial fluid's width: at a

@@ -265,7 +265,8 @@ class WCSPHSolver(TankSolver):
                  (0, n))
         if self.rowsum is not None:  # warm-started from the last step's q
             rs, iterations = self.rowsum, int(self.params["row_sum_iterations"])
-            p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations, ROW_SUM_START_TOL),
+            p.call("row-sum correction", lambda: rs.step(self.grad_h, self.B_op, iterations,
+                                                                            ROW_SUM_START_TOL[self.dtype]),
                    rs.kernels)
         if self.grad_rho_pass is not None:  # Antuono's term reads grad rho of fluid neighbours only
             p.gather("density gradient", self.grad_rho_pass, self.grad_rho_args, (0, nf))

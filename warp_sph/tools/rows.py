@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from ..base.errors import InputError
+from ..base.errors import ConvergenceError, InputError
 from ..run.monitors import suspect_summary
 from ..run.simulate import check_run, simulate
 from ..run.specs import get_case, get_scheme
@@ -120,6 +120,10 @@ def _scheme_row(cfg: dict) -> dict:
                 for _ in range(max(1, int(cfg["repeats"])))]
     except InputError as exc:
         return dict(status="refused", failure=str(exc), errors={})
+    except ConvergenceError as exc:  # a solve at set-up that cannot converge: this row failed, the study goes on
+        return dict(status="failed", failure=json.dumps({"step": 0, "time": 0.0, "particle": -1, "field": "row_sum",
+                                                         "value": None, "reason": str(exc)}),
+                    time_to_failure=0.0, errors={})
     r = runs[0]
     return dict(scheme=r.scheme, particles=r.particles, h_dx=float(r.params.get("h_factor", float("nan"))),
                 dim=int(r.summary.get("dim", 1)),
