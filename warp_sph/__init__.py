@@ -16,6 +16,7 @@ from .ops.spec import (LaplacianSpec, OperatorSpec, laplacian_info, laplacian_na
                        register_laplacian, register_operator, unregister_operator)
 from .particles import Particles, graded_lattice, jittered_lattice, lattice, truncated_block
 from .run.adjoint_run import RunGradient, gradient_of_run
+from .run.ensemble import simulate_together
 from .run.params import Param
 from .run.simulate import build_solver, check_run, simulate
 from .run.solver import Solver
@@ -40,7 +41,8 @@ __all__ = [
     # schemes, cases and runs
     "SchemeSpec", "CaseSpec", "Param", "Solver", "scheme_names", "case_names", "get_scheme", "get_case",
     "register_scheme", "register_case", "unregister_scheme", "unregister_case",
-    "simulate", "build_solver", "check_run", "RunResult", "read_result", "read_checkpoint", "write_h5md", "read_h5md",
+    "simulate", "simulate_together", "build_solver", "check_run", "RunResult", "read_result", "read_checkpoint",
+    "write_h5md", "read_h5md",
     "gradient_of_run", "RunGradient",
     # studies, stability maps, verification
     "study", "StudyResult", "stability", "read_stability_map", "verify",

@@ -77,8 +77,8 @@ def cmd_study(args) -> int:
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     executor = cfg.get("executor")
-    if executor not in (None, "serial", "processes", "dask"):
-        raise InputError(f"executor must be serial, processes or dask, got {executor!r}")
+    if executor not in (None, "serial", "together", "processes", "dask"):
+        raise InputError(f"executor must be serial, together, processes or dask, got {executor!r}")
     if executor is None:
         executor = "dask" if cfg.get("scheduler") or cfg.get("gpus") is not None else \
             "serial" if int(workers or 1) == 1 else "processes"
@@ -215,9 +215,11 @@ def add_study_parser(sub, progress_help: str) -> None:
     st.add_argument("--set", action="append", metavar="KEY=VALUE", help="case or scheme parameter for every row")
     st.add_argument("--out", default=None, help="folder for rows.jsonl (resume), table.csv, study.h5, manifest.json")
     st.add_argument("--workers", type=int, default=None, help="processes (default 1: serial, cleanest timings)")
-    st.add_argument("--executor", choices=["serial", "processes", "dask"], default=None, help="where rows run: in "
-                    "this process (serial), a local process pool (processes: the default with --workers > 1) or "
-                    "dask.distributed (dask: pip install 'dask[distributed]'), each row a task")
+    st.add_argument("--executor", choices=["serial", "together", "processes", "dask"], default=None, help="where "
+                    "rows run: in this process one after another (serial) or all at once on the device (together: "
+                    "a stream per run, the same errors, no timings), a local process pool (processes: the default "
+                    "with --workers > 1) or dask.distributed (dask: pip install 'dask[distributed]'), each row a "
+                    "task")
     st.add_argument("--scheduler", default=None, metavar="ADDRESS", help="dask scheduler address (tcp://host:8786); "
                     "default: a LocalCluster of --workers processes")
     st.add_argument("--gpus", default=None, metavar="all|0,2", help="dask LocalCluster with one worker per GPU, each "

@@ -25,19 +25,19 @@ import numpy as np
 import warp as wp
 
 from ..base.config import numpy_dtype
-from ..base.errors import InputError, RunInterrupted
+from ..base.errors import RunInterrupted
 from ..base.failures import first_failure_kernel
 from ..base.launch import StepPlan
-from ..io.checkpoint import OPTIONAL_FILL, OPTIONAL_STATE, read_checkpoint, write_checkpoint
 from ..io.results import RunResult
 from ..io.runfile import RunWriter, output_dtype
 from ..io.units import record as units_record
 from .monitors import record_breaks
 from .outputs import OutputGrid, earlier_snapshots, warn_output_volume
 from .progress import LoopResult, Progress, Stepping, log, sigint_requests_stop, wall_fields
+from .restore import Checkpoints
 
 
-class RunLoop:
+class RunLoop(Checkpoints):
     """Runs a solver to t_end (or max_steps) in chunks of diag_every steps, replaying each chunk as a recorded
     :class:`~warp_sph.launch.StepPlan` (one CUDA graph; CPU graphs with threaded gathers) unless WARP_SPH_GRAPH=0."""
 
@@ -156,50 +156,6 @@ class RunLoop:
         f = self.solver.snapshot_fields()
         return f if self._fields is None else {k: v for k, v in f.items() if k in self._fields}
 
-    # ------------------------------------------------------------------------------- checkpoints
-
-    def _restore(self) -> bool:
-        p = self.params
-        if not p["restart"]:
-            return False
-        ck = read_checkpoint(p["restart"])
-        for k, a in self.solver.state.items():
-            if k not in ck["state"]:
-                if k in OPTIONAL_STATE:
-                    if k in OPTIONAL_FILL:
-                        a.fill_(OPTIONAL_FILL[k])
-                    continue
-                raise InputError(f"checkpoint {p['restart']!r} has no {k!r} array: it was written by another "
-                                 f"version of this scheme; rerun from the start")
-            if ck["state"][k].shape[0] != a.shape[0]:
-                raise InputError(f"checkpoint {p['restart']!r} holds {ck['state'][k].shape[0]} particles, this "
-                                 f"set-up {a.shape[0]}: the case parameters changed")
-            a.assign(np.asarray(ck["state"][k]).astype(a.numpy().dtype))
-        self.clock.clock.assign(np.asarray(ck["clock"]).astype(self.clock.clock.numpy().dtype))
-        self.clock.counter.assign(np.array([ck["counter"]], dtype=np.int32))
-        self.diag = {k: list(v) for k, v in ck["diagnostics"].items()}
-        if self.diag and "step" not in self.diag:  # a checkpoint written before rows recorded their step
-            self.diag["step"] = [-1] * self._nrows()
-        t = float(ck["clock"][0])
-        self.loop.update(rows=self._nrows(), chunk_t0=t)
-        if ck["loop"]:
-            self.loop.update(ck["loop"])
-        if float(p["output_interval"]) > 0:
-            self.loop["k_out"] = self.outputs.next_on_restart(t, ck["loop"].get("k_out") if ck["loop"] else None)
-        self._ck_source = ck
-        host_t = self.loop["host_time"]
-        self.solver.after_restore(float(t if host_t is None else host_t))
-        return True
-
-    def checkpoint(self) -> None:
-        n = self.loop["rows"]
-        diag = {k: v[:n] for k, v in self.diag.items()}  # the rows at chunk ends (a restart adds the rest)
-        write_checkpoint(self.params["checkpoint"], self.case, self.scheme, dict(self.ops), dict(self.params),
-                                {k: a.numpy() for k, a in self.solver.state.items()}, self.clock.clock.numpy(),
-                                int(self.clock.counter.numpy()[0]), diag, loop=self.loop, run_id=self.run_id,
-                                output=os.path.abspath(self.params["output"]) if self.params["output"] else "",
-                                device=self.device)
-
     def _failure(self, last_t: float) -> dict | None:
         f = self.solver.failures.first(self.params)
         if f is None:
@@ -215,7 +171,7 @@ class RunLoop:
         r = self._begin()
         with sigint_requests_stop(self):
             try:
-                while r.tnow < r.t_end_dev and not (r.max_steps and r.counter - r.counter0 >= r.max_steps):
+                while self.running(r):
                     if self._advance(r):
                         break
             except KeyboardInterrupt:
@@ -251,8 +207,17 @@ class RunLoop:
         r.ck_mark = r.counter
         return r
 
+    @staticmethod
+    def running(r: Stepping) -> bool:
+        """Steps are left: before t_end and within max_steps."""
+        return r.tnow < r.t_end_dev and not (r.max_steps and r.counter - r.counter0 >= r.max_steps)
+
     def _advance(self, r: Stepping) -> bool:
         """One piece of steps (a whole chunk, or what is left of one): plan, run, check. True: the run failed."""
+        return self._check(r, self._launch(r))
+
+    def _launch(self, r: Stepping) -> int:
+        """Plan the piece and launch it (device work only: a replay returns before the steps are done)."""
         p, s, clock, L = self.params, self.solver, self.clock, self.loop
         chunk = max(1, int(p["diag_every"]))
         if L["plan_left"] == 0:  # a new chunk: planned now, from the state only
@@ -265,6 +230,12 @@ class RunLoop:
         if r.max_steps:
             n = min(n, r.max_steps - (r.counter - r.counter0))
         self._chunk(n, chunk if n == L["plan_total"] else -1)
+        return n
+
+    def _check(self, r: Stepping, n: int) -> bool:
+        """After a piece of n steps: read the clock, the failures and (at a chunk's end) the diagnostics and
+        monitors, keep the good state. True: the run failed."""
+        p, s, clock, L = self.params, self.solver, self.clock, self.loop
         L["plan_left"] -= n
         r.tnow, _, r.dtnow, r.counter = clock.read()
         failure = self._failure(r.last_t)
@@ -363,7 +334,10 @@ class RunLoop:
 
     def execute(self, t_wall0: float) -> RunResult:
         """Run the loop and return the RunResult (fields: the last good state; errors are the case's to add)."""
-        out = self.run()
+        return self.result(self.run(), t_wall0)
+
+    def result(self, out: LoopResult, t_wall0: float) -> RunResult:
+        """The RunResult of a finished loop (`out`: what run() or _end() returned)."""
         wp.synchronize_device(self.device)
         s = self.solver
         res = RunResult(case=self.case, scheme=self.scheme, operators=dict(self.ops), params=dict(self.params),

@@ -238,11 +238,17 @@ def run_solver(case: CaseSpec, scheme: SchemeSpec, params: dict, ops: dict, rest
     if not scheme.fields:  # a scheme that does not declare its fields: checked now, before the first step
         check_output_fields(output_field_list(params), solver.fields().keys(), scheme.name)
     loop = RunLoop(solver, params, restart=restart)
-    res = loop.execute(t_wall0)
+    return complete_run(case, loop, loop.execute(t_wall0), params, restart)
+
+
+def complete_run(case: CaseSpec, loop: RunLoop, res: RunResult, params: dict, restart: dict | None) -> RunResult:
+    """A run's result made whole: the summary, the case's errors (a finished run's: a suspect run's too, which a
+    study shows and never ranks: tools/analysis.py) and its files."""
+    solver = loop.solver
     res.summary = {"graph_capture": loop.capture, "integrator": solver.integrator.name, **solver.summary(res)}
     if restart is not None:
         res.summary["restart"] = dict(restart, steps_run=loop.steps_run)
-    if res.finished:  # a suspect run's errors too (a study shows them, and never ranks them: tools/analysis.py)
+    if res.finished:
         res.errors, res.measures = case.evaluate(res, params)
     loop.finish(res)
     return res

@@ -56,6 +56,11 @@ def convergence_orders(rows, error: str | None = None) -> list[dict]:
     return out
 
 
+def _timed(rows) -> list:
+    """The rows with a cost of their own (a finite wall time; the executor "together" gives none)."""
+    return [r for r in rows if isinstance(r.get("wall_time_s"), float) and math.isfinite(r["wall_time_s"])]
+
+
 def _curve(grp, col):
     """A convergence curve, coarse to fine: (dx, error, wall time, particles) per resolution."""
     pts = {}
@@ -101,7 +106,7 @@ def cost_at_accuracy(rows, error: str | None = None, target=None) -> list[dict]:
     convergence curve. One entry per curve; `target_from` says whether the target was given or the default."""
     out = []
     for case, col, ok in by_case(rows, error):
-        grp = row_groups(ok, CURVE)
+        grp = row_groups(_timed(ok), CURVE)
         curves = {key: _curve(rs, col) for key, rs in grp.items()}
         eps = target.get(case) if isinstance(target, dict) else target
         given = eps is not None
@@ -119,6 +124,7 @@ def pareto_front(rows, error: str | None = None) -> list[dict]:
     strictly better in one."""
     front = []
     for case, col, grp in by_case(rows, error):
+        grp = _timed(grp)
         for r in grp:
             dominated = any((o[col] <= r[col] and o["wall_time_s"] <= r["wall_time_s"]) and
                             (o[col] < r[col] or o["wall_time_s"] < r["wall_time_s"]) for o in grp)

@@ -12,6 +12,7 @@ import numpy as np
 import warp as wp
 
 from ..base.errors import ConvergenceError, InputError
+from ..run.ensemble import simulate_together
 from ..run.monitors import suspect_summary
 from ..run.simulate import check_run, simulate
 from ..run.specs import get_case, get_scheme
@@ -124,6 +125,11 @@ def _scheme_row(cfg: dict) -> dict:
         return dict(status="failed", failure=json.dumps({"step": 0, "time": 0.0, "particle": -1, "field": "row_sum",
                                                          "value": None, "reason": str(exc)}),
                     time_to_failure=0.0, errors={})
+    return _row_of(runs)
+
+
+def _row_of(runs) -> dict:
+    """A scheme row's columns from its repeats' RunResults."""
     r = runs[0]
     return dict(scheme=r.scheme, particles=r.particles, h_dx=float(r.params.get("h_factor", float("nan"))),
                 dim=int(r.summary.get("dim", 1)),
@@ -142,13 +148,37 @@ def _suspect_text(runs) -> str:
     return f"suspect: {suspect_summary(list(breaks.values()))}" if breaks else ""
 
 
+def run_rows_together(cfgs: list) -> list:
+    """Run study rows at once on their device (the study's executor "together": warp_sph.simulate_together, each
+    run on a stream of its own): the scheme rows' runs (every repeat) together, refused and operator-level rows
+    as run_row does. Their timing columns are NaN: runs sharing the device have no cost of their own (a study that
+    compares cost runs serially); errors, status and steps are the serial runs' to the bit."""
+    out, batch = [None] * len(cfgs), []
+    for k, cfg in enumerate(cfgs):
+        if row_refusal(cfg) is not None or not get_scheme(get_case(cfg["case"]).scheme).time_stepped:
+            out[k] = run_row(cfg)
+            continue
+        batch += [(k, dict(case=cfg["case"], operators=cfg["operators"], **_row_params(cfg)))
+                  for _ in range(max(1, int(cfg["repeats"])))]
+    try:
+        results = simulate_together([a for _, a in batch]) if batch else []
+    except (ConvergenceError, InputError):  # one run's set-up failed: each row on its own (run_row refuses or
+        # fails that one, as a serial study does)
+        for k in {k for k, _ in batch}:
+            out[k] = run_row(cfgs[k])
+        return out
+    by_row = {}
+    for (k, _), res in zip(batch, results):
+        by_row.setdefault(k, []).append(res)
+    for k, runs in by_row.items():
+        res = _row_of(runs)
+        res.update(wall_time_s=float("nan"), particle_steps_per_s=float("nan"))
+        out[k] = _assemble(cfgs[k], res)
+    return out
+
+
 def run_row(cfg: dict) -> dict:
     """Run one study row (a top-level function, so process pools can pickle it)."""
-    row = {k: cfg.get(k) for k in ("key", "case", "kernel", "dim", "dx", "dtype", "device", "seed", "repeats")}
-    row["operators"] = ",".join(f"{k}={v}" for k, v in sorted(cfg["operators"].items()))
-    row["pairing"] = cfg.get("pairing") or ""
-    row["operator"] = cfg["operator"]
-    row["params"] = json.dumps(cfg["params"], sort_keys=True)
     if cfg.get("refused"):
         res = dict(status="refused", failure=cfg["refused"], errors={})
     else:
@@ -156,6 +186,16 @@ def run_row(cfg: dict) -> dict:
             res = _scheme_row(cfg)
         except InputError as exc:
             res = dict(status="refused", failure=str(exc), errors={})
+    return _assemble(cfg, res)
+
+
+def _assemble(cfg: dict, res: dict) -> dict:
+    """A table row: the row's configuration columns and what its runs gave."""
+    row = {k: cfg.get(k) for k in ("key", "case", "kernel", "dim", "dx", "dtype", "device", "seed", "repeats")}
+    row["operators"] = ",".join(f"{k}={v}" for k, v in sorted(cfg["operators"].items()))
+    row["pairing"] = cfg.get("pairing") or ""
+    row["operator"] = cfg["operator"]
+    row["params"] = json.dumps(cfg["params"], sort_keys=True)
     row["device_name"] = device_name(row.get("device")) if res.get("status") != "refused" else ""
     errors = res.pop("errors", {})
     measures = res.pop("measures", {})

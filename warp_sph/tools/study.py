@@ -41,7 +41,7 @@ from .analysis import convergence_orders, cost_at_accuracy, pareto_front
 from .executors import DASK_RETRIES, dask_client, import_distributed, lost_row, parse_gpus
 from .pairings import check_pairing_names, pairing_label, pairing_slots, parse_pairing
 from .plot import plot_study
-from .rows import COLUMNS, has_dim, refuse_if_all_refused, row_key, run_row
+from .rows import COLUMNS, has_dim, refuse_if_all_refused, row_key, run_row, run_rows_together
 
 
 @dataclass
@@ -183,7 +183,8 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
     the scheme refuses, is a refused row with the reason. resolutions: dx values. out: a folder for rows.jsonl,
     table.csv, study.h5, manifest.json (resumable). target_error: the error at which cost at equal accuracy is
     read (a number, {case: number}, default the finest error every operator reaches; see
-    :meth:`StudyResult.cost_at_accuracy`). executor: "serial" (this process: the cleanest timings), "processes" (a
+    :meth:`StudyResult.cost_at_accuracy`). executor: "serial" (this process: the cleanest timings), "together" (this
+    process, every run at once on the device: warp_sph.simulate_together; the same errors, no timings), "processes" (a
     local pool of `workers` processes), "dask" (dask.distributed: the scheduler at `scheduler`, else a LocalCluster
     of `workers` processes, or one worker per GPU of `gpus`: 'all' or ordinals), a dask Client, or any
     concurrent.futures Executor; None (the default): serial, or processes where workers > 1. A process pool
@@ -216,9 +217,9 @@ def study(cases, operators=None, resolutions=None, kernels=("wendland_c2",), dty
         get_kernel(k)
     if executor is None:
         executor = "processes" if workers is not None and int(workers) > 1 else "serial"
-    if isinstance(executor, str) and executor not in ("serial", "processes", "dask"):
-        raise InputError(f"executor must be 'serial', 'processes', 'dask', a dask Client or a concurrent.futures "
-                         f"Executor, got {executor!r}")
+    if isinstance(executor, str) and executor not in ("serial", "processes", "dask", "together"):
+        raise InputError(f"executor must be 'serial', 'together', 'processes', 'dask', a dask Client or a "
+                         f"concurrent.futures Executor, got {executor!r}")
     _refuse_pool_in_a_worker(executor)
     dask_kind = executor == "dask" or type(executor).__module__.startswith("distributed")
     if (gpus is not None or scheduler) and not dask_kind:
@@ -299,6 +300,10 @@ def _run_rows(todo: list, executor, workers, finished) -> None:
     """Run the rows in this process (serial), on a local process pool ("processes"), a Dask client or any
     concurrent.futures executor, calling ``finished(row, k, total, log)`` as each one ends."""
     total = len(todo)
+    if executor == "together":  # every row's runs at once on the device (rows.run_rows_together)
+        for k, row in enumerate(run_rows_together(todo), 1):
+            finished(row, k, total)
+        return
     if executor == "serial" or (total <= 1 and executor == "processes"):
         for k, cfg in enumerate(todo, 1):
             finished(run_row(cfg), k, total)
