@@ -15,7 +15,8 @@ import time
 import numpy as np
 import warp as wp
 
-from warp_sph.plugin import SETS, CaseSpec, Evaluator, InputError, Param, RunResult, SchemeSpec, make_set, smooth_field
+from warp_sph.plugin import (SETS, CaseSpec, Evaluator, InputError, Param, RunResult, SchemeSpec, Validation, make_set,
+                             smooth_field)
 
 
 def _errors(res, params) -> dict:
@@ -90,5 +91,7 @@ CASES = [CaseSpec(name=f"gradient_{kind}", scheme="gradient",
                   params={"dx": (1 / 32, "particle spacing (n = 1/dx per axis)"),
                           "t_end": Param(0.0, "unused (one evaluation, not time-stepped)", float, low=0.0)},
                   setup=(lambda k: lambda params: k)(kind), errors=_errors, error_names=("l1", "l2", "linf"),
-                  primary="l2",
-                  reference="docs/theory.md §2, §7") for kind in SETS]
+                  primary="l2", reference="docs/theory.md §2, §7",
+                  validation=Validation(0.05, "exact: the gradient of the smooth field; bound 5 % (L2) at n = 32",
+                                        quick=(1 / 8, 1 / 16, 1 / 32), full=(1 / 16, 1 / 32, 1 / 64, 1 / 128)))
+           for kind in SETS]

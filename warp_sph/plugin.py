@@ -35,11 +35,11 @@ from .run.params import CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Param
 from .run.pipeline import Pipeline
 from .run.simulate import build_solver, simulate
 from .run.solver import Solver
-from .run.specs import CaseSpec, SchemeSpec, scaled_count
+from .run.specs import CaseSpec, SchemeSpec, Validation, scaled_count
 
 __all__ = [
     # contracts: operators, Laplacians, schemes, cases, parameters
-    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "scaled_count", "Param", "NEIGHBOUR_SKIN",
+    "OperatorSpec", "LaplacianSpec", "SchemeSpec", "CaseSpec", "Validation", "scaled_count", "Param", "NEIGHBOUR_SKIN",
     "NEIGHBOUR_SEARCH", "CELL_DIVISIONS",
     "operator_info", "operator_names", "laplacian_info", "require_flux_pair",
     # errors and choices

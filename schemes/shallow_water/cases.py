@@ -11,7 +11,7 @@ bump_shock          q = 0.18, h_out = 0.33: h_l1, shock_position (reference 11.6
 
 import numpy as np
 
-from warp_sph.plugin import CaseSpec, InputError, Param
+from warp_sph.plugin import CaseSpec, InputError, Param, Validation
 
 from .setup import ShallowWaterSetup, particle_line
 
@@ -52,6 +52,8 @@ def _lake_errors(res, p):
 
 LAKE_AT_REST = CaseSpec(
     name="lake_at_rest", scheme="shallow_water",
+    validation=Validation(1e-12, "exact: a well-balanced scheme keeps the lake at rest to round-off (docs/theory.md "
+                                 "§4.3)", quick=(0.2, 0.1, 0.05), full=(0.1, 0.05, 0.025), exact=True),
     units='SI',
     summary="lake at rest over the Goutal bump (H0 = 2 immersed, 0.15 emerged): exact well-balancing",
     params={"dx": (0.1, "particle spacing"), "t_end": (10.0, "end time"),
@@ -174,6 +176,8 @@ def _dam_errors(res, p, hr):
 
 STOKER = CaseSpec(
     name="stoker", scheme="shallow_water",
+    validation=Validation(0.01, "analytic: Stoker (1957); bound 1 % of the depth (L1)",
+                                quick=(0.1, 0.05, 0.025), full=(0.05, 0.025, 0.0125, 0.00625)),
     units='SI',
     summary="wet-bed dam break (Stoker), flat frictionless bed, exact solution",
     params={"dx": (0.05, "particle spacing"), "t_end": (1.5, "end time"),
@@ -190,6 +194,8 @@ STOKER = CaseSpec(
 
 RITTER = CaseSpec(
     name="ritter", scheme="shallow_water",
+    validation=Validation(0.01, "analytic: Ritter (1892); bound 1 % of the depth (L1)",
+                                quick=(0.1, 0.05, 0.025), full=(0.05, 0.025, 0.0125, 0.00625)),
     units='SI',
     summary="dry-bed dam break (Ritter), exact solution and front position",
     params={"dx": (0.05, "particle spacing"), "t_end": (1.0, "end time"),
@@ -312,7 +318,15 @@ def _bump_case(kind, t_end, summary):
         params={"dx": (0.1, "particle spacing"), "t_end": (t_end, "end time (steady state)")},
         setup=lambda p: _bump_setup(p, kind), errors=lambda r, p: _bump_errors(r, p, kind), error_names=names,
         measure_names=measures,
-        reference="Goutal & Maurel (1997); SWASHES (Delestre et al. 2013); docs/theory.md §4.4")
+        reference="Goutal & Maurel (1997); SWASHES (Delestre et al. 2013); docs/theory.md §4.4",
+        validation=Validation(BUMP_TOLERANCE[kind], "analytic: the steady state (Goutal & Maurel 1997; SWASHES, "
+                              f"Delestre et al. 2013); bound {100 * BUMP_TOLERANCE[kind]:g} % of the depth (L1)",
+                              quick=(0.4, 0.2, 0.1), full=(0.1, 0.05, 0.025)))
+
+
+#: the validation matrix's bound on the bump cases' depth error: the smooth flows 0.5 %; the transcritical one 5 %
+#: (its critical point at the crest is where a consistent reconstruction loses an order) and the shock 2 %
+BUMP_TOLERANCE = {"subcritical": 0.005, "transcritical": 0.05, "shock": 0.02}
 
 
 CASES = [

@@ -7,7 +7,7 @@ couette        periodic channel, upper plate sliding: velocity_l2 against the st
 
 import numpy as np
 
-from warp_sph.plugin import CaseSpec, InputError, Param, graded_lattice
+from warp_sph.plugin import CaseSpec, InputError, Param, Validation, graded_lattice
 
 from ..tank.setup import WCSPHSetup, block
 
@@ -108,6 +108,8 @@ def vortex_params(Re: float) -> dict:
 
 TAYLOR_GREEN = CaseSpec(
     name="taylor_green", scheme="wcsph",
+    validation=Validation(0.05, "analytic: the exact decay exp(-8 pi^2 t / Re) (Taylor & Green 1937); bound 5 % of "
+                                "the velocity field at dx = 1/20", quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01)),
     units=("nondimensional: lengths in the vortex period L (the unit box), velocities in the peak speed U, "
            "densities in rho0; L = U = rho0 = 1, times in L / U"),
     summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",
@@ -163,6 +165,8 @@ def _pf_errors(res, p):
 
 POISEUILLE = CaseSpec(
     name="poiseuille", scheme="wcsph",
+    validation=Validation(0.01, "analytic: the start-up series solution (Morris, Fox & Zhu 1997); bound 1 %",
+                                quick=(0.1, 0.07, 0.05), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths in the channel width L, densities in rho0, "
            "the viscosity nu and body force F as given; L = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Poiseuille flow between no-slip plates (periodic in x), series solution",
@@ -210,6 +214,8 @@ def _cf_errors(res, p):
 
 COUETTE = CaseSpec(
     name="couette", scheme="wcsph",
+    validation=Validation(0.01, "analytic: the start-up series solution; bound 1 %",
+                                quick=(0.07, 0.05, 0.035), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths in the gap L, velocities in the plate speed V0, densities in rho0; "
            "L = V0 = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Couette flow (upper plate sliding at V0, periodic in x), series solution",

@@ -23,7 +23,7 @@ from importlib import resources
 
 import numpy as np
 
-from warp_sph.plugin import CaseSpec, InputError, Param
+from warp_sph.plugin import CaseSpec, InputError, Param, Validation
 
 from ..tank.setup import WCSPHSetup, block, wall_normals, walls_around
 from .cases import check_fits, jitter_positions, vortex_params
@@ -203,6 +203,9 @@ def _tg3_errors(res, p):
 
 TAYLOR_GREEN_3D = CaseSpec(
     name="taylor_green_3d", scheme="wcsph",
+    validation=Validation(0.1, "reference: the 512^3 spectral DNS of the 1st International Workshop on High-Order CFD"
+                               " Methods; bound 10 % L2 of the dissipation rate",
+                               full=(0.19634954084936207, 0.09817477042468103, 0.04908738521234052)),
     units=("nondimensional: lengths in L (the periodic box is 2 pi L), velocities in the initial peak speed U, "
            "densities in rho0; L = U = rho0 = 1, times in L / U"),
     summary="3-D periodic Taylor-Green vortex, Re = 1600: eps(t) = -dE/dt against the 512^3 spectral DNS (L2 on "
@@ -238,6 +241,8 @@ def _hs3_setup(p):
 
 HYDROSTATIC_3D = CaseSpec(
     name="hydrostatic_3d", scheme="wcsph",
+    validation=Validation(0.005, "analytic: the compressed Tait column (Adami, Hu & Adams 2012); bound 0.5 % (issue "
+                                 "#38)", full=(0.1, 0.0625, 0.05)),
     units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
            "pressures in rho0 g L"),
     summary="the hydrostatic tank extruded in z (periodic z): pressure against the compressed Tait column",
@@ -272,6 +277,7 @@ def _db3_setup(p):
 
 DAM_BREAK_3D = CaseSpec(
     name="dam_break_3d", scheme="wcsph",
+    validation=Validation(0.15, "experiment: Martin & Moyce (1952), as dam_break", full=(0.05, 0.04, 0.03)),
     units=("SI"),
     summary="the 2-D dam-break column a x 2a extruded over a periodic width w: front against Martin & Moyce "
             "(1952), comparable with dam_break (both shift by default; without shifting the default pair lets "

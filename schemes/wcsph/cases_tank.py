@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 
-from warp_sph.plugin import CaseSpec, Param
+from warp_sph.plugin import CaseSpec, Param, Validation
 
 from ..tank.setup import WCSPHSetup, block, wall_normals, walls_around
 from .cases import DIFFUSION, check_fits, jitter_positions
@@ -89,6 +89,8 @@ DAM_BREAK_SHIFTING = dataclasses.replace(SURFACE_SHIFTING, default=True)
 
 HYDROSTATIC = CaseSpec(
     name="hydrostatic", scheme="wcsph",
+    validation=Validation(0.01, "analytic: the compressed Tait column, rho0 g (H - y) to first order (Adami, Hu & "
+                                "Adams 2012); bound 1 %", quick=(0.1, 0.07, 0.05), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
            "pressures in rho0 g L"),
     summary="water at rest in a tank (Adami 2012 §6): pressure against rho0 g (H - y), spurious velocity",
@@ -219,6 +221,9 @@ DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(
 
 DAM_BREAK = CaseSpec(
     name="dam_break", scheme="wcsph",
+    validation=Validation(0.15, "experiment: Martin & Moyce (1952); bound 15 %: the front of a run is resolved to "
+                                "about dx / a (5-10 % at these dx) and the experiment's release is not instantaneous",
+                                quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01)),
     units=("SI"),
     summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
     params={**DAM_BREAK_PARAMS, "shifting": DAM_BREAK_SHIFTING},
@@ -259,6 +264,8 @@ def _dbv_errors(res, p):
 
 DAM_BREAK_VISCOUS = CaseSpec(
     name="dam_break_viscous", scheme="wcsph",
+    validation=Validation(0.05, "converged reference: a run of this code (docs/validation.md §2.3); bound 5 %",
+                          quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01)),
     units=("SI"),
     summary="the dam break at a fixed viscosity (Re = 313, no artificial viscosity, free-slip walls): front and "
             "water depth at the wall against a converged reference",

@@ -7,7 +7,7 @@ from importlib import resources
 
 import numpy as np
 
-from warp_sph.plugin import CaseSpec, InputError, Param
+from warp_sph.plugin import CaseSpec, InputError, Param, Validation
 
 from ..tank.setup import WCSPHSetup, block, wall_normals
 from .cases import check_fits, jitter_positions
@@ -171,6 +171,9 @@ def _sph2_errors(res, p):
 
 DAM_BREAK_OBSTACLE_3D = CaseSpec(
     name="dam_break_obstacle_3d", scheme="wcsph",
+    validation=Validation(0.15, "experiment: Kleefsman et al. (2005), pressure P1 on the box's face; bound 15 % (the "
+                                "gauges' spread between the two measured runs is of that order, docs/cases-3d.md)",
+                                full=(0.05, 0.03, 0.02)),
     units='SI',
     summary="SPHERIC benchmark 2: a 0.55 m water column released toward a box on the floor of a 3.22 m tank; the "
             "pressures at the box's face (P1, P3) against Kleefsman et al. (2005); run it with divergence=classic, "

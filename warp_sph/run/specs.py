@@ -24,6 +24,21 @@ SLOT_KINDS = {"gradient": operator_info, "laplacian": laplacian_info}
 
 
 @dataclass(frozen=True)
+class Validation:
+    """What a case's validation matrix row checks (``warp-sph validate``): the primary error at the finest of its
+    resolutions against ``tolerance``, with where the bound comes from (``source``: analytic, experiment,
+    converged reference, and why this number); ``quick``: three or more dx, coarse to fine, for the quick matrix
+    (CPU, the CI; empty: a case for the full matrix only, a 3-D one); ``full``: the full matrix's (default: quick).
+    ``exact``: the error is round-off (a well-balanced lake at rest): no refinement is asked of it."""
+
+    tolerance: float
+    source: str
+    quick: tuple = ()
+    full: tuple = ()
+    exact: bool = False
+
+
+@dataclass(frozen=True)
 class CaseSpec:
     """A case: which scheme runs it, its parameters, how to set it up and what it reports.
 
@@ -52,6 +67,8 @@ class CaseSpec:
     #: words ("lengths in the period L, velocities in U, densities in rho0"); stored with every run file
     #: (warp_sph/io/units.py). Empty: unstated (the fields still carry their dimensions).
     units: str = ""
+    #: the validation matrix's row (warp_sph/tools/validate.py); None: the case is not in the matrix
+    validation: Validation | None = None
 
     def __post_init__(self):
         if self.primary and self.primary not in self.error_names:
