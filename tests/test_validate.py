@@ -71,3 +71,15 @@ def test_cli_exit_codes():
     assert bad.returncode == 1 and "l2 0.0943 > 0.05" in bad.stdout
     refused = run("--cases", "ritter", "--write")
     assert refused.returncode == 2 and "drop --cases" in refused.stderr
+
+
+@pytest.mark.parametrize("case,dx,what", [("couette", 0.035, "the gap L = 1 (28.57 spacings)"),
+                                          ("poiseuille", 0.07, "the channel width L = 1"),
+                                          ("hydrostatic", 0.07, "the tank width Lx = 2"),
+                                          ("hydrostatic_3d", 0.0625, "the water depth H = 0.9 (14.4 spacings)")])
+def test_a_dx_that_leaves_the_lattice_off_the_far_wall_is_refused(case, dx, what):
+    # found by the matrix: at dx = 0.035 Couette's last row sat 0.57 dx from the moving plate (error 0.0069, 6x the
+    # neighbouring resolutions'); the refusal names the length and the nearest dx that fit
+    with pytest.raises(warp_sph.InputError, match="does not divide") as e:
+        warp_sph.simulate(case, dx=dx)
+    assert what in str(e.value) and "use dx = " in str(e.value)

@@ -5,6 +5,8 @@ taylor_green   2-D periodic vortex, Re = 100: velocity_l1 (PySPH's definition), 
 poiseuille     periodic channel between no-slip plates with a body force: velocity_l2 against the start-up series
 couette        periodic channel, upper plate sliding: velocity_l2 against the start-up series"""
 
+import math
+
 import numpy as np
 
 from warp_sph.plugin import CaseSpec, InputError, Param, Validation, graded_lattice
@@ -19,6 +21,17 @@ def check_fits(name: str, dx: float, length: float, what: str, across: int = 4) 
     if dx * across > length * (1 + 1e-12):
         raise InputError(f"dx = {dx:g} is too large for case {name!r}: {what} is {length:g}, which holds fewer "
                          f"than {across} particles; use dx <= {length / across:g}")
+
+
+def check_divides(name: str, dx: float, length: float, what: str) -> None:
+    """Refuse a dx that does not divide a length the fluid fills from wall to wall: the lattice would end off the
+    far wall (at dx = 0.035 in a gap of 1, a row 0.57 dx from the moving plate: Couette's error rose 6x)."""
+    n = length / dx
+    if abs(n - round(n)) > 1e-6 * max(n, 1.0):
+        lo, hi = math.floor(n), math.ceil(n)
+        raise InputError(f"dx = {dx:g} does not divide {what} = {length:g} ({n:.4g} spacings) in case {name!r}: the "
+                         f"particles would not fill it from wall to wall; use dx = {length:g} / n, e.g. "
+                         f"{length / hi:.6g} ({hi}) or {length / max(lo, 1):.6g} ({max(lo, 1)})")
 
 
 def jitter_positions(x, p, box=None, periodic=False):
@@ -166,7 +179,7 @@ def _pf_errors(res, p):
 POISEUILLE = CaseSpec(
     name="poiseuille", scheme="wcsph",
     validation=Validation(0.01, "analytic: the start-up series solution (Morris, Fox & Zhu 1997); bound 1 %",
-                                quick=(0.1, 0.07, 0.05), full=(0.05, 0.025, 0.0125)),
+                          quick=(0.1, 1 / 15, 0.05), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths in the channel width L, densities in rho0, "
            "the viscosity nu and body force F as given; L = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Poiseuille flow between no-slip plates (periodic in x), series solution",
@@ -175,7 +188,8 @@ POISEUILLE = CaseSpec(
             "F": Param(8.0, "body force (peak velocity F L^2 / 8 nu; it drives the case)", float, gt=0.0),
             "nu": Param(1.0, "kinematic viscosity", float, gt=0.0),
             "c0": Param(10.0, "minimum sound speed (raised by the Morris bounds)", float, gt=0.0)},
-    check=lambda p: check_fits("poiseuille", p["dx"], p["L"], "the channel width L"),
+    check=lambda p: (check_fits("poiseuille", p["dx"], p["L"], "the channel width L"),
+                     check_divides("poiseuille", p["dx"], p["L"], "the channel width L")),
     setup=_pf_setup, errors=_pf_errors, error_names=("velocity_l2",),
     measure_names=("centreline_velocity", "centreline_exact"),
     reference="Morris, Fox & Zhu (1997); docs/theory.md §5")
@@ -215,7 +229,7 @@ def _cf_errors(res, p):
 COUETTE = CaseSpec(
     name="couette", scheme="wcsph",
     validation=Validation(0.01, "analytic: the start-up series solution; bound 1 %",
-                                quick=(0.07, 0.05, 0.035), full=(0.05, 0.025, 0.0125)),
+                          quick=(1 / 14, 0.05, 1 / 28), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths in the gap L, velocities in the plate speed V0, densities in rho0; "
            "L = V0 = nu = rho0 = 1 by default, times in L^2 / nu"),
     summary="start-up Couette flow (upper plate sliding at V0, periodic in x), series solution",
@@ -224,7 +238,8 @@ COUETTE = CaseSpec(
             "V0": Param(1.0, "plate velocity (it drives the case)", float, gt=0.0),
             "nu": Param(1.0, "kinematic viscosity", float, gt=0.0),
             "c0": Param(10.0, "minimum sound speed", float, gt=0.0)},
-    check=lambda p: check_fits("couette", p["dx"], p["L"], "the gap L"),
+    check=lambda p: (check_fits("couette", p["dx"], p["L"], "the gap L"),
+                     check_divides("couette", p["dx"], p["L"], "the gap L")),
     setup=_cf_setup, errors=_cf_errors, error_names=("velocity_l2",), reference="docs/theory.md §5 (Couette start-up)")
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from warp_sph.plugin import CaseSpec, InputError, Param, Validation
 
 from ..tank.setup import WCSPHSetup, block, wall_normals, walls_around
-from .cases import check_fits, jitter_positions, vortex_params
+from .cases import check_divides, check_fits, jitter_positions, vortex_params
 from .cases_tank import (DAM_BREAK_ERRORS, DAM_BREAK_MEASURES, DAM_BREAK_PARAMS, DAM_BREAK_SHIFTING, HYDROSTATIC_PARAMS,
                          dam_break_errors, hydrostatic_errors)
 
@@ -242,7 +242,7 @@ def _hs3_setup(p):
 HYDROSTATIC_3D = CaseSpec(
     name="hydrostatic_3d", scheme="wcsph",
     validation=Validation(0.005, "analytic: the compressed Tait column (Adami, Hu & Adams 2012); bound 0.5 % (issue "
-                                 "#38)", full=(0.1, 0.0625, 0.05)),
+                                 "#38)", full=(0.1, 0.05, 1 / 30)),
     units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
            "pressures in rho0 g L"),
     summary="the hydrostatic tank extruded in z (periodic z): pressure against the compressed Tait column",
@@ -250,7 +250,9 @@ HYDROSTATIC_3D = CaseSpec(
             "w": Param(0.4, "periodic z width (rounded to whole layers, at least 6)", float, gt=0.0)},
     check=lambda p: (check_fits("hydrostatic_3d", p["dx"], p["H"], "the water depth H"),
                      check_fits("hydrostatic_3d", p["dx"], p["Lx"], "the tank width Lx"),
-                     _width("hydrostatic_3d", float(p["dx"]), float(p["w"]))),
+                     _width("hydrostatic_3d", float(p["dx"]), float(p["w"])),
+                     check_divides("hydrostatic_3d", p["dx"], p["Lx"], "the tank width Lx"),
+                     check_divides("hydrostatic_3d", p["dx"], p["H"], "the water depth H")),
     setup=_hs3_setup, errors=hydrostatic_errors, error_names=("pressure_l2", "pressure_l2_nominal", "max_velocity"),
     measure_names=("column_height_exact",), primary="pressure_l2",
     reference="Adami, Hu & Adams (2012); the 2-D case hydrostatic")

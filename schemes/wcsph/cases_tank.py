@@ -12,7 +12,7 @@ import numpy as np
 from warp_sph.plugin import CaseSpec, Param, Validation
 
 from ..tank.setup import WCSPHSetup, block, wall_normals, walls_around
-from .cases import DIFFUSION, check_fits, jitter_positions
+from .cases import DIFFUSION, check_divides, check_fits, jitter_positions
 
 
 def _hs_setup(p):
@@ -90,13 +90,15 @@ DAM_BREAK_SHIFTING = dataclasses.replace(SURFACE_SHIFTING, default=True)
 HYDROSTATIC = CaseSpec(
     name="hydrostatic", scheme="wcsph",
     validation=Validation(0.01, "analytic: the compressed Tait column, rho0 g (H - y) to first order (Adami, Hu & "
-                                "Adams 2012); bound 1 %", quick=(0.1, 0.07, 0.05), full=(0.05, 0.025, 0.0125)),
+                                "Adams 2012); bound 1 %", quick=(0.1, 0.05, 1 / 30), full=(0.05, 0.025, 0.0125)),
     units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
            "pressures in rho0 g L"),
     summary="water at rest in a tank (Adami 2012 §6): pressure against rho0 g (H - y), spurious velocity",
     params={**HYDROSTATIC_PARAMS, "shifting": SURFACE_SHIFTING},
     check=lambda p: (check_fits("hydrostatic", p["dx"], p["H"], "the water depth H"),
-                     check_fits("hydrostatic", p["dx"], p["Lx"], "the tank width Lx")),
+                     check_fits("hydrostatic", p["dx"], p["Lx"], "the tank width Lx"),
+                     check_divides("hydrostatic", p["dx"], p["Lx"], "the tank width Lx"),
+                     check_divides("hydrostatic", p["dx"], p["H"], "the water depth H")),
     setup=_hs_setup, errors=hydrostatic_errors, error_names=("pressure_l2", "pressure_l2_nominal", "max_velocity"),
     measure_names=("column_height_exact",), primary="pressure_l2",
     reference="Adami, Hu & Adams (2012); PySPH hydrostatic_tank.py")
