@@ -242,7 +242,7 @@ def _hs3_setup(p):
 HYDROSTATIC_3D = CaseSpec(
     name="hydrostatic_3d", scheme="wcsph",
     validation=Validation(0.005, "analytic: the compressed Tait column (Adami, Hu & Adams 2012); bound 0.5 % (issue "
-                                 "#38)", full=(0.1, 0.05, 1 / 30)),
+                                 "#38)", full=(0.05, 1 / 30, 0.025)),
     units=("nondimensional: lengths as given (depth H), gravity g, densities in rho0 = 1; g = 1 by default, "
            "pressures in rho0 g L"),
     summary="the hydrostatic tank extruded in z (periodic z): pressure against the compressed Tait column",
