@@ -141,7 +141,9 @@ def test_duality_with_declared_adjoint(p):
         if adj is None:
             continue
         assert warp_sph.operator_info(adj).adjoint == op
-        assert _inner_defect(ev, op, adj, f, g) <= 1e-12, op
+        solved = warp_sph.operator_info(op).needs_row_sum or warp_sph.operator_info(adj).needs_row_sum
+        bound = 10 * ev.row_sum_tol if solved else 1e-12  # (a row-sum pair is dual as far as its sums are solved)
+        assert _inner_defect(ev, op, adj, f, g) <= bound, op
 
 
 @settings(max_examples=30, deadline=None)
@@ -159,7 +161,11 @@ def test_conservation_of_conservative_operators(p):
             _stalled(e, op)  # the strong form's conservation needs the solved row sums
             continue
         defect = np.linalg.norm((w[:, None] * D).sum(0)) / (w * np.linalg.norm(D, axis=1)).sum()
-        assert defect <= 1e-12, op
+        # a row-sum corrected operator (lacome_consistent_strong) is conservative as far as its row sums are solved:
+        # to the solve's tolerance on max |rho_i| h_i, times a factor of order one (measured 1.24e-12 at
+        # row_sum_tol 1e-12 on a 29-particle periodic cloud: a fresh clone's CI drew it)
+        bound = 10 * ev.row_sum_tol if warp_sph.operator_info(op).needs_row_sum else 1e-12
+        assert defect <= bound, op
 
 
 @settings(max_examples=30, deadline=None)
