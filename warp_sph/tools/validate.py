@@ -131,6 +131,7 @@ def figure(result: dict, path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     rows = [r for r in result["rows"] if any(math.isfinite(e) and e > 0 for e in r["errors"])]
     n = len(rows)
@@ -147,6 +148,8 @@ def figure(result: dict, path: str) -> None:
         ax2.set_xlabel("run time [s]", fontsize=7)
         for ax in (ax1, ax2):
             ax.tick_params(labelsize=6)
+            ax.xaxis.set_minor_formatter(NullFormatter())  # (decade labels only: the minor ones overlap)
+            ax.yaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
