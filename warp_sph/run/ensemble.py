@@ -18,11 +18,10 @@ import warp as wp
 
 from ..base.config import resolve_device
 from ..base.errors import InputError
-from ..base.smoke import smoke_steps
 from ..io.results import RunResult
 from .loop import RunLoop
 from .progress import Stepping
-from .simulate import check_output_fields, complete_run, output_field_list, resolve_run
+from .simulate import cap_smoke_steps, complete_run, make_loop, resolve_run
 
 
 @dataclass
@@ -64,9 +63,7 @@ def simulate_together(runs, device: str | None = None) -> list[RunResult]:
         if not sspec.time_stepped:
             raise InputError(f"run {k} ({case!r}): scheme {sspec.name!r} is not time-stepped; run it with "
                              f"simulate() (its one evaluation has nothing to share)")
-        cap = smoke_steps()
-        if cap:
-            p["max_steps"] = min(int(p["max_steps"]) or cap, cap)
+        cap_smoke_steps(sspec, p)
         specs.append((cspec, sspec, p, ops, restart))
     devices = {str(resolve_device(p["device"])) for _, _, p, _, _ in specs}
     if len(devices) > 1:
@@ -79,13 +76,9 @@ def simulate_together(runs, device: str | None = None) -> list[RunResult]:
         with _on(stream):
             t0 = time.perf_counter()
             try:
-                solver = sspec.build(cspec, p, ops)
+                loop = make_loop(cspec, sspec, p, ops, restart)
             except InputError as exc:  # what only the set-up finds (a box too small for h, ...)
                 raise InputError(f"run {k} ({cspec.name!r}): {exc}") from None
-            solver.scheme_name = sspec.name
-            if not sspec.fields:
-                check_output_fields(output_field_list(p), solver.fields().keys(), sspec.name)
-            loop = RunLoop(solver, p, restart=restart)
             jobs.append(_Job(cspec, p, restart, loop, loop._begin(), stream, t0))
     active = [j for j in jobs if j.loop.running(j.stepping)]
     while active:

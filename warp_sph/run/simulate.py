@@ -233,12 +233,24 @@ def check_run(case: str, scheme: str | None = None, operators=None, **params) ->
 def run_solver(case: CaseSpec, scheme: SchemeSpec, params: dict, ops: dict, restart: dict | None = None) -> RunResult:
     """Build the scheme's solver for a case, run it through the core loop, add the case's errors, write files."""
     t_wall0 = time.perf_counter()
+    loop = make_loop(case, scheme, params, ops, restart)
+    return complete_run(case, loop, loop.execute(t_wall0), params, restart)
+
+
+def make_loop(case: CaseSpec, scheme: SchemeSpec, params: dict, ops: dict, restart: dict | None) -> RunLoop:
+    """The scheme's solver for a case, built, and the core loop that will run it (not started)."""
     solver = scheme.build(case, params, ops)
     solver.scheme_name = scheme.name
     if not scheme.fields:  # a scheme that does not declare its fields: checked now, before the first step
         check_output_fields(output_field_list(params), solver.fields().keys(), scheme.name)
-    loop = RunLoop(solver, params, restart=restart)
-    return complete_run(case, loop, loop.execute(t_wall0), params, restart)
+    return RunLoop(solver, params, restart=restart)
+
+
+def cap_smoke_steps(scheme: SchemeSpec, params: dict) -> None:
+    """WARP_SPH_SMOKE: a short run of a time-stepped scheme, as the docs' snippets run in the tests."""
+    cap = smoke_steps()
+    if cap and scheme.time_stepped:
+        params["max_steps"] = min(int(params["max_steps"]) or cap, cap)
 
 
 def complete_run(case: CaseSpec, loop: RunLoop, res: RunResult, params: dict, restart: dict | None) -> RunResult:
@@ -263,9 +275,7 @@ def simulate(case: str, scheme: str | None = None, operators=None, **params) -> 
     recorded, not raised; bad input raises InputError before anything is built; Ctrl-C raises
     :class:`~warp_sph.RunInterrupted` (a KeyboardInterrupt) after writing a final checkpoint."""
     cspec, sspec, p, ops, restart = resolve_run(case, scheme, operators, params)
-    cap = smoke_steps()
-    if cap and sspec.time_stepped:  # WARP_SPH_SMOKE: a short run, as the docs' snippets run in the tests
-        p["max_steps"] = min(int(p["max_steps"]) or cap, cap)
+    cap_smoke_steps(sspec, p)
     if not sspec.time_stepped:
         return sspec.run(cspec, p, ops)
     return run_solver(cspec, sspec, p, ops, restart)
