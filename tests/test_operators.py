@@ -81,15 +81,20 @@ GAPPED_1D = (
      0.0418, 0.0481, 0.0476, 0.03, 0.04, 0.033])
 
 
-def test_row_sum_stall_is_refused_with_the_fix():
+def test_row_sum_stall_at_round_off_is_reported_and_far_above_is_refused():
     """Where CG cannot reach the tolerance (its round-off floor is above it), the solve stops as stalled within a
-    few hundred iterations (not after row_sum_maxiter), and the refusal says the residual it reached, why, and the
-    tolerance that works; with that tolerance the same set solves."""
+    few hundred iterations (not after row_sum_maxiter). Within 100 times the tolerance and under the floor of its
+    correction that is the attainable accuracy of the set in its precision: reported (stalled, the residual, usable),
+    not refused (issue 37: no refusal of a valid set; a float32 4 M set stalled at 6.7e-5 against 1e-5). Asked for
+    far less than the floor, the refusal says the residual it reached, why, and the tolerance that works."""
     x, w, h = (np.array(a) for a in GAPPED_1D)
     p = warp_sph.Particles(x, w, h, box=[[0.0, 1.0]], periodic=False)
+    q, rep = warp_sph.Evaluator(p).row_sum("lacome_consistent")
+    assert rep.stalled and not rep.converged and rep.usable and 1e-12 < rep.residual <= min(rep.floor, 1e-10)
+    assert rep.iterations < 1000 and rep.q_max > 100
     with pytest.raises(ConvergenceError, match=r"stalled at residual 1\.\d+e-12 after \d+ CG iterations.*"
                                                r"round-off floor.*pass a row_sum_tol above 1\.5e-12") as e:
-        warp_sph.Evaluator(p).row_sum("lacome_consistent")
+        warp_sph.Evaluator(p, row_sum_tol=1e-15).row_sum("lacome_consistent")
     assert int(str(e.value).split(" after ")[1].split()[0]) < 1000
     q, rep = warp_sph.Evaluator(p, row_sum_tol=2e-12).row_sum("lacome_consistent")
     assert rep.converged and not rep.stalled and rep.residual <= 2e-12 and rep.q_max > 100

@@ -244,7 +244,7 @@ class Evaluator:
             solver = RowSumSolver(operator, self.kernel, self.dim, self.periodic, self.dtype, self.grid, self.x,
                                   self.h, self.w, self.surface_threshold, self.reorder, moment_mu=self.moment_mu)
             report = solver.solve(gh, B, self.row_sum_tol, self.row_sum_maxiter)
-            if not report.converged:
+            if not report.usable:
                 raise report.refusal(operator, self.row_sum_tol, "row_sum_tol", "raise row_sum_maxiter, loosen "
                                      "row_sum_tol, or check the set for isolated particles")
             self._rowsum[key] = (solver, report)

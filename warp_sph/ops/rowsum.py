@@ -50,6 +50,7 @@ import warp as wp
 
 from ..base.failures import blocks
 from ..base.types import warp_types
+from .moment_exact import MOMENT_MAXITER, MOMENT_TOL, solve_moments_exact
 from .moment_kernels import moment_matvec_args, moment_matvec_kernel, moment_regularisation, refuse_undifferentiable
 from .rowsum_kernels import (cg_kernels, check_kernel, correction_slots, mask_kernel, matvec_args, matvec_kernel,
                              system_args, system_kernel)
@@ -108,7 +109,10 @@ class RowSumSolver:
         m.w, m.mask, m.x, m.out, m.rows = w, self.mask, self.p, self.Mp, self.rows
         m.reflect = int(mirror_of is not None)
         m.mother = mirror_of if mirror_of is not None else wp.zeros(1, dtype=wp.int32, device=self.device)
-        self.moment_mu = moment_regularisation(moment_mu)
+        # the exact first-moment stage (moment_solve="exact", :mod:`.moment_exact`) has no regularisation
+        self.exact = self.moments and spec.moment_solve == "exact"
+        self.moment_mu = 0.0 if self.exact else moment_regularisation(moment_mu)
+        self.moment_tol, self.moment_maxiter, self.moment_converged = MOMENT_TOL[dtype], MOMENT_MAXITER, True
         if self.moments:  # stage 1: 4 vectors per particle (q and the columns of Q)
             N = self.N = 4 * n
             self.mk = system_kernel(operator, kernel, dim, tuple(periodic), dtype, ordered, moments=True)
@@ -122,7 +126,8 @@ class RowSumSolver:
             # the diagonal: the scale of the problem, not of the first residual, which is round-off on a lattice):
             # a regularised solution to 1e-6 (float64) / 1e-4 (float32) of the target in norm, far inside the
             # regularisation's own effect
-            self.m_stop_rel = 1e-12 if dtype == "float64" else 1e-8
+            self.m_stop_rel = (1e-12 if dtype == "float64" else 1e-8) if not self.exact else \
+                (1e-30 if dtype == "float64" else 1e-14)  # exact: host checks of the residual decide
             self.dim = int(dim)
             self._m_reference = False
             ma = self.m_args = system_args(dtype)()
@@ -220,8 +225,8 @@ class RowSumSolver:
         wp.launch(self.apply_k, dim=self.N, inputs=[self.m_dq, self.q], device=self.device)
 
     def moment_residual(self, grad_h, B) -> tuple:
-        """(max, RMS) over the solved rows of ``|sum_j w_j A_ij x_ji^T - I|`` (Frobenius) at the current (q, Q): reads
-        the plain residual of stage 1's system (one pass)."""
+        """(max, RMS, rows above moment_tol) over the solved rows of ``|sum_j w_j A_ij x_ji^T - I|`` (Frobenius) at
+        the current (q, Q): reads the plain residual of stage 1's system (one pass)."""
         a = self.m_args
         a.grad_h, a.B, a.mu = grad_h, B, self.T(0.0)
         try:
@@ -230,14 +235,16 @@ class RowSumSolver:
             a.mu = self.T(self.moment_mu)
         mask = self.mask.numpy() != 0
         if not mask.any():
-            return 0.0, 0.0
+            return 0.0, 0.0, 0
         R = self.m_rhs.numpy()[self.n:].astype(np.float64).reshape(3, self.n, 3).transpose(1, 0, 2)[mask]
         err = np.sqrt(np.sum(R * R, axis=(1, 2))) / self.w.numpy()[mask].astype(np.float64)
-        return float(err.max()), float(np.sqrt(np.mean(err * err)))
+        return float(err.max()), float(np.sqrt(np.mean(err * err))), int(np.sum(err > self.moment_tol))
 
     def _solve_moments(self, grad_h, B, maxiter: int, check_every: int, after_apply) -> int:
         """Stage 1 to its stopping level (r.z below m_stop_rel times the moment target's, set by the first
-        prepare_moments); returns the iterations."""
+        prepare_moments; exact: every solved row to moment_tol); returns the iterations."""
+        if self.exact:
+            return solve_moments_exact(self, grad_h, B, max(maxiter, self.moment_maxiter), check_every, after_apply)
         self.prepare_moments(grad_h, B)
         it = 0
         while it < maxiter:
@@ -302,10 +309,12 @@ class RowSumSolver:
             if after_apply is not None:
                 after_apply()
         mask = self.mask.numpy()
-        mres = self.moment_residual(grad_h, B) if self.moments else (0.0, 0.0)
+        mres = self.moment_residual(grad_h, B) if self.moments else (0.0, 0.0, 0)
         wp.synchronize_device(self.device)
         return SolveReport(it, res, int(mask.sum()), int(self.n - mask.sum()), time.perf_counter() - t0,
-                           res <= tol, mit, *mres, stalled=res > tol and slow >= 2, q_max=self._q_max())
+                           res <= tol, mit, *mres[:2], stalled=res > tol and slow >= 2, q_max=self._q_max(),
+                           moment_inexact=mres[2] if self.exact else 0, moment_exact=self.exact,
+                           floor=self._roundoff_level(), tol=tol)
 
     def _q_max(self, with_dq: bool = False) -> float:
         """max_i |q_i| (component-wise; with_dq: a bound of |q_i + dq_i| in mid-cycle). Reads the device."""
@@ -340,7 +349,7 @@ class RowSumSolver:
         warm-started device iterations from the last q (the scheme's health check reads the residual)."""
         if self.report is None:
             self.report = self.solve(grad_h, B, start_tol, start_maxiter)
-            if not self.report.converged:
+            if not self.report.usable:
                 raise self.report.refusal(self.operator, start_tol, None, "check the initial particles for isolated "
                                                                           "ones")
             return

@@ -28,6 +28,18 @@ class SolveReport:
     moment_rms: float = 0.0
     stalled: bool = False
     q_max: float = 0.0
+    moment_exact: bool = False  # the first moments solved exactly (moment_solve="exact"), not regularised
+    moment_inexact: int = 0  # exact solve: solved rows whose moment residual is above the solver's moment_tol
+    floor: float = 0.0  # the residual's round-off floor for this correction (1e4 eps (1 + q_max))
+    tol: float = 0.0  # the tolerance asked for (a stall counts as usable within 100 tol and under the floor)
+
+    @property
+    def usable(self) -> bool:
+        """Converged, or stalled at the round-off floor of its correction: the attainable accuracy of this set in
+        this precision (a large correction on a set with gaps; float32), reported as reached (``residual``,
+        ``stalled``), not refused, within 100 times the tolerance. A solve that ran out of iterations above the
+        floor, or stalled far above the tolerance, is not usable."""
+        return self.converged or (self.stalled and self.residual <= min(self.floor, 100.0 * self.tol))
 
     def refusal(self, operator: str, tol: float, knob, advice: str) -> ConvergenceError:
         """The ConvergenceError of this solve where it did not converge: where it stalled, the residual reached,

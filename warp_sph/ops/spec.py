@@ -29,6 +29,10 @@ from ..base.registry import Registry
 #:             and g_ji = xi^s_ji with h_j, grad h_j (docs/theory.md §2.5).
 PAIR_GRADIENTS = ("mean_h", "own_h")
 
+#: How the first-moment correction is solved (:class:`~warp_sph.plugin.RowSumSolver`): in regularised least
+#: squares, or exactly (to the solver's moment tolerance) on every row it solves
+MOMENT_SOLVES = ("regularised", "exact")
+
 
 #: pair-context fields a pair term may read besides the geometry, and the need each one implies
 CONTEXT_NEEDS = {"g_ji": "reverse", "B_i": "correction", "B_j": "correction", "W_ij": "kernel_value",
@@ -70,8 +74,9 @@ class OperatorSpec:
     required. An operator that reads q is corrected so that its flux pair gradient sums to zero over every
     particle's neighbours (a row-sum solve, :class:`~warp_sph.plugin.RowSumSolver`); it must declare that
     flux_pair. One that also reads the per-particle matrices Q_i, Q_j (needs_moments) has them solved for first,
-    so that its first moments sum_j w_j A_ij (x_j - x_i)^T come to the identity in regularised least squares (the
-    first-moment correction).
+    so that its first moments sum_j w_j A_ij (x_j - x_i)^T come to the identity (the first-moment correction):
+    ``moment_solve="regularised"`` in regularised least squares (cheap, not exact: consistent_linear),
+    ``"exact"`` to the solver's moment tolerance on every row it solves (sphinx: exact for linear fields there).
 
     closed_sets_only names declared properties that hold only where every particle's support is complete (periodic
     sets, or walls that complete it): at a free surface no operator can be both conservative and exact for
@@ -92,6 +97,7 @@ class OperatorSpec:
     flux_pair: object = None
     reference: str = ""
     closed_sets_only: tuple = ()
+    moment_solve: str = "regularised"  # with the first-moment correction: "regularised" or "exact"
     needs_row_sum: bool = False  # derived: the pair terms read q_i, q_j, psi_ij (or Q_i, Q_j)
     needs_moments: bool = False  # derived: the pair terms read Q_i, Q_j (the first-moment correction)
     #: context fields the pair terms read (derived)
@@ -139,6 +145,11 @@ class OperatorSpec:
         if self.needs_row_sum and self.flux_pair is None:
             raise InputError(f"operator {self.name!r} reads the row-sum correction q but declares no flux_pair: the "
                              f"correction is solved for its flux pair gradient, so declare it")
+        if self.moment_solve not in MOMENT_SOLVES:
+            raise InputError(f"operator {self.name!r}: moment_solve must be one of {MOMENT_SOLVES}")
+        if self.moment_solve == "exact" and not self.needs_moments:
+            raise InputError(f"operator {self.name!r}: moment_solve='exact' needs the first-moment correction, but "
+                             f"its pair term does not read p.Q_i / p.Q_j")
         for prop in self.closed_sets_only:
             if prop not in ("exact_constant", "exact_linear", "conservative"):
                 raise InputError(f"operator {self.name!r}: closed_sets_only names {prop!r}; use exact_constant, "
@@ -153,7 +164,7 @@ class OperatorSpec:
     def properties(self) -> dict:
         """The declared properties as a plain dict (for tables and JSON)."""
         keep = ("exact_constant", "exact_linear", "conservative", "adjoint", "needs_grad_h", "needs_correction",
-                "needs_row_sum", "needs_moments", "pair_gradient", "closed_sets_only")
+                "needs_row_sum", "needs_moments", "moment_solve", "pair_gradient", "closed_sets_only")
         props = {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep}
         props["flux_pair"] = self.flux_pair is not None
         props["differentiable"] = self.differentiable

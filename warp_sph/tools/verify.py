@@ -151,11 +151,12 @@ def _inner(D: np.ndarray, g: np.ndarray, w: np.ndarray):
     return (w[:, None] * D * g[:, None]).sum(axis=0), float((w[:, None] * np.abs(D * g[:, None])).sum())
 
 
-def interior_mask(p, margin: float) -> np.ndarray:
-    """Particles whose support does not reach a periodic face (where a linear field would jump)."""
+def interior_mask(p, margin: float, every_face: bool = False) -> np.ndarray:
+    """Particles whose support does not reach a periodic face (where a linear field would jump); every_face: nor
+    any other face (the rows whose support is complete)."""
     mask = np.ones(p.n, dtype=bool)
     for a in range(p.dim):
-        if p.periodic[a]:
+        if p.periodic[a] or every_face:
             lo, hi = p.box[a]
             xa = p.positions[:, a]
             mask &= (xa - lo > margin) & (hi - xa > margin)
@@ -173,11 +174,13 @@ def weighted_l2(err: np.ndarray, ref: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt((w[:, None] * err**2).sum() / (w[:, None] * ref**2).sum()))
 
 
-def _check_row(spec, row: VerifyRow, tol: dict, closed: bool) -> dict:
+def _check_row(spec, row: VerifyRow, tol: dict, closed: bool, interior: tuple = ()) -> dict:
+    """The verdict per property; `interior` names properties measured on the rows with a complete support only
+    (judged as declared there, on any set)."""
     checks = {}
 
     def judge(prop: str, holds: bool):
-        declared = getattr(spec, prop) and (closed or prop not in spec.closed_sets_only)
+        declared = getattr(spec, prop) and (closed or prop in interior or prop not in spec.closed_sets_only)
         if declared:
             return "ok" if holds else "FAIL"
         return "holds" if holds else "violated"
@@ -263,7 +266,10 @@ def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendlan
             zero = float(np.max(np.linalg.norm(d1, axis=1) * p.h))
             a = rng.uniform(0.5, 1.5, dim) * rng.choice([-1, 1], dim)
             lin = ev.gradient(p.positions @ a + 0.7, name)
-            mask = interior_mask(p, 1.01 * ev.radius)
+            # an operator exact for linear fields where its moments are solved (sphinx) is judged there on a
+            # bounded set: on the rows whose support is complete
+            interior = ("exact_linear",) if spec.exact_linear and "exact_linear" in spec.closed_sets_only else ()
+            mask = interior_mask(p, 1.01 * ev.radius, every_face=bool(interior))
             lin_err = float(np.max(np.linalg.norm(lin[mask] - a, axis=1)) / np.linalg.norm(a)) if mask.any() else 0.0
             f = rng.standard_normal(p.n)
             g = rng.standard_normal(p.n)
@@ -295,7 +301,7 @@ def verify_operator(name: str, sets=SETS, dims=(1, 2, 3), kernel: str = "wendlan
             order = observed_order(dxs, errs)
             row = VerifyRow(name, kind, dim, p.n, zero, lin_err, dual, cons, order, flux, weak[0], weak_h[0],
                             observed_order(dxs, weak), errs, weak, fb)
-            row.checks = _check_row(spec, row, tol, closed=all(p.periodic))
+            row.checks = _check_row(spec, row, tol, closed=all(p.periodic), interior=interior)
             rows.append(row)
     return rows
 
