@@ -286,7 +286,7 @@ class ShallowWaterSolver(Solver):
             return
         rep = rs.solve(self.grad_h, self.B_op, self.row_sum_tol, self.row_sum_maxiter,
                        after_apply=lambda: self._mirror(with_q=True))
-        if not rep.converged:
+        if not rep.usable:
             raise rep.refusal(self.spec.name, self.row_sum_tol, "row_sum_tol", "loosen row_sum_tol or check the set "
                               "for isolated particles")
         self.row_sum_report = rep

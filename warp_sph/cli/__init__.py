@@ -21,7 +21,7 @@ from .listing import add_list_parser, run_case_help
 from .plotting import add_plot_parser
 from .run import add_docs_parser, add_info_parser, add_run_parser, add_verify_parser
 from .studies import add_stability_parser, add_study_parser
-from .validating import add_validate_parser
+from .validating import add_refine_parser, add_validate_parser
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "turns it off (default: on when stderr is a terminal and --json is not given)")
 
     for add in (add_list_parser, add_verify_parser, add_run_parser, add_info_parser, add_export_parser,
-                add_plot_parser, add_study_parser, add_stability_parser, add_validate_parser, add_docs_parser):
+                add_plot_parser, add_study_parser, add_stability_parser, add_validate_parser, add_refine_parser,
+                add_docs_parser):
         add(sub, progress_help)
     return p
 

@@ -48,3 +48,45 @@ def add_validate_parser(sub, progress_help: str) -> None:
     v.add_argument("--json", action="store_true", help="the matrix as JSON on stdout")
     v.add_argument("--progress", action="store_true", help="a line per run on stderr")
     v.set_defaults(func=cmd_validate)
+
+
+def cmd_refine(args) -> int:
+    from ..ops.spec import operator_info
+    from ..tools import refinement
+
+    for op in args.operators:
+        operator_info(op)
+    mode = "quick" if args.quick else "full"
+    if args.write and (args.quick or args.operators != list(refinement.OPERATORS)):
+        raise InputError("--write writes the full tables' page: drop --quick and --operators")
+    say = (lambda m: sys.stderr.write(m + "\n")) if args.progress else None
+    res = refinement.refine(mode, operators=args.operators, device=args.device, progress=say)
+    card = device_name(args.device)
+    res["device_name"] = card
+    cmd = "warp-sph refine" + (" --device " + args.device if args.device else "") + " --write"
+    if args.write:
+        root = args.write if isinstance(args.write, str) else os.getcwd()
+        for p in refinement.write(res, root, cmd, card):
+            sys.stderr.write(f"wrote {p}\n")
+    if args.json:
+        print_json(res)
+    elif not args.write:
+        sys.stdout.write(refinement.page(res, cmd, card))
+    return 0
+
+
+def add_refine_parser(sub, progress_help: str) -> None:
+    """`warp-sph refine`."""
+    from ..tools.refinement import OPERATORS, PAGE
+
+    v = sub.add_parser("refine", help="refinement tables of gradient operators on jittered periodic sets with "
+                       "constant, smooth and white-noise h, 1-, 2- and 3-D: error, weak error, orders, cost")
+    v.add_argument("--quick", action="store_true", help="1-D only (seconds; what the test suite checks)")
+    v.add_argument("--operators", nargs="+", default=list(OPERATORS), metavar="OP",
+                   help=f"the operators (default: {' '.join(OPERATORS)})")
+    v.add_argument("--device", default=None, help="Warp device (default: cpu)")
+    v.add_argument("--write", nargs="?", const=True, default=None, metavar="ROOT", help=f"write {PAGE} and its "
+                   "JSON under ROOT (default: the current folder, the repository's root)")
+    v.add_argument("--json", action="store_true", help="the tables as JSON on stdout")
+    v.add_argument("--progress", action="store_true", help="a line per operator and set on stderr")
+    v.set_defaults(func=cmd_refine)
