@@ -75,7 +75,9 @@ def check_operators(ops: dict, params: dict) -> None:
 SCHEME = SchemeSpec(
     name="gradient",
     summary="one operator evaluation on a verification set, timed, against the exact gradient of a smooth field",
-    slots={"gradient": ("classic", "the operator evaluated")},
+    # default: renormalised, first order on every verification set (l2 at n = 32: 0.018 lattice, 0.022 jittered,
+    # 0.022 graded, 0.037 truncated); classic saturates on disordered and truncated sets (0.094, 0.18: issue 38)
+    slots={"gradient": ("renormalised", "the operator evaluated")},
     check_operators=check_operators,
     run=run,
     particles=lambda case, p: (max(4, int(round(1.0 / float(p["dx"])))) ** int(p["dim"]), int(p["dim"])),

@@ -161,6 +161,7 @@ def test_refusals(first):
     with pytest.raises(InputError, match="loss_at must list steps"):
         gradient_of_run(CASE, loss, steps=2, loss_at=[3], **kw)
     with pytest.raises(InputError, match="fixed particles"):
-        gradient_of_run("stoker", loss, steps=2, dx=0.5, lagrangian=True, device=DEVICE)
+        gradient_of_run("stoker", loss, steps=2, dx=0.5, lagrangian=True, device=DEVICE,
+                        operators={"flux": "renormalised_conservative"})
     with pytest.raises(InputError, match="dt must be"):
         gradient_of_run(CASE, loss, steps=2, dt=-1.0, **kw)

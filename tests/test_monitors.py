@@ -21,7 +21,10 @@ from warp_sph.tools.analysis import convergence_orders, pareto_front
 from conftest import DEVICE
 
 #: the Ritter run of issue #38 (30 % jitter, h varying by 30 %, order 2, the default flux), to t = 0.5
-BAD_RITTER = dict(dx=0.05, order=2, jitter=0.3, h_variation=0.3, t_end=0.5)
+# the flux that diverges on these particles (the default flux before issue 38: renormalised_conservative; the
+# default consistent_linear converges there)
+BAD_RITTER = dict(dx=0.05, order=2, jitter=0.3, h_variation=0.3, t_end=0.5,
+                  operators={"flux": "renormalised_conservative"})
 
 
 # ----------------------------------------------------------------------------------------- the checks
@@ -142,7 +145,8 @@ def test_studies_never_rank_a_suspect_run():
 
 def test_cli_prints_suspect_and_strict_exits_one():
     args = [sys.executable, "-m", "warp_sph", "run", "ritter", "--device", DEVICE, "--dx", "0.05", "--t-end", "0.5",
-            "--jitter", "0.3", "--set", "order=2", "--set", "h_variation=0.3"]
+            "--jitter", "0.3", "--set", "order=2", "--set", "h_variation=0.3", "--slot",
+            "flux=renormalised_conservative"]
     r = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "ritter [shallow_water]: suspect" in r.stdout and "SUSPECT from step" in r.stdout

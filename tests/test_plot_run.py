@@ -21,7 +21,8 @@ def runs(tmp_path_factory):
     out["db"] = str(d / "db.h5")
     warp_sph.simulate("dam_break", dx=0.1, t_end=0.1, output=out["db"], output_interval=0.025)
     out["boom"] = str(d / "boom.h5")  # negative depth at step 12 (as in test_io), snapshots up to t = 0.25
-    r = warp_sph.simulate("stoker", dx=0.06, cfl=4.0, output=out["boom"], diag_every=5, output_interval=0.05)
+    r = warp_sph.simulate("stoker", dx=0.06, cfl=4.0, order=1, output=out["boom"], diag_every=5,
+                          output_interval=0.05)
     assert r.status == "failed"
     out["tg3"] = str(d / "tg3.h5")
     warp_sph.simulate("taylor_green_3d", dx=2 * np.pi / 8, t_end=0.1, output=out["tg3"], output_interval=0.05)

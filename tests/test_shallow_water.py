@@ -65,7 +65,7 @@ def test_stoker_converges_under_refinement():
 
 
 def test_second_order_is_more_accurate():
-    e1 = warp_sph.simulate("stoker", dx=0.03).errors["h_l1"]
+    e1 = warp_sph.simulate("stoker", dx=0.03, order=1).errors["h_l1"]
     e2 = warp_sph.simulate("stoker", dx=0.03, order=2).errors["h_l1"]
     assert e2 < 0.5 * e1
 
@@ -174,15 +174,18 @@ def _periodic_setup(p):
 
 def test_periodic_outside_case_conserves_mass_and_momentum():
     # mass: exact on any particles. Momentum: the H/X source g/2 H_i^2 sum_j 2 X_ij dW_ij reduces to
-    # g/2 H_i^2 2 M0_i on a flat bed, zero only where M0 = 0, i.e. on the regular periodic set
-    # (docs/theory.md §4.3, "Conservation"); on the jittered set it must not be claimed.
+    # g/2 H_i^2 2 M0_i on a flat bed, zero only where M0 = 0: on the regular periodic set, or where the rows are
+    # solved (docs/theory.md §4.3, "Conservation"); on the jittered set with the plain pair it must not be claimed.
     case = CaseSpec(name="test_periodic_hump", scheme="shallow_water", summary="test", params={
         "dx": (0.05, ""), "t_end": (1.0, "")}, setup=_periodic_setup, errors=lambda r, p: {})
 
     warp_sph.register_case(case)
     try:
-        for jitter, momentum_exact in ((0.0, True), (0.2, False)):
-            r = warp_sph.simulate("test_periodic_hump", jitter=jitter, h_variation=0.2 * jitter)
+        # the default flux (consistent_linear) solves its rows to zero: M0 = 0 on the jittered set too
+        for jitter, flux, momentum_exact in ((0.0, None, True), (0.2, None, True),
+                                             (0.2, "renormalised_conservative", False)):
+            r = warp_sph.simulate("test_periodic_hump", jitter=jitter, h_variation=0.2 * jitter,
+                                  operators={"flux": flux} if flux else None)
             assert r.status == "ok" and r.summary["ghost_particles"] == 0
             m, p = r.diagnostics["mass"], r.diagnostics["momentum"]
             assert np.max(np.abs(m - m[0])) <= 1e-13 * m[0]
@@ -199,7 +202,7 @@ def test_cli_run_json(capsys):
         assert key in out
     assert out["operators"]["flux"] == "lacome" and out["status"] == "ok" and set(out["errors"]) == {
         "h_l1", "u_l1", "h_l1_disturbed", "u_l1_disturbed", "middle_depth_error", "middle_velocity_error"}
-    assert out["summary"]["terms"] == ["correction matrix", "grad h"]  # B for the renormalised grad h
+    assert out["summary"]["terms"] == ["correction matrix", "grad h", "MUSCL reconstruction"]  # order 2
 
 
 def test_bathymetry_from_samples_keeps_the_lake_at_rest():

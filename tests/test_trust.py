@@ -53,7 +53,7 @@ def _same_snapshots(a, b):
 def test_output_interval_without_output_does_not_hang(tmp_path):
     # before: dt was clipped at an output time that advanced only when a file was written -> endless loop
     r = warp_sph.simulate("stoker", dx=0.1, output_interval=0.5, max_steps=2000)
-    assert r.status == "ok" and r.time == 1.5 and r.steps < 200
+    assert r.status == "ok" and r.time == 1.5 and r.steps < 400  # about 200 at order 2
     written = warp_sph.simulate("stoker", dx=0.1, output_interval=0.5, output=str(tmp_path / "r.h5"))
     assert written.steps == r.steps and np.array_equal(written.fields["depth"], r.fields["depth"])
 
@@ -90,8 +90,8 @@ def test_study_with_output_interval_does_not_hang():
 
     res = S.study(["stoker"], ["conservative"], [0.1], params={"output_interval": "0.5", "max_steps": 2000},
                   repeats=1, executor="serial", progress=False)
-    row = res.rows[0]  # to t_end = 1.5 in about 100 steps (before: stuck at t = 0.5, ~35 steps, until max_steps)
-    assert row["status"] == "ok" and 90 < row["steps"] < 200
+    row = res.rows[0]  # to t_end = 1.5 in about 200 steps at order 2 (before: stuck at t = 0.5, ~70 steps, until
+    assert row["status"] == "ok" and 180 < row["steps"] < 400  # max_steps)
 
 
 # ------------------------------------------------------------------------------------ 2. restart overwrites

@@ -67,8 +67,8 @@ def test_cli_exit_codes():
                                     capture_output=True, text=True, timeout=300)
     ok = run("--cases", "ritter", "lake_at_rest")
     assert ok.returncode == 0 and "**2 of 2 rows pass.**" in ok.stdout
-    bad = run("--cases", "gradient_jittered")
-    assert bad.returncode == 1 and "l2 0.0943 > 0.05" in bad.stdout
+    bad = run("--cases", "dam_break_viscous")  # a row that fails today (issue 38): its runs end suspect
+    assert bad.returncode == 1 and "suspect (wall_penetration)" in bad.stdout
     refused = run("--cases", "ritter", "--write")
     assert refused.returncode == 2 and "drop --cases" in refused.stderr
 

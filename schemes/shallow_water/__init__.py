@@ -36,10 +36,12 @@ from .solver import ShallowWaterSolver, build
 SCHEME = SchemeSpec(
     name="shallow_water",
     summary="well-balanced SPH-FV scheme for the 1-D shallow-water equations (H/X form, hydrostatic reconstruction)",
-    # default flux: the renormalised pair, whose first moment is exact on a lattice (conservative's is 1.010 at
-    # h = 1.3 dx with Wendland C2: waves 1 % fast, an error that stalls under refinement); on disordered
-    # particles lacome_consistent is the one that converges (docs/validation.md)
-    slots={"flux": ("renormalised_conservative", "antisymmetric pair gradient A_ij of the pair fluxes (its flux_pair)"),
+    # default flux: the renormalised pair with its rows and first moments corrected (consistent_linear): on a
+    # lattice it is renormalised_conservative (first moment exact; conservative's is 1.010 at h = 1.3 dx with
+    # Wendland C2: waves 1 % fast, an error that stalls under refinement), on disordered particles with any h it
+    # converges where renormalised_conservative diverges (docs/validation.md §1.3, issue 38); sphinx solves the
+    # moments exactly at ten times the set-up cost (docs/sphinx.md)
+    slots={"flux": ("consistent_linear", "antisymmetric pair gradient A_ij of the pair fluxes (its flux_pair)"),
            "reconstruction": ("renormalised", "gradient of (H, q) for the MUSCL reconstruction (order 2)")},
     particles=lambda case, p: scaled_count(case, p, lambda s: (len(s.x), 1)),
     bytes_per_particle={1: 600},  # measured 247 B (stoker), with a margin for ghosts and the row-sum solve
@@ -51,7 +53,8 @@ SCHEME = SchemeSpec(
                       choices=("auto",) + tuple(FORMS)),
         "flux_function": Param("rusanov", "rusanov or hll (hll with form=hydrostatic)", str,
                                choices=tuple(FLUX_FUNCTIONS)),
-        "order": Param(1, "1 (first order, forward Euler) or 2 (MUSCL, SSP-RK2)", int, choices=(1, 2)),
+        "order": Param(2, "2 (MUSCL, SSP-RK2; the default: first order leaves the Ritter front ~20 % behind at "
+                          "dx 0.05-0.025) or 1 (first order, forward Euler)", int, choices=(1, 2)),
         "limiter": Param("auto", "MUSCL limiter of order 2 (pair form, fluxes.LIMITERS): " + ", ".join(LIMITERS) +
                          ", or auto: superbee where the initial state has dry particles (a wet/dry front: its thin "
                          "tip lags behind with the smoother limiters, docs/validation.md §1.3), mc elsewhere in the "
@@ -77,8 +80,9 @@ SCHEME = SchemeSpec(
                                   "max_i |sum_j w_j A_ij| h_i on fixed particles (0: 1e-12 in float64, 1e-5 in "
                                   "float32); on moving ones the residual above which the run fails (0: 1e-4)", float,
                              low=0.0),
-        "row_sum_iterations": Param(20, "row-sum corrected flux operators on moving particles: warm-started CG "
-                                        "iterations per right-hand side", int, low=1),
+        "row_sum_iterations": Param(0, "row-sum corrected flux operators on moving particles: warm-started CG "
+                                       "iterations per right-hand side (0: 20 for the rows alone, 80 with the first "
+                                       "moments, whose stage moves q every step)", int, low=0),
         "moment_mu": Param(1e-2, "first-moment corrected flux operators (consistent_linear): the regularisation of "
                                  "the moment solve (smaller: moments closer to exact, more iterations)", float,
                            gt=0.0),

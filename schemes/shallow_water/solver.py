@@ -182,7 +182,7 @@ class ShallowWaterSolver(Solver):
             # error, and the warm start does not reach the fixed set's 1e-12 in a few iterations)
             self.rowsum.tol = (given or ROW_SUM_MOVING_TOL) if self.lagrangian else 1e3 * self.row_sum_tol
             self.row_sum_maxiter = 5000
-            self.row_sum_iterations = int(self.params["row_sum_iterations"])
+            self.row_sum_iterations = int(self.params["row_sum_iterations"]) or (80 if self.spec.needs_moments else 20)
 
     def _integration(self) -> None:
         params, nf = self.params, self.nf
@@ -196,6 +196,9 @@ class ShallowWaterSolver(Solver):
                       StateVar("x", self.x, self.transport, rows=nf, kind="vec")]
         self.state_vector = StateVector(self.dtype, self.device, self.clock, svars)
         self.state = {"m": self.wh, "p": self.wq, "w": self.w, "x": self.x, "h": self.depth, "q": self.discharge}
+        if self.lagrangian and self.rowsum is not None:  # the warm start of the next solve: a restart continues it
+            self.state["row_sum_q"] = self.rowsum.q
+        self._q_restored = False
 
     def _args(self) -> None:
         T = self.T
@@ -281,6 +284,11 @@ class ShallowWaterSolver(Solver):
         """The row-sum correction of the flux operator: solved to tolerance on fixed particles (once), a fixed
         number of warm-started device iterations on moving ones (checked by the health kernel)."""
         rs = self.rowsum
+        if self._q_restored:  # a restart: q is the checkpoint's, solved for these positions at its last step
+            self._q_restored = False
+            self.row_sum_report = self.row_sum_report or "restored"
+            self._mirror(with_q=True)
+            return
         if self.lagrangian and self.row_sum_report is not None:  # warm-started from the last right-hand side
             rs.update(self.grad_h, self.B_op, self.row_sum_iterations, after_apply=lambda: self._mirror(with_q=True))
             return
@@ -308,6 +316,7 @@ class ShallowWaterSolver(Solver):
 
     def after_restore(self, t: float) -> None:
         if self.lagrangian or self.correction is not None or self.grad_h_pass is not None or self.rowsum is not None:
+            self._q_restored = self.lagrangian and self.rowsum is not None
             self.geometry()
 
     def adjoint_model(self) -> ShallowWaterAdjoint:

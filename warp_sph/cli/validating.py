@@ -7,6 +7,8 @@ import sys
 
 from ..base.errors import InputError
 from ..tools.rows import device_name
+from ..ops.spec import operator_info
+from ..tools import refinement
 from ..tools.validate import PAGE, page, validate, write
 from .common import print_json
 
@@ -51,19 +53,17 @@ def add_validate_parser(sub, progress_help: str) -> None:
 
 
 def cmd_refine(args) -> int:
-    from ..ops.spec import operator_info
-    from ..tools import refinement
-
     for op in args.operators:
         operator_info(op)
-    mode = "quick" if args.quick else "full"
+    mode = "quick" if args.quick else ("large" if args.large else "full")
     if args.write and (args.quick or args.operators != list(refinement.OPERATORS)):
-        raise InputError("--write writes the full tables' page: drop --quick and --operators")
+        raise InputError("--write writes the full (or large) tables' page: drop --quick and --operators")
     say = (lambda m: sys.stderr.write(m + "\n")) if args.progress else None
     res = refinement.refine(mode, operators=args.operators, device=args.device, progress=say)
     card = device_name(args.device)
     res["device_name"] = card
-    cmd = "warp-sph refine" + (" --device " + args.device if args.device else "") + " --write"
+    cmd = "warp-sph refine" + (" --large" if args.large else "") + (" --device " + args.device if args.device
+                                                                      else "") + " --write"
     if args.write:
         root = args.write if isinstance(args.write, str) else os.getcwd()
         for p in refinement.write(res, root, cmd, card):
@@ -77,16 +77,18 @@ def cmd_refine(args) -> int:
 
 def add_refine_parser(sub, progress_help: str) -> None:
     """`warp-sph refine`."""
-    from ..tools.refinement import OPERATORS, PAGE
-
     v = sub.add_parser("refine", help="refinement tables of gradient operators on jittered periodic sets with "
                        "constant, smooth and white-noise h, 1-, 2- and 3-D: error, weak error, orders, cost")
-    v.add_argument("--quick", action="store_true", help="1-D only (seconds; what the test suite checks)")
-    v.add_argument("--operators", nargs="+", default=list(OPERATORS), metavar="OP",
-                   help=f"the operators (default: {' '.join(OPERATORS)})")
+    size = v.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="1-D only (seconds; what the test suite checks)")
+    size.add_argument("--large", action="store_true", help="one more resolution per dimension (2-D 80^2, 3-D 24^3, "
+                      "1-D 512: a GPU, --device cuda)")
+    v.add_argument("--operators", nargs="+", default=list(refinement.OPERATORS), metavar="OP",
+                   help=f"the operators (default: {' '.join(refinement.OPERATORS)})")
     v.add_argument("--device", default=None, help="Warp device (default: cpu)")
-    v.add_argument("--write", nargs="?", const=True, default=None, metavar="ROOT", help=f"write {PAGE} and its "
-                   "JSON under ROOT (default: the current folder, the repository's root)")
+    v.add_argument("--write", nargs="?", const=True, default=None, metavar="ROOT",
+                   help=f"write {refinement.PAGE} and its JSON under ROOT (default: the current folder, the "
+                   "repository's root)")
     v.add_argument("--json", action="store_true", help="the tables as JSON on stdout")
     v.add_argument("--progress", action="store_true", help="a line per operator and set on stderr")
     v.set_defaults(func=cmd_refine)

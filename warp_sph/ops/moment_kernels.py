@@ -32,8 +32,9 @@ def refuse_undifferentiable(*names) -> None:
     no adjoint: the first-moment correction's two regularised stages have none here."""
     for name in names:
         if name in OPERATORS and not operator_info(name).differentiable:
-            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (its "
-                             f"two regularised stages); differentiate lacome_consistent instead, or run {name} "
+            raise InputError(f"{name}: differentiation through the first-moment correction is not implemented (the "
+                             f"adjoint of its moment solve is not written); differentiate lacome_consistent instead "
+                             f"(in a scheme, in its slot: operators={{slot: 'lacome_consistent'}}), or run {name} "
                              f"without gradients")
 
 

@@ -50,6 +50,7 @@ import warp as wp
 
 from ..base.failures import blocks
 from ..base.types import warp_types
+from .cg_device import DeviceCG
 from .moment_exact import MOMENT_MAXITER, MOMENT_TOL, solve_moments_exact
 from .moment_kernels import moment_matvec_args, moment_matvec_kernel, moment_regularisation, refuse_undifferentiable
 from .rowsum_kernels import (cg_kernels, check_kernel, correction_slots, mask_kernel, matvec_args, matvec_kernel,
@@ -63,7 +64,7 @@ from .spec import operator_info
 STALL_CHECKS = 20
 
 
-class RowSumSolver:
+class RowSumSolver(DeviceCG):
     """The row-sum correction q of one operator on one particle set (grid, positions x, smoothing lengths h, weights
     w). Rows i >= rows are left free; mirror_of (an int array: ghost k = rows + g mirrors particle mirror_of[g])
     couples them as odd mirror images in the system, so a scheme with mirror ghosts solves the coupled problem
@@ -89,7 +90,7 @@ class RowSumSolver:
          self.stop_k, self.apply_k) = cg_kernels(dtype)
         # iterations stop where r.z falls below stop_rel times its value for q = 0 (norm 1e-14 / 3e-6 of it)
         self.stop_rel = 1e-28 if dtype == "float64" else 1e-11
-        self._reference = False
+        self._reference, self._commands = False, {}
         z = lambda m=n: wp.zeros(m, dtype=vec, device=self.device)  # noqa: E731
         self.q = z(correction_slots(spec) * n)
         self.dq, self.r, self.z, self.p, self.Mp, self.rhs = z(), z(), z(), z(), z(), z()
@@ -154,24 +155,6 @@ class RowSumSolver:
         if self.moments:
             blocks_.update({f"{name}_Q{c}": (self.q[(c + 1) * n:(c + 2) * n], "vec") for c in range(3)})
         return blocks_
-
-    def _dot(self, a, b, slot: int, count=None, partials=None, scalars=None) -> None:
-        count = self.n if count is None else count
-        partials = self.partials if partials is None else partials
-        scalars = self.scalars if scalars is None else scalars
-        nb = partials.shape[0]
-        wp.launch(self.dot_partial, dim=nb, inputs=[a, b, count, partials], device=self.device)
-        wp.launch(self.dot_finish, dim=1, inputs=[partials, nb, scalars, slot], device=self.device)
-
-    def _cg(self, iterations: int, matvec, count, partials, scalars, p, Mp, diag, x, r, z) -> None:
-        """k Jacobi-preconditioned CG iterations (device work only): matvec() writes Mp = M p."""
-        for _ in range(int(iterations)):
-            matvec()
-            self._dot(p, Mp, 1, count, partials, scalars)
-            wp.launch(self.advance_k, dim=count, inputs=[scalars, p, Mp, diag, x, r, z], device=self.device)
-            self._dot(r, z, 2, count, partials, scalars)
-            wp.launch(self.direction_k, dim=count, inputs=[scalars, z, p], device=self.device)
-            wp.launch(self.shift_k, dim=1, inputs=[scalars], device=self.device)
 
     def prepare(self, grad_h, B) -> None:
         """The system of the current geometry (neighbours already built) and the current q: rhs = -W rho(q)."""
@@ -377,18 +360,18 @@ class RowSumSolver:
         m.w, m.mask, m.x, m.out, m.rows = self.w, self.mask, p, Mp, self.rows
         m.reflect, m.mother = self.mv_args.reflect, self.mv_args.mother
         wp.launch(self.start_k, dim=n, inputs=[rhs, self.diag, lam, r, zz, p], device=d)
-        self._dot(r, r, 1, n, partials, s)
+        self._dot(r, r, 1, n, partials, s, record=False)
         g2 = float(s.numpy()[1])
         if g2 == 0.0:
             return lam, SolveReport(0, 0.0, int(self.mask.numpy().sum()), int(n - self.mask.numpy().sum()),
                                     time.perf_counter() - t0, True)
-        self._dot(r, zz, 0, n, partials, s)
+        self._dot(r, zz, 0, n, partials, s, record=False)
         wp.launch(self.stop_k, dim=1, inputs=[s, wp.float64(self.stop_rel)], device=d)
         it, res = 0, 1.0
         while it < maxiter:
             k = min(check_every, maxiter - it)
             self._cg(k, lambda: self.mvk.launch(self.grid, self.x, self.h, m), n, partials, s, p, Mp, self.diag,
-                     lam, r, zz)
+                     lam, r, zz, record=False)
             it += k
             rn = r.numpy().astype(np.float64)
             res = float(np.sqrt(np.sum(rn * rn) / g2))

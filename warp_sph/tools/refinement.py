@@ -27,7 +27,8 @@ PAGE, DATA = "docs/sphinx-refinement.md", "docs/sphinx-refinement.json"
 OPERATORS = ("sphinx", "consistent_linear", "renormalised", "classic")
 H_FIELDS = ("constant", "smooth", "noise")
 #: points per axis: quick (the CI's check) and full (the page)
-RESOLUTIONS = {"quick": {1: (32, 64, 128)}, "full": {1: (32, 64, 128, 256), 2: (10, 20, 40), 3: (8, 12, 16)}}
+RESOLUTIONS = {"quick": {1: (32, 64, 128)}, "full": {1: (32, 64, 128, 256), 2: (10, 20, 40), 3: (8, 12, 16)},
+               "large": {1: (32, 64, 128, 256, 512), 2: (20, 40, 80), 3: (8, 12, 16, 24)}}  # large: on a GPU
 JITTER = 0.3
 
 
@@ -112,6 +113,7 @@ def page(result: dict, command: str, card: str) -> str:
 def write(result: dict, root: str, command: str, card: str) -> list:
     """Write the page and its JSON under root; returns the paths."""
     paths = [os.path.join(root, PAGE), os.path.join(root, DATA)]
+    os.makedirs(os.path.dirname(paths[0]), exist_ok=True)
     write_text_atomic(paths[0], page(result, command, card))
     write_text_atomic(paths[1], json.dumps(result, indent=1) + "\n")
     return paths
