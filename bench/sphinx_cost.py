@@ -18,19 +18,7 @@ import json
 import time
 
 import numpy as np
-
-
-def _time(fn, device, repeats=10):
-    import warp as wp
-
-    ts = []
-    for _ in range(repeats):
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+from _timing import median_time
 
 
 def cost_rows(ns, dtypes, device, operators):
@@ -49,7 +37,7 @@ def cost_rows(ns, dtypes, device, operators):
                 D = ev.gradient(f, op)
                 setup = time.perf_counter() - t0
                 fw, out = ev.device_values(f), ev.output(1)
-                once = _time(lambda: ev.launch(op, fw, out), ev.device)
+                once = median_time(lambda: ev.launch(op, fw, out), ev.device, 10)
                 rep = ev.info(op).row_sum
                 err = float(np.sqrt(np.sum((D - exact) ** 2) / np.sum(exact**2)))
                 row = {"dtype": dtype, "n": n, "particles": p.n, "operator": op, "setup_s": setup, "eval_s": once,
