@@ -39,13 +39,14 @@ def test_result_round_trip_and_xdmf(tmp_path):
 
 
 @pytest.mark.parametrize("extra", [{}, {"order": 2, "flux": "lacome", "h_variation": 0.2},
-                                   {"lagrangian": True, "jitter": 0.2}])
+                                   {"lagrangian": True, "jitter": 0.2, "dx": 0.1, "order": 1}])
 def test_restart_is_bit_identical(tmp_path, extra):
     extra = dict(extra)
     ops = {"flux": extra.pop("flux")} if "flux" in extra else None
-    full = warp_sph.simulate("stoker", dx=0.06, operators=ops, **extra)
+    extra.setdefault("dx", 0.06)  # the moving-particle variant at 0.1: its 80 warm-started iterations per step
+    full = warp_sph.simulate("stoker", operators=ops, **extra)
     ck = str(tmp_path / "ck.h5")
-    part = warp_sph.simulate("stoker", dx=0.06, operators=ops, checkpoint=ck, max_steps=60, **extra)
+    part = warp_sph.simulate("stoker", operators=ops, checkpoint=ck, max_steps=60, **extra)
     assert part.steps == 60 and part.time < full.time
     rest = warp_sph.simulate("stoker", restart=ck, max_steps=0)
     assert rest.steps == full.steps and rest.time == full.time

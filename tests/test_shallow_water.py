@@ -41,7 +41,8 @@ def test_lake_at_rest_second_order_and_hll():
 
 @pytest.mark.parametrize("case,extra", [
     ("stoker", {}), ("stoker", {"bed": 0.5, "jitter": 0.3, "h_variation": 0.2}),
-    ("stoker", {"lagrangian": True}), ("stoker", {"order": 2, "flux": "lacome", "h_variation": 0.2}),
+    ("stoker", {"lagrangian": True, "dx": 0.1, "order": 1}),
+    ("stoker", {"order": 2, "flux": "lacome", "h_variation": 0.2}),
     ("ritter", {}), ("ritter", {"flux_function": "hll"}),
     ("lake_at_rest", {"H0": 0.15, "t_end": 2.0}),
 ])
@@ -127,7 +128,7 @@ def test_bump_shock_position():
 def test_bump_subcritical_matches_bernoulli():
     # first order, dx = 0.1 m, t = 300 s (steady: mass rate 3e-10 of q): mean |h - h_Bernoulli| = 2.1e-3 m (1e-3
     # of the depth), discharge 0.07 %; second order 1.2e-4 m and 0.004 %
-    r = warp_sph.simulate("bump_subcritical", dx=0.1)
+    r = warp_sph.simulate("bump_subcritical", dx=0.1, order=1)
     assert r.status == "ok" and r.errors["h_l1"] < 4e-3 and r.errors["discharge_l1"] < 1e-3
     assert r.measures["mass_rate"] < 1e-6
     r = warp_sph.simulate("bump_subcritical", dx=0.1, order=2)
