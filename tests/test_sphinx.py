@@ -9,6 +9,7 @@ import pytest
 
 import warp_sph
 from warp_sph.particles import jittered_lattice, make_set, smooth_field_at
+from warp_sph.tools.refinement import gap_volumes
 from warp_sph.tools.verify import interior_mask, verify_operator
 
 
@@ -17,13 +18,7 @@ def varied(n, dim, jitter=0.3, hvar=0.3, seed=1, volumes="uniform"):
     "voronoi" (1-D: half the gaps on either side)."""
     q = jittered_lattice(n, dim, jitter=jitter, seed=seed)
     h = q.h * (1 + hvar * np.random.default_rng(seed + dim).uniform(-1, 1, q.n))
-    w = q.volumes
-    if volumes == "voronoi":
-        x = q.positions[:, 0]
-        o = np.argsort(x)
-        gaps = np.diff(np.concatenate([x[o], [x[o][0] + 1.0]]))
-        w = np.empty(q.n)
-        w[o] = 0.5 * (gaps + np.roll(gaps, 1))
+    w = gap_volumes(q.positions[:, 0]) if volumes == "voronoi" else q.volumes
     return warp_sph.Particles(q.positions, w, h, box=q.box, periodic=q.periodic)
 
 

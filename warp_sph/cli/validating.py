@@ -6,11 +6,25 @@ import os
 import sys
 
 from ..base.errors import InputError
-from ..tools.rows import device_name
 from ..ops.spec import operator_info
 from ..tools import refinement
+from ..tools.rows import device_name
 from ..tools.validate import PAGE, page, validate, write
 from .common import print_json
+
+
+def _emit(args, res: dict, cmd: str, card: str, write_page, page_text) -> None:
+    """What validate and refine do with their result: --write the page (and its data) under ROOT, --json on stdout,
+    else the page on stdout."""
+    res["device_name"] = card
+    if args.write:
+        root = args.write if isinstance(args.write, str) else os.getcwd()
+        for p in write_page(res, root, cmd, card):
+            sys.stderr.write(f"wrote {p}\n")
+    if args.json:
+        print_json(res)
+    elif not args.write:
+        sys.stdout.write(page_text(res, cmd, card))
 
 
 def cmd_validate(args) -> int:
@@ -19,18 +33,9 @@ def cmd_validate(args) -> int:
         raise InputError("--write writes the whole matrix's page: drop --cases (or print a part without --write)")
     say = (lambda m: sys.stderr.write(m + "\n")) if args.progress else None
     res = validate(mode, cases=args.cases or None, device=args.device, progress=say)
-    card = device_name(args.device)
-    res["device_name"] = card
     cmd = "warp-sph validate " + ("--full" if args.full else "--quick") + (" --device " + args.device
                                                                            if args.device else "") + " --write"
-    if args.write:
-        root = args.write if isinstance(args.write, str) else os.getcwd()
-        for p in write(res, root, cmd, card):
-            sys.stderr.write(f"wrote {p}\n")
-    if args.json:
-        print_json(res)
-    elif not args.write:
-        sys.stdout.write(page(res, cmd, card))
+    _emit(args, res, cmd, device_name(args.device), write, page)
     return 0 if all(r["passed"] for r in res["rows"]) else 1
 
 
@@ -60,18 +65,9 @@ def cmd_refine(args) -> int:
         raise InputError("--write writes the full (or large) tables' page: drop --quick and --operators")
     say = (lambda m: sys.stderr.write(m + "\n")) if args.progress else None
     res = refinement.refine(mode, operators=args.operators, device=args.device, progress=say)
-    card = device_name(args.device)
-    res["device_name"] = card
     cmd = "warp-sph refine" + (" --large" if args.large else "") + (" --device " + args.device if args.device
                                                                       else "") + " --write"
-    if args.write:
-        root = args.write if isinstance(args.write, str) else os.getcwd()
-        for p in refinement.write(res, root, cmd, card):
-            sys.stderr.write(f"wrote {p}\n")
-    if args.json:
-        print_json(res)
-    elif not args.write:
-        sys.stdout.write(refinement.page(res, cmd, card))
+    _emit(args, res, cmd, device_name(args.device), refinement.write, refinement.page)
     return 0
 
 

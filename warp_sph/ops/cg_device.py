@@ -13,11 +13,12 @@ class DeviceCG:
     kernels of :func:`~warp_sph.ops.rowsum_kernels.cg_kernels`)."""
 
     _commands: dict
+    _record: bool  # recorded launches: on the CPU only
 
     def _launch(self, kernel, dim: int, inputs: list, record: bool = True) -> None:
         """wp.launch of an element-wise CG kernel; record: as a recorded command reused on every later call with the
         same arrays (kept referenced with it, so their ids cannot be reused while it lives)."""
-        if not record or not wp.get_device(self.device).is_cpu:  # CUDA: plain launches (graph capture records them)
+        if not (record and self._record):  # CUDA: plain launches (graph capture records them)
             wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
             return
         key = (kernel.key, dim) + tuple(id(a) if isinstance(a, wp.array) else a for a in inputs)

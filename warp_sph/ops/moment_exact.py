@@ -34,21 +34,27 @@ MOMENT_MAXITER = 40000
 CYCLE = 5000
 
 
-def constraint_residuals(solver, r) -> np.ndarray:
-    """Per solved row, max(|row sum| h_i, |moments - I|_F) from a residual array r of the stage's system (4 n
-    vectors, -W R: rows, then the three columns of the moments), as float64 (host read)."""
-    n = solver.n
-    mask = solver.mask.numpy() != 0
-    R = r.numpy().astype(np.float64)
-    w = solver.w.numpy().astype(np.float64)
-    rows = np.linalg.norm(R[:n], axis=1) / w * solver.h.numpy().astype(np.float64)
-    mom = np.sqrt(np.sum(R[n:].reshape(3, n, 3) ** 2, axis=(0, 2))) / w
-    return np.maximum(rows, mom)[mask]
+def moment_norms(R: np.ndarray, n: int, w: np.ndarray) -> np.ndarray:
+    """Per row, |moments - I|_F from the moment part of a residual of the stage's system (R: its 4 n vectors as
+    float64, -W R: rows, then the three columns of the moments; w the weights)."""
+    return np.sqrt(np.sum(R[n:].reshape(3, n, 3) ** 2, axis=(0, 2))) / w
 
 
-def _worst(solver, r) -> float:
-    res = constraint_residuals(solver, r)
-    return float(res.max()) if res.size else 0.0
+class _Worst:
+    """max over the solved rows of max(|row sum| h_i, |moments - I|_F) from a residual array of the stage's system
+    (host read); the weights, smoothing lengths and solved rows are read once (fixed within a cycle)."""
+
+    def __init__(self, solver):
+        self.n, self.mask = solver.n, solver.mask.numpy() != 0
+        self.w = solver.w.numpy().astype(np.float64)
+        self.wh = self.w / solver.h.numpy().astype(np.float64)
+
+    def __call__(self, r) -> float:
+        if not self.mask.any():
+            return 0.0
+        R = r.numpy().astype(np.float64)
+        rows = np.linalg.norm(R[: self.n], axis=1) / self.wh
+        return float(np.maximum(rows, moment_norms(R, self.n, self.w))[self.mask].max())
 
 
 def solve_moments_exact(solver, grad_h, B, maxiter: int, check_every: int, after_apply) -> int:
@@ -64,11 +70,12 @@ def solve_moments_exact(solver, grad_h, B, maxiter: int, check_every: int, after
     best_res, best_y = math.inf, None
     while True:
         solver.prepare_moments(grad_h, B)
-        res = _worst(solver, solver.m_r)
+        worst = _Worst(solver)
+        res = worst(solver.m_r)
         if not res <= 10.0 * best_res:  # far worse than before the last cycle: restore that correction and stop
             solver.q.assign(best_y)
             solver.prepare_moments(grad_h, B)
-            res = _worst(solver, solver.m_r)
+            res = _Worst(solver)(solver.m_r)
             break
         if res < best_res:
             best_res, best_y = res, solver.q.numpy().copy()
@@ -76,7 +83,7 @@ def solve_moments_exact(solver, grad_h, B, maxiter: int, check_every: int, after
         prev = res
         if res <= tol or it >= maxiter or slow >= 2:
             break
-        it = _cycle(solver, it, maxiter, check_every, tol, floor)
+        it = _cycle(solver, worst, it, maxiter, check_every, tol, floor)
         solver.apply_moments()
         if after_apply is not None:
             after_apply()
@@ -84,14 +91,14 @@ def solve_moments_exact(solver, grad_h, B, maxiter: int, check_every: int, after
     return it
 
 
-def _cycle(solver, it: int, maxiter: int, check_every: int, tol: float, floor: float) -> int:
+def _cycle(solver, worst, it: int, maxiter: int, check_every: int, tol: float, floor: float) -> int:
     """CG iterations from the current true residual until the recursive one is half the tolerance, plateaus at
     round-off or is no longer finite, or CYCLE iterations or the budget are spent; returns the iterations."""
     start, best, flat = it, math.inf, 0
     stop = min(maxiter, it + CYCLE)
     while it < stop:
         if it > start:
-            r = _worst(solver, solver.m_r)
+            r = worst(solver.m_r)
             if r <= 0.5 * tol or not math.isfinite(r):
                 break
             flat = flat + 1 if r > 0.5 * best else 0

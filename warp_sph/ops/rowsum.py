@@ -51,7 +51,7 @@ import warp as wp
 from ..base.failures import blocks
 from ..base.types import warp_types
 from .cg_device import DeviceCG
-from .moment_exact import MOMENT_MAXITER, MOMENT_TOL, solve_moments_exact
+from .moment_exact import MOMENT_MAXITER, MOMENT_TOL, moment_norms, solve_moments_exact
 from .moment_kernels import moment_matvec_args, moment_matvec_kernel, moment_regularisation, refuse_undifferentiable
 from .rowsum_kernels import (cg_kernels, check_kernel, correction_slots, mask_kernel, matvec_args, matvec_kernel,
                              system_args, system_kernel)
@@ -90,7 +90,7 @@ class RowSumSolver(DeviceCG):
          self.stop_k, self.apply_k) = cg_kernels(dtype)
         # iterations stop where r.z falls below stop_rel times its value for q = 0 (norm 1e-14 / 3e-6 of it)
         self.stop_rel = 1e-28 if dtype == "float64" else 1e-11
-        self._reference, self._commands = False, {}
+        self._reference, self._commands, self._record = False, {}, wp.get_device(self.device).is_cpu
         z = lambda m=n: wp.zeros(m, dtype=vec, device=self.device)  # noqa: E731
         self.q = z(correction_slots(spec) * n)
         self.dq, self.r, self.z, self.p, self.Mp, self.rhs = z(), z(), z(), z(), z(), z()
@@ -219,8 +219,7 @@ class RowSumSolver(DeviceCG):
         mask = self.mask.numpy() != 0
         if not mask.any():
             return 0.0, 0.0, 0
-        R = self.m_rhs.numpy()[self.n:].astype(np.float64).reshape(3, self.n, 3).transpose(1, 0, 2)[mask]
-        err = np.sqrt(np.sum(R * R, axis=(1, 2))) / self.w.numpy()[mask].astype(np.float64)
+        err = moment_norms(self.m_rhs.numpy().astype(np.float64), self.n, self.w.numpy().astype(np.float64))[mask]
         return float(err.max()), float(np.sqrt(np.mean(err * err))), int(np.sum(err > self.moment_tol))
 
     def _solve_moments(self, grad_h, B, maxiter: int, check_every: int, after_apply) -> int:

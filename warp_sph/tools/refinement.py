@@ -32,6 +32,16 @@ RESOLUTIONS = {"quick": {1: (32, 64, 128)}, "full": {1: (32, 64, 128, 256), 2: (
 JITTER = 0.3
 
 
+def gap_volumes(x: np.ndarray, length: float = 1.0) -> np.ndarray:
+    """Volumes of 1-D points on a periodic line of this length: half the gaps on either side of each (volumes that
+    integrate, unlike dx on jittered positions)."""
+    o = np.argsort(x)
+    gaps = np.diff(np.concatenate([x[o], [x[o[0]] + length]]))
+    w = np.empty(len(x))
+    w[o] = 0.5 * (gaps + np.roll(gaps, 1))
+    return w
+
+
 def refinement_set(n: int, dim: int, h_field: str, seed: int = 1) -> Particles:
     """The periodic jittered set of the tables (see the module docstring)."""
     q = jittered_lattice(n, dim, jitter=JITTER, seed=seed)
@@ -39,12 +49,7 @@ def refinement_set(n: int, dim: int, h_field: str, seed: int = 1) -> Particles:
     scale = {"constant": lambda: np.ones(q.n),
              "smooth": lambda: 1.0 + 0.3 * np.prod(np.sin(2 * np.pi * x), axis=1),
              "noise": lambda: 1.0 + 0.3 * np.random.default_rng(seed + 10 * dim).uniform(-1, 1, q.n)}[h_field]()
-    w = q.volumes
-    if dim == 1:  # half the gaps on either side: volumes that integrate
-        o = np.argsort(x[:, 0])
-        gaps = np.diff(np.concatenate([x[o, 0], [x[o[0], 0] + 1.0]]))
-        w = np.empty(q.n)
-        w[o] = 0.5 * (gaps + np.roll(gaps, 1))
+    w = gap_volumes(x[:, 0]) if dim == 1 else q.volumes
     return Particles(x, w, q.h * scale, box=q.box, periodic=q.periodic)
 
 
