@@ -79,6 +79,14 @@ SCHEME = SchemeSpec(
                                                 "them a renormalised pair lets particles through the walls unless "
                                                 "shifting keeps them regular: docs/validation.md §2.3", str,
                                         choices=WALL_PAIRS),
+        "wall_continuity": Param("wall", "the wall velocity the continuity sum's wall pairs read: wall (the wall "
+                                         "particle's own, Adami et al. 2012) or mirrored (the fluid's normal "
+                                         "velocity mirrored across the wall: the no-penetration jump; walls with "
+                                         "normals)", str, choices=("wall", "mirrored")),
+        "wall_suction": Param("allowed", "the pressure gradient's wall pairs in tension: allowed (the fluid's "
+                                         "pressure as it is: a particle in tension is pulled towards the wall) or "
+                                         "none (both pressures floored at p_bg: walls push, never pull)", str,
+                              choices=("allowed", "none")),
         "wall_artificial_viscosity": Param("full", "Monaghan's artificial viscosity in the fluid-wall pairs: full "
                                                    "(the wall's velocity: at a free-slip wall a friction of order "
                                                    "alpha c0 h that slows the dam-break front and falls with dx, "

@@ -86,6 +86,12 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     no_slip = "no_slip" in terms
     wall_div_plain = "wall_divergence_uncorrected" in terms
     wall_grad_plain = "wall_gradient_uncorrected" in terms
+    # the continuity's wall pairs with the mirrored normal velocity; wall_v holds 2 u_w - u~ (ghost_is_shepard:
+    # u~ itself, the free-slip ghost that the Taylor shifting correction reads)
+    wall_mirrored = "wall_divergence_mirrored" in terms
+    ghost_is_shepard = "wall_ghost_shepard" in terms
+    # the pressure gradient's wall pairs read max(p, p_bg) on both sides: a wall pushes, never pulls
+    no_suction = "wall_pairs_no_suction" in terms
     laminar_viscosity, artificial_viscosity, density_diffusion = pair_terms(dtype, antuono)
     visc_weight = weight_func(visc_op, kernel, dim, dtype)
     normalised = laminar and laplacian_info(visc_op).normalised
@@ -151,9 +157,23 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
         else:
             cd = ctx_div(q, s.V, Vj, s.inputs, inj)
             cp = ctx_p(q, s.V, Vj, s.inputs, inj)
+        vd = vj
+        if wp.static(wall_mirrored):
+            if j >= a.nf:
+                nw = a.wall_n[j]
+                if wp.static(ghost_is_shepard):
+                    vd = vj - wp.dot(a.wall_v[j] - vj, nw) * nw
+                else:
+                    vd = vj + wp.dot(a.wall_v[j] - vj, nw) * nw
         for c in range(wp.static(D)):
-            s.div = s.div + Vj * pair_div(s.v[c], vj[c], cd)[c]
-        s.gp = s.gp + Vj * pair_p(s.p, a.p[j], cp)
+            s.div = s.div + Vj * pair_div(s.v[c], vd[c], cd)[c]
+        pi_w = s.p
+        pj_w = a.p[j]
+        if wp.static(no_suction):
+            if j >= a.nf:
+                pi_w = wp.max(pi_w, a.phys.p_bg)
+                pj_w = wp.max(pj_w, a.phys.p_bg)
+        s.gp = s.gp + Vj * pair_p(pi_w, pj_w, cp)
         hij = T(0.5) * (q.h_i + q.h_j)
         fac = kf.dWdr_r(q.r, hij)
         nu, alpha, c0, delta = coeffs(a)

@@ -72,6 +72,14 @@ class WCSPHSolver(TankSolver):
         if wall != "none" and "walls" in terms:
             terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
+        if self.params["wall_continuity"] == "mirrored":
+            why = self._not_free_slip(terms, normals=True)
+            if why and not why.startswith("has no-slip"):
+                raise InputError(f"wall_continuity=mirrored reads the walls' normals, but this case {why}; keep "
+                                 f"wall_continuity=wall")
+            terms = terms + ("wall_divergence_mirrored",)
+        if self.params["wall_suction"] == "none" and "walls" in terms:
+            terms = terms + ("wall_pairs_no_suction",)
         wall_av = self.params["wall_artificial_viscosity"]
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
         if wall_av != "full":
@@ -89,21 +97,23 @@ class WCSPHSolver(TankSolver):
         sd, sp = operator_info(self.operators["divergence"]), operator_info(self.operators["pressure_gradient"])
         visc = laplacian_info(self.operators["viscosity"])
         self.terms = terms = self._wall_terms(self.terms)
-        self.interaction = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic, terms, visc.name)
+        # the Taylor (ALE) correction of the shifted fields: only where the case shifts and the option is on
+        taylor = self.setup.shifting and self.params["shifting_correction"] == "taylor"
+        # a free-slip wall then keeps the fluid's Shepard velocity as its ghost (what the correction's gradient
+        # reads there; nothing else but the mirrored continuity reads a free-slip wall's wall_v)
+        free_slip_ghost = taylor and "no_slip" not in terms
+        self.interaction = interaction_kernel(sd.name, sp.name, kname, dim, dtype, periodic,
+                                              terms + (("wall_ghost_shepard",) if free_slip_ghost else ()), visc.name)
         # a normalised viscosity Laplacian: its particle moments, one gather pass over the fluid rows
         self.laplacian_moments = moment_kernel(visc.name, kname, dim, periodic, dtype, ordered=True) \
             if visc.normalised and "laminar_viscosity" in terms else None
         (self.h_from_volume, self.volumes, self.copy_vec, self.shift_positions,
          self.health) = elementwise_kernels(dtype, dim, periodic)
         self.eos = eos_kernel(dtype, self.setup.gamma)
-        # the Taylor (ALE) correction of the shifted fields: only where the case shifts and the option is on
-        taylor = self.setup.shifting and self.params["shifting_correction"] == "taylor"
         self.shifting_correction = "taylor" if taylor else "none"
-        # a free-slip wall then keeps the fluid's Shepard velocity as its ghost (what the correction's gradient
-        # reads there; nothing else reads a free-slip wall's wall_v)
         self.wall_state = wall_kernel(kname, dim, dtype, periodic, "gravity" in terms,
                                       self.params["no_slip_extrapolation"],
-                                      free_slip_ghost=taylor and "no_slip" not in terms) if self.nw else None
+                                      free_slip_ghost=free_slip_ghost) if self.nw else None
         needs_grad_h = sd.needs_grad_h or sp.needs_grad_h
         # the mean-h correction matrix (Antuono's density gradient, the grad h estimate, mean-h operators that read
         # it) and, for an own-h (Lacome) operator that reads one, that of its own pair gradient with grad h
