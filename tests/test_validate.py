@@ -46,11 +46,11 @@ def test_a_row_passes_only_when_ok_within_tolerance_and_falling():
 
 def test_the_quick_matrix_is_the_committed_page():
     # the quick matrix, run here (about a minute on 2 cores), against docs/validation-matrix.json: the same rows,
-    # the same verdicts, the same errors (to 1e-3: another CPU's round-off may move a chaotic run's last digits; on
-    # CUDA to 10 %: its candidate order differs, and Taylor-Green at 10-20 particles a side amplifies that round-off
-    # to a few per cent, measured on an H200: velocity_l1_vector 0.1654 against the CPU's 0.1720 at dx = 0.1,
-    # 0.1758 with neighbour_search=cells, identical at dx = 0.07)
-    rel = 1e-3 if warp_sph.base.config.resolve_device(None).startswith("cpu") else 0.1
+    # the same verdicts, the same errors (to 1e-3: another CPU's round-off may move a run's last digits; on CUDA to
+    # 10 %: its candidate order differs), or to the round-off sensitivity a case declares and measured (Taylor-Green
+    # with shifting at 10-20 particles a side: 1e-13 dx moves of the initial positions change its error by up to
+    # 20 %; a CPU of another make moved it from 0.1720 to 0.1636 at dx 0.1)
+    base = 1e-3 if warp_sph.base.config.resolve_device(None).startswith("cpu") else 0.1
     with open(os.path.join(ROOT, V.DATA)) as f:
         committed = json.load(f)
     res = V.validate("quick")
@@ -58,6 +58,7 @@ def test_the_quick_matrix_is_the_committed_page():
     for new, old in zip(res["rows"], committed["rows"]):
         assert (new["passed"], new["why"], new["dx"], new["tolerance"]) == \
             (old["passed"], old["why"], old["dx"], old["tolerance"]), new["case"]
+        rel = max(base, new["sensitivity"])
         for a, b in zip(new["errors"], old["errors"]):
             assert (a is None or a != a) and b is None or a == pytest.approx(b, rel=rel, abs=1e-15), new["case"]
     with open(os.path.join(ROOT, V.PAGE)) as f:  # the page is its JSON, as the command wrote it

@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import DEVICE, kernel_source
 
 import warp_sph
 from warp_sph import InputError, cli
 from warp_sph_schemes.tank.shifting import shifting_kernel
-
-from conftest import DEVICE, kernel_source
 
 #: the default pairing since issue 11 (named where a test is about it)
 RENORMALISED_PAIR = {"divergence": "renormalised", "pressure_gradient": "renormalised_conservative"}
@@ -57,7 +56,13 @@ def test_dam_break_front_and_long_run():
     assert r.errors["front_error"] < 0.1
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
     assert r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
-    leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
+    # shifting off, the default walls (wall_continuity=auto: the mirrored normal velocity in the continuity's wall
+    # pairs at these free-slip walls) keep every particle in; the wall particle's own velocity there (wall, the
+    # default before) lets 4 through the floor by T = 8 (26 at dx 0.05, a failure at T = 3.0 at dx 0.02)
+    held = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
+    assert "wall_divergence_mirrored" in held.summary["terms"]
+    assert held.status == "ok" and held.measures["penetrated"] == 0 and held.measures["T_end"] >= 7.99
+    leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_continuity="wall")
     # the leak is no longer `ok`: the wall_penetration monitor ends it suspect, naming the particle (issue #38)
     assert leak.status == "suspect" and leak.measures["penetrated"] >= 1
     assert [b["monitor"] for b in leak.suspect] == ["wall_penetration"] and leak.suspect[0]["particle"] >= 0
@@ -68,7 +73,8 @@ def test_dam_break_front_and_long_run():
     # the cause: the correction matrices in the wall pairs; without them in the continuity sum
     # (wall_pairs_uncorrected = divergence: B_i = B_j = I for wall neighbours only) no particle goes through here,
     # shifting off (measured 0 here and at dx 0.05 and 0.03; corrected: 4 here, 26 at dx 0.05)
-    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_pairs_uncorrected="divergence")
+    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_pairs_uncorrected="divergence",
+                              wall_continuity="wall")
     assert tight.status == "ok" and tight.measures["penetrated"] == 0
     assert "wall_divergence_uncorrected" in tight.summary["terms"]
     assert "wall_gradient_uncorrected" not in tight.summary["terms"]
@@ -130,6 +136,48 @@ def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs(dam_bre
             warp_sph.simulate(case, dx=0.1, t_end=0.01, wall_artificial_viscosity="none", **kw)
     with pytest.raises(InputError, match="walls without normals"):
         warp_sph.build_solver(dam_break_without_normals, dx=0.1, wall_artificial_viscosity="normal")
+
+
+def test_mirrored_wall_continuity_changes_exactly_the_wall_pairs(dam_break_without_normals):
+    """wall_continuity: the density rates of mirrored and wall differ by the continuity's fluid-wall pairs alone,
+    -rho_i sum_w V_w ((u_g - u_w).n_w) n_w . gradW_iw with u_g the wall pass's extrapolated ghost velocity
+    (computed here in numpy from the pair list, classic divergence), to round-off; auto mirrors at these free-slip
+    walls with normals, not at no-slip ones; mirrored is refused where the walls have no normals."""
+    from warp_sph.kernels import evaluate_kernel
+
+    ops = {"divergence": "classic", "pressure_gradient": "conservative"}
+
+    def rates(**kw):
+        s = warp_sph.build_solver("dam_break", dx=0.1, operators=ops, **kw)
+        rng = np.random.default_rng(7)
+        v = s.v.numpy()
+        v[: s.nf, :2] = rng.normal(0.0, 1.0, (s.nf, 2))
+        s.v.assign(v)
+        s.rates()
+        return s, s.drho.numpy()[: s.nf].astype(np.float64)
+
+    s, mirrored = rates()
+    s_wall, plain = rates(wall_continuity="wall")
+    assert "wall_divergence_mirrored" in s.terms and "wall_divergence_mirrored" not in s_wall.terms
+    nf = s.nf
+    x, v, m, n_w = s.x.numpy()[:, :2], s.v.numpy()[:, :2], s.m.numpy(), s.wall_n.numpy()[:, :2]
+    rho, u_g = s.rho.numpy() + s.setup.rho0, s.wall_v.numpy()[:, :2]
+    d = x[:nf, None, :] - x[None, nf:, :]  # x_i - x_w
+    r = np.linalg.norm(d, axis=2)
+    i, w = np.nonzero((r < 2 * s.hval) & (r > 0))
+    _, _, _, fac = evaluate_kernel(s.kname, 2, r[i, w], np.full(len(i), s.hval), over_r=True)
+    nw = n_w[nf + w]
+    jump = np.sum((u_g[nf + w] - v[nf + w]) * nw, axis=1)[:, None] * nw  # the mirrored normal part
+    term = m[nf + w] / rho[nf + w] * np.sum(jump * d[i, w], axis=1) * fac
+    expect = np.zeros(nf)
+    np.add.at(expect, i, -rho[i] * term)
+    assert np.count_nonzero(np.abs(term) > 1e-3 * np.abs(term).max()) > 20  # many wall pairs change
+    np.testing.assert_allclose(mirrored - plain, expect, rtol=0, atol=1e-10 * np.abs(plain).max())
+    assert np.abs(expect).max() > 1e-3 * np.abs(plain).max()
+    assert "wall_divergence_mirrored" not in warp_sph.build_solver("hydrostatic", dx=0.1).terms  # no-slip: wall
+    assert "wall_divergence_mirrored" not in warp_sph.build_solver(dam_break_without_normals, dx=0.1).terms
+    with pytest.raises(InputError, match="wall_continuity=mirrored reflects .* gives none"):
+        warp_sph.build_solver(dam_break_without_normals, dx=0.1, wall_continuity="mirrored")
 
 
 @pytest.mark.parametrize("integrator", ["verlet", "predictor_corrector", "rk4"])

@@ -42,10 +42,9 @@ TERMS = {t.name: t for t in (
     Term("wall_pairs_av_normal", "the artificial viscosity of the fluid-wall pairs with the wall's ghost velocity "
          "mirrored across its normal (the approach resisted, no friction along the wall)", "docs/validation.md §2.3"),
     Term("wall_divergence_mirrored", "the continuity sum's wall pairs read the wall's ghost velocity with the fluid's "
-         "normal component mirrored (u_w - ((u~ - u_w).n_w) n_w): a particle approaching a wall is compressed by the "
-         "velocity jump a no-penetration wall imposes, not by its own speed alone", "docs/validation.md §2.3"),
-    Term("wall_pairs_no_suction", "the pressure gradient's fluid-wall pairs with both pressures floored at p_bg: "
-         "a wall pushes a particle in tension away, it never pulls it in", "docs/validation.md §2.3"),
+         "normal component mirrored (u_w - beta ((u~ - u_w).n_w) n_w, u~ the fluid's Shepard average, beta the wall "
+         "pass's extrapolation ratio): a particle approaching a wall is compressed by the velocity jump a "
+         "no-penetration wall imposes, not by its own speed alone", "docs/validation.md §2.3"),
     Term("diffusion_molteni", "delta h c0 sum_j V_j 2 (rho_j - rho_i) (x_j - x_i).gradW_ij / r^2",
          "Molteni & Colagrossi (2009), CPC 180:861"),
     Term("diffusion_antuono", "the Molteni term minus the renormalised density gradient's linear part "

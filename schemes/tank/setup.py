@@ -20,7 +20,8 @@ class WCSPHSetup:
         self.wall_x = (np.zeros((0, self.dim)) if wall_x is None else
                        np.asarray(wall_x, dtype=np.float64).reshape(-1, self.dim))
         self.wall_v = np.zeros_like(self.wall_x) if wall_v is None else np.asarray(wall_v, dtype=np.float64)
-        # the walls' unit normals into the fluid (None: the case gives none; see wall_normals)
+        # the walls' unit normals into the fluid (None: the case gives none and no container they follow from; see
+        # wall_normals, container_normals)
         self.wall_n = None if wall_n is None else np.asarray(wall_n, dtype=np.float64).reshape(-1, self.dim)
         self.rho0, self.dx = float(rho0), float(dx)
         self.fluid_rho = (np.full(len(self.fluid_x), self.rho0) if fluid_rho is None else
@@ -47,6 +48,8 @@ class WCSPHSetup:
         # wall_penetration monitor). None: no such monitor (a case without walls, or that does not declare them)
         self.container = None if container is None else np.asarray(container, dtype=np.float64).reshape(self.dim, 2)
         self.obstacles = [np.asarray(b, dtype=np.float64).reshape(self.dim, 2) for b in obstacles]
+        if self.wall_n is None and self.container is not None and len(self.wall_x) and not self.obstacles:
+            self.wall_n = container_normals(self.wall_x, self.container)
         self.probes = {str(k): np.asarray(v, dtype=np.float64).reshape(self.dim) for k, v in (probes or {}).items()}
 
     def terms(self) -> tuple:
@@ -77,6 +80,14 @@ def block(lo, hi, dx, dim):
     axes = [np.arange(lo[a] + 0.5 * dx, hi[a] - 1e-9 * dx, dx) for a in range(dim)]
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in mesh], axis=1)
+
+
+def container_normals(walls, container):
+    """The walls' unit normals from the fluid's container (per axis (lo, hi), +-inf where open): wall_normals of
+    the box, or None where a wall particle lies inside it (an obstacle: the case must give its normals)."""
+    walls, box = np.asarray(walls, dtype=np.float64), np.asarray(container, dtype=np.float64)
+    inside = np.all((walls >= box[:, 0]) & (walls <= box[:, 1]), axis=1)
+    return None if inside.any() else wall_normals(walls, box[:, 0], box[:, 1])
 
 
 def wall_normals(walls, lo, hi):

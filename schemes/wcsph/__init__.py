@@ -27,7 +27,7 @@ from warp_sph.plugin import CELL_DIVISIONS, NEIGHBOUR_SEARCH, NEIGHBOUR_SKIN, Pa
 
 from ..tank.setup import WCSPH_BYTES, WCSPHSetup, block, tank_particles, walls_around
 from ..tank.walls import NO_SLIP_EXTRAPOLATIONS
-from .rules import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_PAIRS, check_operators
+from .rules import SHIFTING_CORRECTIONS, WALL_ARTIFICIAL_VISCOSITY, WALL_CONTINUITY, WALL_PAIRS, check_operators
 from .solver import WCSPHSolver, build
 
 SCHEME = SchemeSpec(
@@ -79,14 +79,11 @@ SCHEME = SchemeSpec(
                                                 "them a renormalised pair lets particles through the walls unless "
                                                 "shifting keeps them regular: docs/validation.md §2.3", str,
                                         choices=WALL_PAIRS),
-        "wall_continuity": Param("wall", "the wall velocity the continuity sum's wall pairs read: wall (the wall "
-                                         "particle's own, Adami et al. 2012) or mirrored (the fluid's normal "
-                                         "velocity mirrored across the wall: the no-penetration jump; walls with "
-                                         "normals)", str, choices=("wall", "mirrored")),
-        "wall_suction": Param("allowed", "the pressure gradient's wall pairs in tension: allowed (the fluid's "
-                                         "pressure as it is: a particle in tension is pulled towards the wall) or "
-                                         "none (both pressures floored at p_bg: walls push, never pull)", str,
-                              choices=("allowed", "none")),
+        "wall_continuity": Param("auto", "the wall velocity the continuity sum's wall pairs read: wall (the wall "
+                                         "particle's own, Adami et al. 2012), mirrored (the fluid's normal velocity "
+                                         "mirrored across the wall: the no-penetration jump; walls with normals) or "
+                                         "auto (mirrored at free-slip walls with normals, wall elsewhere): "
+                                         "docs/validation.md §2.3", str, choices=WALL_CONTINUITY),
         "wall_artificial_viscosity": Param("full", "Monaghan's artificial viscosity in the fluid-wall pairs: full "
                                                    "(the wall's velocity: at a free-slip wall a friction of order "
                                                    "alpha c0 h that slows the dam-break front and falls with dx, "

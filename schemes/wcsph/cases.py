@@ -122,7 +122,13 @@ def vortex_params(Re: float) -> dict:
 TAYLOR_GREEN = CaseSpec(
     name="taylor_green", scheme="wcsph",
     validation=Validation(0.05, "analytic: the exact decay exp(-8 pi^2 t / Re) (Taylor & Green 1937); bound 5 % of "
-                                "the velocity field at dx = 1/20", quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01)),
+                                "the velocity field at dx = 1/20", quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01),
+                          sensitivity=0.25,
+                          sensitivity_source="the shifted particles' motion is chaotic at 10-20 particles a side: "
+                                             "initial positions moved by 1e-13 dx (jitter=1e-13, seeds 0 and 3) "
+                                             "give velocity_l1_vector 0.1695 / 0.1624 against 0.1636 at dx 0.1 and "
+                                             "0.0246 / 0.0263 against 0.0301 at dx 0.05 (identical to 1e-8 at "
+                                             "0.07; CPU float64), every one within the tolerance"),
     units=("nondimensional: lengths in the vortex period L (the unit box), velocities in the peak speed U, "
            "densities in rho0; L = U = rho0 = 1, times in L / U"),
     summary="2-D periodic Taylor-Green vortex, exact decay exp(-8 pi^2 t / Re)",

@@ -86,12 +86,11 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
     no_slip = "no_slip" in terms
     wall_div_plain = "wall_divergence_uncorrected" in terms
     wall_grad_plain = "wall_gradient_uncorrected" in terms
-    # the continuity's wall pairs with the mirrored normal velocity; wall_v holds 2 u_w - u~ (ghost_is_shepard:
-    # u~ itself, the free-slip ghost that the Taylor shifting correction reads)
+    # the continuity's wall pairs with the fluid's normal velocity mirrored across the wall: wall_v holds the wall
+    # pass's extrapolation u_w - beta (u~ - u_w) (beta = 1: Adami's; linear: the depth ratio), whose normal part is
+    # taken; ghost_is_shepard: wall_v holds u~ itself (the free-slip ghost the Taylor shifting correction reads)
     wall_mirrored = "wall_divergence_mirrored" in terms
     ghost_is_shepard = "wall_ghost_shepard" in terms
-    # the pressure gradient's wall pairs read max(p, p_bg) on both sides: a wall pushes, never pulls
-    no_suction = "wall_pairs_no_suction" in terms
     laminar_viscosity, artificial_viscosity, density_diffusion = pair_terms(dtype, antuono)
     visc_weight = weight_func(visc_op, kernel, dim, dtype)
     normalised = laminar and laplacian_info(visc_op).normalised
@@ -167,13 +166,7 @@ def interaction_kernel(div_op: str, grad_op: str, kernel: str, dim: int, dtype: 
                     vd = vj + wp.dot(a.wall_v[j] - vj, nw) * nw
         for c in range(wp.static(D)):
             s.div = s.div + Vj * pair_div(s.v[c], vd[c], cd)[c]
-        pi_w = s.p
-        pj_w = a.p[j]
-        if wp.static(no_suction):
-            if j >= a.nf:
-                pi_w = wp.max(pi_w, a.phys.p_bg)
-                pj_w = wp.max(pj_w, a.phys.p_bg)
-        s.gp = s.gp + Vj * pair_p(pi_w, pj_w, cp)
+        s.gp = s.gp + Vj * pair_p(s.p, a.p[j], cp)
         hij = T(0.5) * (q.h_i + q.h_j)
         fac = kf.dWdr_r(q.r, hij)
         nu, alpha, c0, delta = coeffs(a)

@@ -16,6 +16,9 @@ WALL_PAIRS = ("none", "divergence", "both")
 #: the artificial viscosity in the fluid-wall pairs (`wall_artificial_viscosity`), and the term each option adds
 WALL_ARTIFICIAL_VISCOSITY = ("full", "normal", "none")
 WALL_AV_TERMS = {"normal": "wall_pairs_av_normal", "none": "wall_pairs_inviscid"}
+#: the wall velocity of the continuity's wall pairs (`wall_continuity`): the wall particle's own, the fluid's normal
+#: velocity mirrored across the wall, or auto (mirrored at free-slip walls with normals, the wall's own elsewhere)
+WALL_CONTINUITY = ("auto", "wall", "mirrored")
 
 
 def check_operators(ops: dict, params: dict) -> None:

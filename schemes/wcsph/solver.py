@@ -23,7 +23,7 @@ from ..tank.solver import ROW_SUM_START_TOL, TankSolver
 from ..tank.walls import NO_SLIP_EXTRAPOLATIONS, wall_args, wall_kernel
 from .adjoint import WCSPHAdjoint
 from .passes import interaction_args, interaction_kernel, summation_args, summation_kernel
-from .rules import INTEGRATORS, WALL_ARTIFICIAL_VISCOSITY, WALL_AV_TERMS
+from .rules import INTEGRATORS, WALL_ARTIFICIAL_VISCOSITY, WALL_AV_TERMS, WALL_CONTINUITY
 
 
 class WCSPHSolver(TankSolver):
@@ -72,14 +72,8 @@ class WCSPHSolver(TankSolver):
         if wall != "none" and "walls" in terms:
             terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
-        if self.params["wall_continuity"] == "mirrored":
-            why = self._not_free_slip(terms, normals=True)
-            if why and not why.startswith("has no-slip"):
-                raise InputError(f"wall_continuity=mirrored reads the walls' normals, but this case {why}; keep "
-                                 f"wall_continuity=wall")
+        if "walls" in terms and self._mirrored_continuity(terms):
             terms = terms + ("wall_divergence_mirrored",)
-        if self.params["wall_suction"] == "none" and "walls" in terms:
-            terms = terms + ("wall_pairs_no_suction",)
         wall_av = self.params["wall_artificial_viscosity"]
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
         if wall_av != "full":
@@ -90,6 +84,19 @@ class WCSPHSolver(TankSolver):
                                  f"off free-slip walls, but this case {why}; keep wall_artificial_viscosity=full")
             terms = terms + (WALL_AV_TERMS[wall_av],)
         return terms
+
+    def _mirrored_continuity(self, terms: tuple) -> bool:
+        """Whether the continuity's wall pairs read the mirrored normal velocity (wall_continuity: mirrored, or auto
+        at free-slip walls with normals), refused where the walls have no normals."""
+        choice = self.params["wall_continuity"]
+        check_choice("wall_continuity", choice, WALL_CONTINUITY)
+        if choice == "auto":
+            return not self._not_free_slip(terms, normals=True)
+        if choice == "mirrored" and self.setup.wall_n is None:
+            raise InputError("wall_continuity=mirrored reflects the fluid's velocity across the walls' normals, but "
+                             "this case gives none (WCSPHSetup(wall_n=...) or container=...); use "
+                             "wall_continuity=wall or auto")
+        return choice == "mirrored"
 
     def _passes(self) -> None:
         """Only the passes this case and these operators need (None where a pass is not needed)."""

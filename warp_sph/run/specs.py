@@ -29,13 +29,18 @@ class Validation:
     resolutions against ``tolerance``, with where the bound comes from (``source``: analytic, experiment,
     converged reference, and why this number); ``quick``: three or more dx, coarse to fine, for the quick matrix
     (CPU, the CI; empty: a case for the full matrix only, a 3-D one); ``full``: the full matrix's (default: quick).
-    ``exact``: the error is round-off (a well-balanced lake at rest): no refinement is asked of it."""
+    ``exact``: the error is round-off (a well-balanced lake at rest): no refinement is asked of it.
+    ``sensitivity``: where the flow amplifies round-off (chaotic particle motion), the relative spread of the
+    primary error measured under a perturbation of the initial positions by 1e-13 dx, with ``sensitivity_source``
+    saying how it was measured: a rerun on another CPU or device reproduces the page to this, not to the digit."""
 
     tolerance: float
     source: str
     quick: tuple = ()
     full: tuple = ()
     exact: bool = False
+    sensitivity: float = 0.0
+    sensitivity_source: str = ""
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,8 @@ def row_verdict(name: str, runs: list) -> dict:
     scheme = get_scheme(case.scheme)
     defaults = ", ".join(f"{k}={x[0]}" for k, x in scheme.slots.items()) if scheme.slots else ""
     return {"case": name, "scheme": case.scheme, "operators": defaults, "error": prim, "tolerance": v.tolerance,
-            "source": v.source, "exact": v.exact, "dx": dxs, "errors": errs, "order": order,
+            "source": v.source, "sensitivity": v.sensitivity, "sensitivity_source": v.sensitivity_source,
+            "exact": v.exact, "dx": dxs, "errors": errs, "order": order,
             "wall_time_s": sum(r["wall_time_s"] for r in runs), "passed": not why, "why": "; ".join(why),
             "runs": runs}
 
@@ -121,7 +122,9 @@ def page(result: dict, command: str, card: str) -> str:
                    f"{r['error']} | {dx} | {errs} | {_fmt(r['order'])} | {r['tolerance']:g} | "
                    f"{r['wall_time_s']:.1f} | {r['why']} |")
     out += ["", "## Where each tolerance comes from", ""]
-    out += [f"- **{r['case']}** ({r['error']} ≤ {r['tolerance']:g}): {r['source']}" for r in rows]
+    out += [f"- **{r['case']}** ({r['error']} ≤ {r['tolerance']:g}): {r['source']}"
+            + (f". Round-off sensitivity ±{r['sensitivity']:.0%}: {r['sensitivity_source']}"
+               if r.get("sensitivity") else "") for r in rows]
     return "\n".join(out) + "\n"
 
 
