@@ -5,6 +5,7 @@ within the tolerance and it fell under refinement."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -72,8 +73,8 @@ def test_cli_exit_codes():
                                     capture_output=True, text=True, timeout=300)
     ok = run("--cases", "ritter", "lake_at_rest")
     assert ok.returncode == 0 and "**2 of 2 rows pass.**" in ok.stdout
-    bad = run("--cases", "dam_break_viscous")  # a row that fails today (issue 38): its runs end suspect
-    assert bad.returncode == 1 and "suspect (wall_penetration)" in bad.stdout
+    bad = run("--cases", "dam_break")  # a row that fails today (issue 38): the wall friction slows its front
+    assert bad.returncode == 1 and re.search(r"front_ref_error 0\.0[6-9]\d* > 0\.05", bad.stdout)
     refused = run("--cases", "ritter", "--write")
     assert refused.returncode == 2 and "drop --cases" in refused.stderr
 

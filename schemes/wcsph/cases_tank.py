@@ -165,7 +165,9 @@ def tank_excursion(x, size) -> float:
 
 
 def dam_break_errors(res, p):
-    """front_error: the front as the largest particle centre x (PySPH's), against Martin & Moyce's a = 2.25 in
+    """front_ref_error: the fluid edge on the floor (front_T1..3, below) against its inviscid limit
+    (DB_INVISCID_FRONT), the largest relative misfit at T = 1, 2, 3 (NaN where the run ends before T = 1);
+    front_error: the front as the largest particle centre x (PySPH's), against Martin & Moyce's a = 2.25 in
     points with T <= 3; front_edge_error: the fluid edge (the largest centre x among the particles on the floor,
     y < 2.5 dx above the first row, + dx/2: the edge of the fluid, not the centre of its last particle) against
     both of Martin & Moyce's n^2 = 2 series (9 points with T <= 3); front_edge_error_ko: the same against
@@ -188,6 +190,7 @@ def dam_break_errors(res, p):
     height = (d["column_y"] + 0.5 * dx) / a
     column, depth = (_series(d, key, T.shape) / a for key in ("column_connected_y", "wall_depth"))
     out = {"T_end": float(T[-1]), "front_error": _front_misfit(T, Z, MARTIN_MOYCE, 3.0),
+           "front_ref_error": _front_misfit(T, edge, np.column_stack([DB_TIMES, DB_INVISCID_FRONT]), 3.0),
            "front_edge_error": _front_misfit(T, edge, np.concatenate([MARTIN_MOYCE, MARTIN_MOYCE_SMALL]), 3.0),
            "front_edge_error_ko": _front_misfit(T, edge, KOSHIZUKA_OKA, 3.0)}
     xy, size = np.asarray(res.fields["x"])[:, :2], float(p["tank"]) * a
@@ -202,6 +205,14 @@ def dam_break_errors(res, p):
     return out
 
 
+#: the inviscid limit of the dam break's fluid edge on the floor, / a, at T = 1, 2, 3, the reference of
+#: front_ref_error: the classic pair with no artificial viscosity in the wall pairs (wall_artificial_viscosity=none)
+#: at dx = a / 100 (docs/validation.md §2.3, "Why the front does not converge": changes per halving 0.010 / 0.018 /
+#: -0.002, i.e. converged to about 0.7 %), within 0.3 % of the viscous dam break's reference (Re = 313); the
+#: artificial viscosity of the default dam break (alpha h c0, in the fluid and the wall pairs) vanishes as h -> 0
+DB_INVISCID_FRONT = (1.5428, 2.6429, 4.0014)
+
+
 #: the dam break's parameters, errors and measures (dam_break_3d adds its width)
 DAM_BREAK_PARAMS = {
     "dx": (0.03, "particle spacing"), "t_end": (0.7, "end time (T = t sqrt(2g/a) = 3.1)"),
@@ -214,7 +225,7 @@ DAM_BREAK_PARAMS = {
     "diffusion": Param("molteni", "density diffusion: none, molteni or antuono", str, choices=DIFFUSION)}
 
 
-DAM_BREAK_ERRORS = ("front_edge_error", "front_error", "front_edge_error_ko")
+DAM_BREAK_ERRORS = ("front_ref_error", "front_edge_error", "front_error", "front_edge_error_ko")
 
 
 DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(
@@ -223,16 +234,20 @@ DAM_BREAK_MEASURES = ("T_end", "penetrated", "excursion") + tuple(
 
 DAM_BREAK = CaseSpec(
     name="dam_break", scheme="wcsph",
-    validation=Validation(0.15, "experiment: Martin & Moyce (1952); bound 15 %: the front of a run is resolved to "
-                                "about dx / a (5-10 % at these dx) and the experiment's release is not instantaneous",
+    validation=Validation(0.05, "converged reference: the inviscid limit of the fluid edge at T = 1, 2, 3 (the "
+                                "classic pair without wall friction at dx = a / 100, docs/validation.md §2.3); bound "
+                                "5 %. The experiments (front_edge_error against Martin & Moyce 1952, "
+                                "front_edge_error_ko) are reported beside it and cannot fall under refinement: the "
+                                "converged front runs 15-20 % ahead of them (the gate's opening lag)",
                                 quick=(0.1, 0.07, 0.05), full=(0.04, 0.02, 0.01)),
     units=("SI"),
     summary="2-D dam break, column a x 2a in a 4a tank: front against Martin & Moyce (1952)",
     params={**DAM_BREAK_PARAMS, "shifting": DAM_BREAK_SHIFTING},
     check=lambda p: check_fits("dam_break", p["dx"], p["a"], "the column width a"),
     setup=_db_setup, errors=dam_break_errors, error_names=DAM_BREAK_ERRORS, measure_names=DAM_BREAK_MEASURES,
-    primary="front_edge_error",
-    reference="Martin & Moyce (1952); PySPH dam_break_2d.py; docs/theory.md §5")
+    primary="front_ref_error",
+    reference="the inviscid limit (docs/validation.md §2.3); Martin & Moyce (1952); PySPH dam_break_2d.py; "
+              "docs/theory.md §5")
 
 
 #: the viscous dam break: the physical constants its reference was computed with (not parameters: another value
