@@ -113,8 +113,8 @@ def test_a_run_with_a_list_agrees_with_one_without():
     assert b.summary["pairs"] == a.summary["pairs"]
     np.testing.assert_allclose(b.fields["x"], a.fields["x"], rtol=0, atol=1e-10)
     np.testing.assert_allclose(b.fields["velocity"], a.fields["velocity"], rtol=0, atol=1e-9)
-    for k, v in a.errors.items():
-        assert abs(b.errors[k] - v) <= 1e-9 * max(1.0, abs(v)), k
+    for k, v in a.errors.items():  # (NaN in both where the run ends before the error's first reference time)
+        assert (np.isnan(v) and np.isnan(b.errors[k])) or abs(b.errors[k] - v) <= 1e-9 * max(1.0, abs(v)), k
 
 
 def test_wall_rows_with_only_fluid_neighbours_change_no_bit(monkeypatch):

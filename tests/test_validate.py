@@ -73,10 +73,26 @@ def test_cli_exit_codes():
                                     capture_output=True, text=True, timeout=300)
     ok = run("--cases", "ritter", "lake_at_rest")
     assert ok.returncode == 0 and "**2 of 2 rows pass.**" in ok.stdout
-    bad = run("--cases", "dam_break")  # a row that fails today (issue 38): the wall friction slows its front
-    assert bad.returncode == 1 and re.search(r"front_ref_error 0\.0[6-9]\d* > 0\.05", bad.stdout)
     refused = run("--cases", "ritter", "--write")
     assert refused.returncode == 2 and "drop --cases" in refused.stderr
+
+
+def test_a_failing_row_exits_1(capsys):
+    # every quick row passes today: a registered copy of ritter with a bound no run meets fails its row, exit 1
+    import dataclasses
+
+    from warp_sph.cli import main
+
+    base = warp_sph.get_case("ritter")
+    name = "test_ritter_out_of_tolerance"
+    warp_sph.register_case(dataclasses.replace(
+        base, name=name, validation=dataclasses.replace(base.validation, tolerance=1e-9, source="a test's bound")))
+    try:
+        assert main(["validate", "--cases", name]) == 1
+    finally:
+        warp_sph.unregister_case(name)
+    out = capsys.readouterr().out
+    assert re.search(r"\| ✘ \| test_ritter_out_of_tolerance .*h_l1 0\.000\d+ > 1e-09 \|", out), out
 
 
 @pytest.mark.parametrize("case,dx,what", [("couette", 0.035, "the gap L = 1 (28.57 spacings)"),

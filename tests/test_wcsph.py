@@ -56,13 +56,16 @@ def test_dam_break_front_and_long_run():
     assert r.errors["front_error"] < 0.1
     assert r.diagnostics["density_max"].max() < 1.1 * 1000.0
     assert r.measures["penetrated"] == 0 and r.measures["excursion"] == 0.0
-    # shifting off, the default walls (wall_continuity=auto: the mirrored normal velocity in the continuity's wall
-    # pairs at these free-slip walls) keep every particle in; the wall particle's own velocity there (wall, the
-    # default before) lets 4 through the floor by T = 8 (26 at dx 0.05, a failure at T = 3.0 at dx 0.02)
+    # shifting off, the default walls (the auto wall options at these free-slip walls: the mirrored normal velocity
+    # and no correction matrices in the continuity's wall pairs, the artificial viscosity mirrored across the wall)
+    # keep every particle in; the wall model before them lets 4 through the floor by T = 8 (26 at dx 0.05, a
+    # failure at T = 3.0 at dx 0.02)
     held = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False)
-    assert "wall_divergence_mirrored" in held.summary["terms"]
+    assert {"wall_divergence_mirrored", "wall_divergence_uncorrected", "wall_pairs_av_normal"} <= \
+        set(held.summary["terms"])
     assert held.status == "ok" and held.measures["penetrated"] == 0 and held.measures["T_end"] >= 7.99
-    leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_continuity="wall")
+    before = {"wall_continuity": "wall", "wall_pairs_uncorrected": "none", "wall_artificial_viscosity": "full"}
+    leak = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, **before)
     # the leak is no longer `ok`: the wall_penetration monitor ends it suspect, naming the particle (issue #38)
     assert leak.status == "suspect" and leak.measures["penetrated"] >= 1
     assert [b["monitor"] for b in leak.suspect] == ["wall_penetration"] and leak.suspect[0]["particle"] >= 0
@@ -73,8 +76,8 @@ def test_dam_break_front_and_long_run():
     # the cause: the correction matrices in the wall pairs; without them in the continuity sum
     # (wall_pairs_uncorrected = divergence: B_i = B_j = I for wall neighbours only) no particle goes through here,
     # shifting off (measured 0 here and at dx 0.05 and 0.03; corrected: 4 here, 26 at dx 0.05)
-    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False, wall_pairs_uncorrected="divergence",
-                              wall_continuity="wall")
+    tight = warp_sph.simulate("dam_break", dx=0.1, t_end=T8, shifting=False,
+                              **{**before, "wall_pairs_uncorrected": "divergence"})
     assert tight.status == "ok" and tight.measures["penetrated"] == 0
     assert "wall_divergence_uncorrected" in tight.summary["terms"]
     assert "wall_gradient_uncorrected" not in tight.summary["terms"]
@@ -99,7 +102,7 @@ def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs(dam_bre
         s.rates()
         return s, s.dv.numpy()[: s.nf, :2].astype(np.float64)
 
-    s, full = rates()
+    s, full = rates(wall_artificial_viscosity="full")
     s_none, none = rates(wall_artificial_viscosity="none")
     s_normal, normal = rates(wall_artificial_viscosity="normal")
     assert "wall_pairs_inviscid" in s_none.terms and "wall_pairs_av_normal" in s_normal.terms
@@ -470,9 +473,14 @@ def test_renormalised_pair_survives_the_impact_with_the_surface_fallback():
     # at t = 11)
     # On an H100 (CUDA float64, 2026-12-23) the run without the fallback reached T = 8 at dx 0.08 as well: the
     # blow-up is the CPU round-off's there too, so only the CPU asserts it
+    # With the free-slip wall model of the auto wall options (issue 38: the mirrored continuity, its wall pairs
+    # uncorrected, the artificial viscosity mirrored) the run without the fallback reaches T = 8 at dx 0.08 too, so
+    # the blow-up is asserted with the walls of before (the fallback stays: the tank below needs it)
     T8 = 8 / np.sqrt(2 * 9.81)
+    before = {"wall_continuity": "wall", "wall_pairs_uncorrected": "none", "wall_artificial_viscosity": "full"}
     if DEVICE == "cpu":
-        bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.08, t_end=T8, surface_lambda=0.0)
+        bad = warp_sph.simulate("dam_break", operators=RENORMALISED_PAIR, dx=0.08, t_end=T8, surface_lambda=0.0,
+                                **before)
         assert bad.status == "failed" and bad.failure["field"] == "density"
     # the same run with the fallback (surface_lambda 0.6, the default pair): test_dam_break_front_and_long_run
     r = warp_sph.simulate("hydrostatic", operators=RENORMALISED_PAIR, dx=0.1, t_end=30.0)

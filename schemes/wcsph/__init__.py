@@ -73,23 +73,25 @@ SCHEME = SchemeSpec(
                                                  "depth to the fluid centroid's height: exact for a linear profile) "
                                                  "or shepard (Adami et al. 2012, 2 u_wall - u~)", str,
                                        choices=tuple(NO_SLIP_EXTRAPOLATIONS)),
-        "wall_pairs_uncorrected": Param("none", "wall pairs summed without the operators' correction matrices "
+        "wall_pairs_uncorrected": Param("auto", "wall pairs summed without the operators' correction matrices "
                                                 "(B_i = B_j = I for wall neighbours only): none, divergence (the "
-                                                "continuity sum's) or both (and the pressure gradient's); with "
-                                                "them a renormalised pair lets particles through the walls unless "
-                                                "shifting keeps them regular: docs/validation.md §2.3", str,
+                                                "continuity sum's), both (and the pressure gradient's) or auto "
+                                                "(divergence at free-slip walls with normals where the divergence "
+                                                "reads a correction, none elsewhere); with none a renormalised pair "
+                                                "lets particles through the walls: docs/validation.md §2.3", str,
                                         choices=WALL_PAIRS),
         "wall_continuity": Param("auto", "the wall velocity the continuity sum's wall pairs read: wall (the wall "
                                          "particle's own, Adami et al. 2012), mirrored (the fluid's normal velocity "
                                          "mirrored across the wall: the no-penetration jump; walls with normals) or "
                                          "auto (mirrored at free-slip walls with normals, wall elsewhere): "
                                          "docs/validation.md §2.3", str, choices=WALL_CONTINUITY),
-        "wall_artificial_viscosity": Param("full", "Monaghan's artificial viscosity in the fluid-wall pairs: full "
+        "wall_artificial_viscosity": Param("auto", "Monaghan's artificial viscosity in the fluid-wall pairs: full "
                                                    "(the wall's velocity: at a free-slip wall a friction of order "
                                                    "alpha c0 h that slows the dam-break front and falls with dx, "
                                                    "docs/validation.md §2.3), normal (the velocity mirrored across "
                                                    "the wall's normal: the approach resisted, no friction; walls with "
-                                                   "normals) or none (fluid pairs only)", str,
+                                                   "normals), none (fluid pairs only) or auto (normal at free-slip "
+                                                   "walls with normals, full elsewhere)", str,
                                            choices=WALL_ARTIFICIAL_VISCOSITY),
         "shifting_correction": Param("none", "the fields of a shifted particle: none (those of its old position) or "
                                              "taylor (the ALE correction f += grad f . d of u and rho', the "

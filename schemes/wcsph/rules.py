@@ -12,9 +12,9 @@ INTEGRATORS = ("verlet", "predictor_corrector", "rk4")
 #: correction matrix did not fall back; docs/theory.md §3.8)
 SHIFTING_CORRECTIONS = ("none", "taylor")
 #: wall pairs summed without the operators' correction matrices: none, the continuity sum's, or both sums'
-WALL_PAIRS = ("none", "divergence", "both")
+WALL_PAIRS = ("auto", "none", "divergence", "both")
 #: the artificial viscosity in the fluid-wall pairs (`wall_artificial_viscosity`), and the term each option adds
-WALL_ARTIFICIAL_VISCOSITY = ("full", "normal", "none")
+WALL_ARTIFICIAL_VISCOSITY = ("auto", "full", "normal", "none")
 WALL_AV_TERMS = {"normal": "wall_pairs_av_normal", "none": "wall_pairs_inviscid"}
 #: the wall velocity of the continuity's wall pairs (`wall_continuity`): the wall particle's own, the fluid's normal
 #: velocity mirrored across the wall, or auto (mirrored at free-slip walls with normals, the wall's own elsewhere)
@@ -56,7 +56,7 @@ def check_operators(ops: dict, params: dict) -> None:
     check_choice("shifting_correction", params["shifting_correction"], SHIFTING_CORRECTIONS)
     wall = params["wall_pairs_uncorrected"]
     check_choice("wall_pairs_uncorrected", wall, WALL_PAIRS)
-    if wall != "none" and not (div.needs_correction or (wall == "both" and grad.needs_correction)):
+    if wall not in ("none", "auto") and not (div.needs_correction or (wall == "both" and grad.needs_correction)):
         raise InputError(f"wall_pairs_uncorrected={wall} leaves out correction matrices at the walls, but "
                          f"{div.name!r}" + (f" and {grad.name!r} read none" if wall == "both" else " reads none")
                          + "; use it with 'renormalised' / 'renormalised_conservative' (or another corrected pair), "

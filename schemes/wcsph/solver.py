@@ -66,9 +66,16 @@ class WCSPHSolver(TankSolver):
         self._set_physics(self.setup.alpha, self.setup.delta)
 
     def _wall_terms(self, terms: tuple) -> tuple:
-        """The case's terms with the wall options added (wall pairs without correction, the artificial viscosity of
-        the wall pairs), refused where the case's walls cannot take them."""
+        """The case's terms with the wall options added (wall pairs without correction, the mirrored continuity, the
+        artificial viscosity of the wall pairs), refused where the case's walls cannot take them. `auto` (each
+        option's default) takes the free-slip wall model at free-slip walls with normals (docs/validation.md §2.3:
+        the mirrored continuity, the continuity's wall pairs without correction where the divergence reads one,
+        the artificial viscosity mirrored across the wall) and the plain one elsewhere."""
+        free_slip = not self._not_free_slip(terms, normals=True)
         wall = self.params["wall_pairs_uncorrected"]
+        if wall == "auto":
+            wall = "divergence" if free_slip and operator_info(self.operators["divergence"]).needs_correction \
+                else "none"
         if wall != "none" and "walls" in terms:
             terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
@@ -76,6 +83,8 @@ class WCSPHSolver(TankSolver):
             terms = terms + ("wall_divergence_mirrored",)
         wall_av = self.params["wall_artificial_viscosity"]
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
+        if wall_av == "auto":
+            wall_av = "normal" if free_slip and "artificial_viscosity" in terms else "full"
         if wall_av != "full":
             why = self._not_free_slip(terms, normals=wall_av == "normal") or \
                 ("has no artificial viscosity (alpha = 0)" if "artificial_viscosity" not in terms else "")
