@@ -141,17 +141,19 @@ def test_wall_artificial_viscosity_options_change_exactly_the_wall_pairs(dam_bre
         warp_sph.build_solver(dam_break_without_normals, dx=0.1, wall_artificial_viscosity="normal")
 
 
-def test_mirrored_wall_continuity_changes_exactly_the_wall_pairs(dam_break_without_normals):
+@pytest.mark.parametrize("correction", ["none", "taylor"])
+def test_mirrored_wall_continuity_changes_exactly_the_wall_pairs(dam_break_without_normals, correction):
     """wall_continuity: the density rates of mirrored and wall differ by the continuity's fluid-wall pairs alone,
     -rho_i sum_w V_w ((u_g - u_w).n_w) n_w . gradW_iw with u_g the wall pass's extrapolated ghost velocity
-    (computed here in numpy from the pair list, classic divergence), to round-off; auto mirrors at these free-slip
-    walls with normals, not at no-slip ones; mirrored is refused where the walls have no normals."""
+    u_w - beta (u~ - u_w) (with the Taylor shifting correction the wall pass keeps u~ itself, beta = 1) (computed
+    here in numpy from the pair list, classic divergence), to round-off; auto mirrors at these free-slip walls with
+    normals, not at no-slip ones; mirrored is refused where the walls have no normals."""
     from warp_sph.kernels import evaluate_kernel
 
     ops = {"divergence": "classic", "pressure_gradient": "conservative"}
 
     def rates(**kw):
-        s = warp_sph.build_solver("dam_break", dx=0.1, operators=ops, **kw)
+        s = warp_sph.build_solver("dam_break", dx=0.1, operators=ops, shifting_correction=correction, **kw)
         rng = np.random.default_rng(7)
         v = s.v.numpy()
         v[: s.nf, :2] = rng.normal(0.0, 1.0, (s.nf, 2))
@@ -165,6 +167,9 @@ def test_mirrored_wall_continuity_changes_exactly_the_wall_pairs(dam_break_witho
     nf = s.nf
     x, v, m, n_w = s.x.numpy()[:, :2], s.v.numpy()[:, :2], s.m.numpy(), s.wall_n.numpy()[:, :2]
     rho, u_g = s.rho.numpy() + s.setup.rho0, s.wall_v.numpy()[:, :2]
+    if correction == "taylor":  # wall_v holds the Shepard average u~: the ghost is 2 u_w - u~
+        assert s.shifting_correction == "taylor"
+        u_g = 2.0 * v - u_g
     d = x[:nf, None, :] - x[None, nf:, :]  # x_i - x_w
     r = np.linalg.norm(d, axis=2)
     i, w = np.nonzero((r < 2 * s.hval) & (r > 0))
