@@ -79,7 +79,7 @@ class WCSPHSolver(TankSolver):
         if wall != "none" and "walls" in terms:
             terms = terms + ("wall_divergence_uncorrected",) \
                 + (("wall_gradient_uncorrected",) if wall == "both" else ())
-        if "walls" in terms and self._mirrored_continuity(terms):
+        if "walls" in terms and self._mirrored_continuity(free_slip):
             terms = terms + ("wall_divergence_mirrored",)
         wall_av = self.params["wall_artificial_viscosity"]
         check_choice("wall_artificial_viscosity", wall_av, WALL_ARTIFICIAL_VISCOSITY)
@@ -94,13 +94,13 @@ class WCSPHSolver(TankSolver):
             terms = terms + (WALL_AV_TERMS[wall_av],)
         return terms
 
-    def _mirrored_continuity(self, terms: tuple) -> bool:
+    def _mirrored_continuity(self, free_slip: bool) -> bool:
         """Whether the continuity's wall pairs read the mirrored normal velocity (wall_continuity: mirrored, or auto
-        at free-slip walls with normals), refused where the walls have no normals."""
+        where the walls are free-slip walls with normals, `free_slip`), refused where the walls have no normals."""
         choice = self.params["wall_continuity"]
         check_choice("wall_continuity", choice, WALL_CONTINUITY)
         if choice == "auto":
-            return not self._not_free_slip(terms, normals=True)
+            return free_slip
         if choice == "mirrored" and self.setup.wall_n is None:
             raise InputError("wall_continuity=mirrored reflects the fluid's velocity across the walls' normals, but "
                              "this case gives none (WCSPHSetup(wall_n=...) or container=...); use "
